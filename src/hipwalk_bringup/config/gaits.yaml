@@ -1,0 +1,18 @@
+# Gaits of the paper (eqs 39-41): theta1d = -amplitude_rad * sin(omega t).
+# The right leg tracks -theta1d.
+/**:
+  ros__parameters:
+    gait:
+      name: average                   # stroll | average | brisk | custom
+      custom_amplitude_rad: 0.3
+      custom_omega_radps: 3.141592653589793
+    gaits:
+      stroll:
+        amplitude_rad: 0.3
+        omega_radps: 1.5707963267948966
+      average:
+        amplitude_rad: 0.3
+        omega_radps: 3.141592653589793
+      brisk:
+        amplitude_rad: 0.3
+        omega_radps: 6.283185307179586

@@ -1,0 +1,502 @@
+"""Frozen parameter dataclasses and their YAML loader.
+
+The YAML files under ``hipwalk_bringup/config`` are the single source of
+truth for every constant. They are written as ROS 2 parameter files
+(``/**: ros__parameters: <section>: {...}``) so that the nodes load them
+with ``--ros-args --params-file`` and the ROS-free core loads the very same
+files with :func:`load_config`. Field names here equal the YAML keys, so a
+section maps onto its dataclass one to one; an unknown or missing key is an
+error, never a silent default.
+
+Nothing in this module imports ROS.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+GAIT_NAMES = ("stroll", "average", "brisk", "custom")
+LEG_MODELS = ("physical", "paper")
+
+
+class ConfigError(ValueError):
+    """A parameter value or a configuration file is invalid (one-line reason)."""
+
+
+def _require(condition: bool, message: str) -> None:
+    if not condition:
+        raise ConfigError(message)
+
+
+def _positive(obj: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        _require(math.isfinite(value) and value > 0.0,
+                 f"{type(obj).__name__}.{name} must be > 0, got {value!r}")
+
+
+def _non_negative(obj: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        _require(math.isfinite(value) and value >= 0.0,
+                 f"{type(obj).__name__}.{name} must be >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Two-link leg (Table 1) and its knee stop. Lengths m, masses kg, inertias kg m^2."""
+
+    gravity_mps2: float
+    upper_length_m: float
+    upper_mass_kg: float
+    upper_com_m: float
+    upper_inertia_kgm2: float
+    lower_length_m: float
+    lower_mass_kg: float
+    lower_com_m: float
+    lower_inertia_kgm2: float
+    knee_stop_angle_rad: float
+    knee_stop_stiffness_nm_per_rad: float
+    knee_stop_damping_nms_per_rad: float
+
+    def __post_init__(self) -> None:
+        _positive(self, "gravity_mps2", "upper_length_m", "upper_mass_kg", "upper_com_m",
+                  "upper_inertia_kgm2", "lower_length_m", "lower_mass_kg", "lower_com_m",
+                  "lower_inertia_kgm2")
+        _non_negative(self, "knee_stop_stiffness_nm_per_rad", "knee_stop_damping_nms_per_rad")
+        _require(math.isfinite(self.knee_stop_angle_rad), "RobotParams.knee_stop_angle_rad must be finite")
+
+
+@dataclass(frozen=True)
+class ActuatorParams:
+    """Cylinder, lever geometry (Fig 7), air, tubes and valve. SI units, absolute pressures."""
+
+    lever_length_m: float
+    leg_attach_m: float
+    lever_angle_rad: float
+    cylinder_retracted_m: float
+    stroke_m: float
+    bore_m: float
+    rod_m: float
+    dead_volume_1_m3: float
+    dead_volume_2_m3: float
+    viscous_friction_nspm: float
+    coulomb_friction_n: float
+    supply_pressure_pa: float
+    ambient_pressure_pa: float
+    temperature_k: float
+    gas_constant_jpkgk: float
+    heat_ratio: float
+    alpha_in: float
+    alpha_out: float
+    alpha_work: float
+    discharge_coefficient: float
+    critical_pressure_ratio: float
+    air_viscosity_pas: float
+    tube_length_m: float
+    tube_inner_diameter_m: float
+    valve_max_area_m2: float
+    spool_max_m: float
+    spool_overlap_m: float
+    valve_current_center_a: float
+    valve_current_span_a: float
+    spool_natural_freq_hz: float
+    spool_damping_ratio: float
+
+    def __post_init__(self) -> None:
+        _positive(self, "lever_length_m", "leg_attach_m", "cylinder_retracted_m", "stroke_m",
+                  "bore_m", "rod_m", "dead_volume_1_m3", "dead_volume_2_m3",
+                  "supply_pressure_pa", "ambient_pressure_pa", "temperature_k",
+                  "gas_constant_jpkgk", "heat_ratio", "alpha_in", "alpha_out", "alpha_work",
+                  "discharge_coefficient", "critical_pressure_ratio", "air_viscosity_pas",
+                  "tube_inner_diameter_m", "valve_max_area_m2", "spool_max_m",
+                  "valve_current_span_a", "spool_natural_freq_hz", "spool_damping_ratio")
+        _non_negative(self, "viscous_friction_nspm", "coulomb_friction_n", "tube_length_m",
+                      "spool_overlap_m", "valve_current_center_a")
+        _require(math.isfinite(self.lever_angle_rad), "ActuatorParams.lever_angle_rad must be finite")
+        _require(self.rod_m < self.bore_m, "ActuatorParams.rod_m must be smaller than bore_m")
+        _require(self.supply_pressure_pa > self.ambient_pressure_pa,
+                 "ActuatorParams.supply_pressure_pa must exceed ambient_pressure_pa")
+        _require(self.critical_pressure_ratio < 1.0,
+                 "ActuatorParams.critical_pressure_ratio must be < 1")
+        _require(self.heat_ratio > 1.0, "ActuatorParams.heat_ratio must be > 1")
+        _require(self.spool_overlap_m < self.spool_max_m,
+                 "ActuatorParams.spool_overlap_m must be smaller than spool_max_m")
+
+    @property
+    def piston_area_m2(self) -> float:
+        """A1, the full bore area (m^2)."""
+        return math.pi * self.bore_m ** 2 / 4.0
+
+    @property
+    def rod_area_m2(self) -> float:
+        """Ar, the rod cross-section (m^2)."""
+        return math.pi * self.rod_m ** 2 / 4.0
+
+    @property
+    def annulus_area_m2(self) -> float:
+        """A2 = A1 - Ar, the rod-side area (m^2)."""
+        return self.piston_area_m2 - self.rod_area_m2
+
+
+@dataclass(frozen=True)
+class TrajectoryGains:
+    """Trajectory SMC (eqs 19-28). lambda 1/s, Phi rad/s, eta N m."""
+
+    lambda_per_s: float
+    boundary_layer_radps: float
+    eta_nm: float
+    model_error_fraction: float
+    mass_factor: float
+    coriolis_factor: float
+    gravity_factor: float
+    leg_model: str
+
+    def __post_init__(self) -> None:
+        _require(self.leg_model in LEG_MODELS,
+                 f"unknown leg model {self.leg_model!r}, expected one of {', '.join(LEG_MODELS)}")
+        _positive(self, "lambda_per_s", "boundary_layer_radps", "eta_nm")
+        _non_negative(self, "model_error_fraction", "mass_factor", "coriolis_factor",
+                      "gravity_factor")
+        _require(self.mass_factor > 0.0, "TrajectoryGains.mass_factor must be > 0")
+
+
+@dataclass(frozen=True)
+class ForceGains:
+    """Force SMC (eqs 30-38). Kv N/s, Phi N."""
+
+    kv_npers: float
+    boundary_layer_n: float
+
+    def __post_init__(self) -> None:
+        _positive(self, "kv_npers", "boundary_layer_n")
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Control loop timing."""
+
+    rate_hz: float
+
+    def __post_init__(self) -> None:
+        _positive(self, "rate_hz")
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True)
+class Gait:
+    """theta1d(t) = -amplitude_rad * sin(omega_radps * t)."""
+
+    name: str
+    amplitude_rad: float
+    omega_radps: float
+
+    def __post_init__(self) -> None:
+        _require(self.name in GAIT_NAMES,
+                 f"unknown gait {self.name!r}, expected one of {', '.join(GAIT_NAMES)}")
+        _non_negative(self, "amplitude_rad")
+        _positive(self, "omega_radps")
+
+
+@dataclass(frozen=True)
+class GaitTable:
+    """The named gaits of gaits.yaml and the selected one."""
+
+    name: str
+    custom_amplitude_rad: float
+    custom_omega_radps: float
+    named: Mapping[str, Gait] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        _require(self.name in GAIT_NAMES,
+                 f"unknown gait {self.name!r}, expected one of {', '.join(GAIT_NAMES)}")
+
+    def get(self, name: str | None = None) -> Gait:
+        """The gait ``name`` (default: the selected one)."""
+        name = self.name if name is None else name
+        if name == "custom":
+            return Gait("custom", self.custom_amplitude_rad, self.custom_omega_radps)
+        if name not in self.named:
+            raise ConfigError(f"unknown gait {name!r}, expected one of {', '.join(GAIT_NAMES)}")
+        return self.named[name]
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """Plant integration (step s) and noise seed."""
+
+    step_s: float
+    seed: int
+    knee_stop_enabled: bool
+
+    def __post_init__(self) -> None:
+        _positive(self, "step_s")
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """ADC and sensor ranges/noise (SI units, 1-sigma noise)."""
+
+    adc_bits: int
+    pressure_min_pa: float
+    pressure_max_pa: float
+    pressure_noise_pa: float
+    position_range_m: float
+    position_noise_m: float
+    knee_range_rad: float
+    knee_noise_rad: float
+
+    def __post_init__(self) -> None:
+        _require(isinstance(self.adc_bits, int) and 1 <= self.adc_bits <= 24,
+                 f"SensorParams.adc_bits must be an integer in 1..24, got {self.adc_bits!r}")
+        _require(self.pressure_max_pa > self.pressure_min_pa,
+                 "SensorParams.pressure_max_pa must exceed pressure_min_pa")
+        _positive(self, "position_range_m", "knee_range_rad")
+        _non_negative(self, "pressure_noise_pa", "position_noise_m", "knee_noise_rad")
+
+
+@dataclass(frozen=True)
+class EstimatorParams:
+    """Cut-off frequencies (Hz) of the state estimator's filters."""
+
+    velocity_cutoff_hz: float
+    acceleration_cutoff_hz: float
+
+    def __post_init__(self) -> None:
+        _positive(self, "velocity_cutoff_hz", "acceleration_cutoff_hz")
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything under hipwalk_bringup/config, as frozen dataclasses."""
+
+    robot: RobotParams
+    actuator: ActuatorParams
+    trajectory: TrajectoryGains
+    force: ForceGains
+    control: ControlParams
+    gaits: GaitTable
+    sim: SimParams
+    sensors: SensorParams
+    estimator: EstimatorParams
+
+    @property
+    def gait(self) -> Gait:
+        """The selected gait."""
+        return self.gaits.get()
+
+
+# Which dataclass each flat YAML section builds (the gait sections are special).
+SECTIONS: dict[str, type] = {
+    "robot": RobotParams,
+    "actuator": ActuatorParams,
+    "trajectory": TrajectoryGains,
+    "force": ForceGains,
+    "control": ControlParams,
+    "sim": SimParams,
+    "sensors": SensorParams,
+    "estimator": EstimatorParams,
+}
+
+CONFIG_FILES = ("robot.yaml", "actuator.yaml", "gains.yaml", "gaits.yaml", "sim.yaml")
+
+
+def build_section(cls: type, values: Mapping[str, Any], section: str) -> Any:
+    """Build dataclass ``cls`` from ``values``; unknown or missing keys raise ConfigError."""
+    names = {f.name for f in fields(cls) if f.init and f.name != "named"}
+    unknown = set(values) - names
+    missing = names - set(values)
+    _require(not unknown, f"section {section!r}: unknown key(s) {', '.join(sorted(unknown))}")
+    _require(not missing, f"section {section!r}: missing key(s) {', '.join(sorted(missing))}")
+    kwargs = {}
+    for f in fields(cls):
+        if f.name not in values:
+            continue
+        value = values[f.name]
+        # YAML writes 2 for 2.0; the dataclasses hold floats where declared float.
+        if f.type in ("float", float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        kwargs[f.name] = value
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:  # wrong value type reaching a comparison
+        raise ConfigError(f"section {section!r}: {exc}") from exc
+
+
+def _ros_parameters(document: Any, path: Path) -> Mapping[str, Any]:
+    _require(isinstance(document, dict), f"{path}: not a YAML mapping")
+    merged: dict[str, Any] = {}
+    for node_name, body in document.items():
+        _require(isinstance(body, dict) and "ros__parameters" in body,
+                 f"{path}: node entry {node_name!r} has no ros__parameters")
+        merged.update(body["ros__parameters"])
+    return merged
+
+
+def load_sections(paths: list[Path]) -> dict[str, Any]:
+    """Merge the ``ros__parameters`` of several parameter files into one dict of sections."""
+    sections: dict[str, Any] = {}
+    for path in paths:
+        with open(path, encoding="utf-8") as stream:
+            document = yaml.safe_load(stream)
+        for key, value in _ros_parameters(document, path).items():
+            if isinstance(value, dict) and isinstance(sections.get(key), dict):
+                sections[key] = {**sections[key], **value}
+            else:
+                sections[key] = value
+    return sections
+
+
+def config_from_sections(sections: Mapping[str, Any]) -> Config:
+    """Build a :class:`Config` from a dict of sections (as in the YAML files)."""
+    built = {}
+    for name, cls in SECTIONS.items():
+        _require(name in sections, f"missing configuration section {name!r}")
+        built[name] = build_section(cls, sections[name], name)
+    _require("gait" in sections and "gaits" in sections, "missing section 'gait' or 'gaits'")
+    named = {
+        gait_name: build_section(Gait, {"name": gait_name, **body}, f"gaits.{gait_name}")
+        for gait_name, body in sections["gaits"].items()
+    }
+    built["gaits"] = GaitTable(named=named, **{
+        k: (float(v) if isinstance(v, int) else v) for k, v in sections["gait"].items()
+    })
+    return Config(**built)
+
+
+def default_config_dir() -> Path:
+    """Where the YAML files are: $HIPWALK_CONFIG_DIR, the installed share, or the source tree."""
+    env = os.environ.get("HIPWALK_CONFIG_DIR")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve()
+    # Source tree (also reached through colcon's --symlink-install links).
+    for parent in here.parents:
+        candidate = parent / "src" / "hipwalk_bringup" / "config"
+        if candidate.is_dir():
+            return candidate
+        candidate = parent / "hipwalk_bringup" / "config"
+        if candidate.is_dir():
+            return candidate
+    # Installed: <prefix>/lib/pythonX/site-packages/hipwalk_control -> <prefix>/share
+    for parent in here.parents:
+        candidate = parent / "share" / "hipwalk_bringup" / "config"
+        if candidate.is_dir():
+            return candidate
+    # Merged or isolated colcon install: sibling package prefix.
+    for parent in here.parents:
+        candidate = parent / "hipwalk_bringup" / "share" / "hipwalk_bringup" / "config"
+        if candidate.is_dir():
+            return candidate
+    raise ConfigError("cannot find hipwalk_bringup/config; set HIPWALK_CONFIG_DIR")
+
+
+def load_config(config_dir: str | Path | None = None, overrides: Mapping[str, Any] | None = None,
+                extra_files: list[str | Path] | None = None) -> Config:
+    """Load every YAML file of the configuration folder into a :class:`Config`.
+
+    Parameters
+    ----------
+    config_dir
+        Folder holding robot.yaml, actuator.yaml, gains.yaml, gaits.yaml and
+        sim.yaml; default :func:`default_config_dir`.
+    overrides
+        Dotted keys to replace, e.g. ``{"gait.name": "brisk"}``.
+    extra_files
+        Further parameter files merged on top, in order.
+    """
+    directory = Path(config_dir) if config_dir is not None else default_config_dir()
+    paths = [directory / name for name in CONFIG_FILES]
+    for path in paths:
+        _require(path.is_file(), f"missing configuration file {path}")
+    paths += [Path(p) for p in (extra_files or [])]
+    sections = load_sections(paths)
+    for dotted, value in (overrides or {}).items():
+        apply_override(sections, dotted, value)
+    return config_from_sections(sections)
+
+
+def apply_override(sections: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set ``sections[a][b]... = value`` for a dotted key ``a.b...`` that must exist."""
+    keys = dotted.split(".")
+    node = sections
+    for key in keys[:-1]:
+        _require(isinstance(node, dict) and key in node, f"unknown parameter {dotted!r}")
+        node = node[key]
+    _require(isinstance(node, dict) and keys[-1] in node, f"unknown parameter {dotted!r}")
+    node[keys[-1]] = value
+
+
+def replace(obj: Any, **changes: Any) -> Any:
+    """``dataclasses.replace`` that re-runs validation (frozen dataclasses stay frozen)."""
+    return dataclasses.replace(obj, **changes)
+
+
+def flatten(config: Config) -> dict[str, Any]:
+    """Dotted ``section.key`` -> value of every parameter (for ROS parameter declaration)."""
+    flat: dict[str, Any] = {}
+    for name in SECTIONS:
+        section = getattr(config, name)
+        for f in fields(section):
+            flat[f"{name}.{f.name}"] = getattr(section, f.name)
+    flat["gait.name"] = config.gaits.name
+    flat["gait.custom_amplitude_rad"] = config.gaits.custom_amplitude_rad
+    flat["gait.custom_omega_radps"] = config.gaits.custom_omega_radps
+    for gait_name, gait in config.gaits.named.items():
+        flat[f"gaits.{gait_name}.amplitude_rad"] = gait.amplitude_rad
+        flat[f"gaits.{gait_name}.omega_radps"] = gait.omega_radps
+    return flat
+
+
+# --- Kernel views -----------------------------------------------------------
+# The numeric kernels are compiled with numba (see hipwalk_control.kernel), and
+# numba cannot read a dataclass. Each parameter dataclass therefore has a flat
+# NamedTuple view with the same field names (floats only, strings encoded as
+# integers, derived areas added), built once from the dataclass: the values
+# still have one source.
+
+LEG_MODEL_IDS = {name: index for index, name in enumerate(LEG_MODELS)}
+_KERNEL_EXTRAS = {
+    ActuatorParams: ("piston_area_m2", "rod_area_m2", "annulus_area_m2"),
+    ControlParams: ("period_s",),
+}
+_KERNEL_TYPES: dict[type, type] = {}
+
+
+def kernel_params(obj: Any) -> tuple:
+    """Flat NamedTuple of a parameter dataclass, for the compiled kernels.
+
+    Float fields keep their names; ``leg_model`` becomes ``leg_model_id``
+    (index into :data:`LEG_MODELS`); ``Gait.name`` is dropped; booleans
+    become 0.0/1.0; properties listed for the class are added.
+    """
+    import collections
+
+    cls = type(obj)
+    names: list[str] = []
+    values: list[float] = []
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        if f.name == "leg_model":
+            names.append("leg_model_id")
+            values.append(LEG_MODEL_IDS[value])
+        elif isinstance(value, str) or f.name == "named":
+            continue
+        else:
+            names.append(f.name)
+            values.append(float(value))
+    for extra in _KERNEL_EXTRAS.get(cls, ()):
+        names.append(extra)
+        values.append(float(getattr(obj, extra)))
+    if cls not in _KERNEL_TYPES:
+        _KERNEL_TYPES[cls] = collections.namedtuple(cls.__name__ + "K", names)
+    return _KERNEL_TYPES[cls](*values)
