@@ -498,5 +498,11 @@ def kernel_params(obj: Any) -> tuple:
         names.append(extra)
         values.append(float(getattr(obj, extra)))
     if cls not in _KERNEL_TYPES:
-        _KERNEL_TYPES[cls] = collections.namedtuple(cls.__name__ + "K", names)
+        kernel_type = collections.namedtuple(cls.__name__ + "K", names)
+        # Make the type importable as hipwalk_control.params.<Name>K: numba's
+        # on-disk cache pickles argument types, and a class that cannot be found
+        # by name is pickled by value, so every process would see a "new" type,
+        # miss the cache and recompile every kernel.
+        globals()[kernel_type.__name__] = kernel_type
+        _KERNEL_TYPES[cls] = kernel_type
     return _KERNEL_TYPES[cls](*values)
