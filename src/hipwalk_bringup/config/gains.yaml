@@ -3,9 +3,12 @@
   ros__parameters:
     trajectory:
       # s = dtheta1 - dtheta1r, dtheta1r = dtheta1d - lambda (theta1 - theta1d)
-      lambda_per_s: 20.0              # lambda <= rate/5 (Slotine & Li)
+      lambda_per_s: 30.0              # lambda <= rate/5 (Slotine & Li); 30 tuned on the full plant (offline_sim)
       boundary_layer_radps: 0.5       # Phi, |e| <= Phi/lambda inside the layer
-      eta_nm: 0.2                     # eta > 0, sliding condition margin
+      # eta must dominate what the model leaves out: with the knee locked on its
+      # stop the leg is one link and the free-knee model misses M12 G2/M22
+      # (~0.33 N m at theta1 = -0.3 rad), plus Coulomb friction (~0.14 N m).
+      eta_nm: 0.5                     # eta > 0, sliding condition margin
       model_error_fraction: 0.2       # K = fraction * |M th1r'' + C th1r' + G| + eta (eq 23)
       # Model error of the controller's model (eqs 26-28): Mhat = 0.9 M etc.
       mass_factor: 0.9
@@ -14,7 +17,14 @@
       leg_model: physical             # controller's leg model: physical | paper
     force:
       # s = P1 A1 - P2 A2 - Pa Ar - beta x' - Fd (eq 30)
-      kv_npers: 3000.0                # Kv, sliding gain on ds/dt
-      boundary_layer_n: 2.0           # Phi
+      # Inside the layer s' = -(Kv/Phi) s: Kv/Phi = 200 1/s keeps the loop well
+      # damped with the neglected spool (100 Hz), tube delay (~0.9 ms) and 1 kHz
+      # hold; Kv/Phi >= ~400 1/s limit-cycles (test_force_smc.py).
+      kv_npers: 3000.0                # Kv, sliding gain on ds/dt (reaching rate)
+      boundary_layer_n: 15.0          # Phi
     control:
       rate_hz: 1000.0
+    limits:
+      # Commands saturate here; saturation shows in HipTorque/ForceState.
+      hip_torque_nm: 6.0              # |tau| limit of the trajectory controller, N m
+      force_n: 120.0                  # |Fd| limit of the force controller, N (6 bar on 16 mm is ~100 N)

@@ -34,7 +34,19 @@ def _require(condition: bool, message: str) -> None:
         raise ConfigError(message)
 
 
+#: Section -> fields the dataclasses require to be >= 0 (filled as they validate;
+#: the ROS layer turns it into parameter ranges, so the rule is written once).
+NON_NEGATIVE_FIELDS: dict[str, set[str]] = {}
+
+
+def _record_non_negative(obj: Any, names: tuple[str, ...]) -> None:
+    section = _SECTION_OF.get(type(obj).__name__)
+    if section is not None:
+        NON_NEGATIVE_FIELDS.setdefault(section, set()).update(names)
+
+
 def _positive(obj: Any, *names: str) -> None:
+    _record_non_negative(obj, names)
     for name in names:
         value = getattr(obj, name)
         _require(math.isfinite(value) and value > 0.0,
@@ -42,6 +54,7 @@ def _positive(obj: Any, *names: str) -> None:
 
 
 def _non_negative(obj: Any, *names: str) -> None:
+    _record_non_negative(obj, names)
     for name in names:
         value = getattr(obj, name)
         _require(math.isfinite(value) and value >= 0.0,
@@ -179,6 +192,17 @@ class ForceGains:
 
 
 @dataclass(frozen=True)
+class LimitParams:
+    """Saturation limits of the commands (N m, N)."""
+
+    hip_torque_nm: float
+    force_n: float
+
+    def __post_init__(self) -> None:
+        _positive(self, "hip_torque_nm", "force_n")
+
+
+@dataclass(frozen=True)
 class ControlParams:
     """Control loop timing."""
 
@@ -232,14 +256,15 @@ class GaitTable:
 
 @dataclass(frozen=True)
 class SimParams:
-    """Plant integration (step s) and noise seed."""
+    """Plant integration (step s), noise seed, knee stop switch, friction smoothing (m/s)."""
 
     step_s: float
     seed: int
     knee_stop_enabled: bool
+    coulomb_smoothing_mps: float
 
     def __post_init__(self) -> None:
-        _positive(self, "step_s")
+        _positive(self, "step_s", "coulomb_smoothing_mps")
 
 
 @dataclass(frozen=True)
@@ -284,6 +309,7 @@ class Config:
     trajectory: TrajectoryGains
     force: ForceGains
     control: ControlParams
+    limits: LimitParams
     gaits: GaitTable
     sim: SimParams
     sensors: SensorParams
@@ -302,10 +328,13 @@ SECTIONS: dict[str, type] = {
     "trajectory": TrajectoryGains,
     "force": ForceGains,
     "control": ControlParams,
+    "limits": LimitParams,
     "sim": SimParams,
     "sensors": SensorParams,
     "estimator": EstimatorParams,
 }
+
+_SECTION_OF = {cls.__name__: name for name, cls in SECTIONS.items()}
 
 CONFIG_FILES = ("robot.yaml", "actuator.yaml", "gains.yaml", "gaits.yaml", "sim.yaml")
 
