@@ -46,9 +46,26 @@ check_tools() {
 }
 
 check_registry() {
+  # Ask the index pip would use for one pinned wheel, and show the real error
+  # (pip itself reports an unreachable index only as "no matching distribution").
   local out
-  if ! out=$("$PYTHON" -m pip index versions ros-jazzy-rclpy 2>&1); then
-    fail "cannot reach the Python package registry: $(echo "$out" | grep -v '^WARNING: Location' | grep -iE 'error|fail|refused|resolve|timed out|no matching' | tail -n 1)"
+  if ! out=$("$PYTHON" - <<'PY' 2>&1
+import os, subprocess, sys, urllib.request
+url = os.environ.get("PIP_INDEX_URL")
+if not url:
+    cfg = subprocess.run([sys.executable, "-m", "pip", "config", "get", "global.index-url"],
+                         capture_output=True, text=True)
+    url = cfg.stdout.strip() if cfg.returncode == 0 and cfg.stdout.strip() else "https://pypi.org/simple"
+target = url.rstrip("/") + "/ros-jazzy-rclpy/"
+try:
+    with urllib.request.urlopen(target, timeout=20) as response:
+        response.read(1)
+except Exception as exc:  # any failure is reported with its own words
+    print(f"{target}: {exc}")
+    sys.exit(1)
+PY
+  ); then
+    fail "cannot reach the Python package registry: $(echo "$out" | tail -n 1)"
   fi
 }
 

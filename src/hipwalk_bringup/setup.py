@@ -21,7 +21,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-
+            "bringup = hipwalk_bringup.bringup:main",
+            "echo = hipwalk_bringup.echo:main",
         ],
     },
 )

@@ -18,7 +18,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-
+            "trajectory_node = hipwalk_control.trajectory_node:main",
+            "force_node = hipwalk_control.force_node:main",
         ],
     },
 )

@@ -19,6 +19,7 @@ setup(
     entry_points={
         "console_scripts": [
             "offline_sim = hipwalk_sim.offline:main",
+            "sim_node = hipwalk_sim.sim_node:main",
         ],
     },
 )

@@ -3,12 +3,12 @@
   ros__parameters:
     trajectory:
       # s = dtheta1 - dtheta1r, dtheta1r = dtheta1d - lambda (theta1 - theta1d)
-      lambda_per_s: 30.0              # lambda <= rate/5 (Slotine & Li); 30 tuned on the full plant (offline_sim)
+      lambda_per_s: 20.0              # lambda <= rate/5 (Slotine & Li)
       boundary_layer_radps: 0.5       # Phi, |e| <= Phi/lambda inside the layer
       # eta must dominate what the model leaves out: with the knee locked on its
       # stop the leg is one link and the free-knee model misses M12 G2/M22
       # (~0.33 N m at theta1 = -0.3 rad), plus Coulomb friction (~0.14 N m).
-      eta_nm: 0.5                     # eta > 0, sliding condition margin
+      eta_nm: 0.8                     # eta > 0, sliding condition margin (tuned on the full plant, offline_sim)
       model_error_fraction: 0.2       # K = fraction * |M th1r'' + C th1r' + G| + eta (eq 23)
       # Model error of the controller's model (eqs 26-28): Mhat = 0.9 M etc.
       mass_factor: 0.9

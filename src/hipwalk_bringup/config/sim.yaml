@@ -2,9 +2,16 @@
 /**:
   ros__parameters:
     sim:
-      step_s: 0.0001                  # fixed integration step, well below 1 ms
+      # Fixed RK4 step; must divide the control period and stay below the tube
+      # delay (0.87 ms). Measured against 1e-5 s (closed loop, ideal sensors,
+      # 4 s, nominal): 5e-4 s keeps theta1 within 1e-4 rad, pressures within
+      # 0.6 kPa (< 1 ADC count), force within 0.2 N; on 40 parameter draws the
+      # metrics move by < 2e-4 rad and < 0.02 N (vs 5e-5 s). 1e-3 s is not
+      # enough (pressure errors ~20 kPa).
+      step_s: 0.0005                  # fixed RK4 integration step (s)
       seed: 1
       knee_stop_enabled: true
+      coulomb_smoothing_mps: 0.001    # Coulomb piston friction Fc tanh(x'/v): v, smooths the sign
     sensors:
       adc_bits: 10
       pressure_min_pa: 0.0            # sensor range mapped onto the ADC
@@ -15,5 +22,9 @@
       knee_range_rad: 3.0             # knee sensor range (-range/2 .. range/2)
       knee_noise_rad: 0.001
     estimator:
-      velocity_cutoff_hz: 40.0        # filter of the velocity estimates
-      acceleration_cutoff_hz: 20.0
+      # Pole frequencies of the tracking observers (hipwalk_control.estimator):
+      # type-3/4 loops, so the gait's 0.25-1 Hz content passes without lag and
+      # the cut-off only sets the noise bandwidth. 15/10 Hz: least force error
+      # on the full plant at 10-bit sensing (offline_sim sweep), no tracking loss.
+      velocity_cutoff_hz: 15.0        # theta1', theta2', x', Fd'
+      acceleration_cutoff_hz: 10.0    # x''

@@ -8,5 +8,6 @@ float64 force_error_n           # force_measured_n - force_desired_n, N
 float64 s_n                     # sliding variable s = P1A1 - P2A2 - PaAr - beta dx - Fd, N
 float64 boundary_layer_n        # boundary-layer thickness Phi, N
 bool in_boundary_layer          # |s| <= Phi
+bool force_saturated            # true when force_desired_n was clipped to its limit
 float64 chamber_1_pressure_pa   # P1 used for this step, Pa
 float64 chamber_2_pressure_pa   # P2 used for this step, Pa

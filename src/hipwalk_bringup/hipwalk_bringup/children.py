@@ -1,0 +1,84 @@
+"""Child processes of bringup: start, watch, stop (no ROS in here).
+
+Each child runs in its own session so that a terminal's Ctrl-C reaches
+bringup only, and bringup stops the children in order: SIGINT, a bounded
+wait, then SIGKILL of the child's process group.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+def executable(package: str, name: str) -> Path:
+    """``<prefix of package>/lib/<package>/<name>``, where ``ros2 run`` looks."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        prefix = Path(get_package_prefix(package))
+    except PackageNotFoundError as exc:
+        raise FileNotFoundError(f"package {package} is not installed (source install/setup.bash)") from exc
+    path = prefix / "lib" / package / name
+    if not path.exists():
+        raise FileNotFoundError(f"{path} not found")
+    return path
+
+
+@dataclass
+class Child:
+    """One started node process."""
+
+    name: str
+    command: list[str]
+    process: subprocess.Popen | None = None
+
+    def start(self, env: dict[str, str] | None = None) -> None:
+        self.process = subprocess.Popen(self.command, stdin=subprocess.DEVNULL,
+                                        env=env, start_new_session=True)
+
+    def poll(self) -> int | None:
+        return None if self.process is None else self.process.poll()
+
+
+@dataclass
+class ChildGroup:
+    """The children of one bringup, stopped together."""
+
+    children: list[Child] = field(default_factory=list)
+
+    def add(self, name: str, command: list[str]) -> Child:
+        child = Child(name, command)
+        self.children.append(child)
+        return child
+
+    def start_all(self, env: dict[str, str] | None = None) -> None:
+        for child in self.children:
+            child.start(env)
+
+    def first_exited(self) -> Child | None:
+        """The first child that has exited, if any."""
+        for child in self.children:
+            if child.poll() is not None:
+                return child
+        return None
+
+    def stop_all(self, timeout_s: float = 5.0) -> None:
+        """SIGINT to every running child, wait up to ``timeout_s`` in all, then SIGKILL."""
+        running = [c for c in self.children if c.poll() is None]
+        for child in running:
+            try:
+                os.killpg(child.process.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+        for child in running:
+            try:
+                child.process.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(child.process.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                child.process.wait(timeout=5.0)

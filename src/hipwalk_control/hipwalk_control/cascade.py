@@ -1,0 +1,106 @@
+"""One control period of each controller of the cascade, as the nodes run it.
+
+The trajectory node and the force node each call one kernel of this module
+per sensor sample; the offline closed-loop simulator calls the very same two
+kernels in the same order. That is what makes the graph in lockstep mode and
+the offline simulator agree (tests/test_graph_lockstep.py checks it).
+
+Each controller keeps its own estimator state (both estimate from the same
+sensor sample with the same code, so both see the same theta1 and rates):
+
+1. :func:`trajectory_step`: estimator -> trajectory SMC -> hip torque.
+2. :func:`force_step`: estimator -> eq 29 (torque -> force) -> Fd' -> force
+   SMC -> spool command.
+"""
+from __future__ import annotations
+
+import math
+
+from hipwalk_control.estimator import estimator_update, force_rate_update
+from hipwalk_control.force_smc import force_smc
+from hipwalk_control.geometry import force_from_torque
+from hipwalk_control.kernel import kernel
+from hipwalk_control.trajectory_smc import trajectory_smc
+
+
+@kernel
+def clip(value: float, limit: float) -> tuple:
+    """``value`` clipped to ``[-limit, limit]`` and whether it was clipped."""
+    if value > limit:
+        return limit, True
+    if value < -limit:
+        return -limit, True
+    return value, False
+
+
+@kernel
+def trajectory_step(state, t_s: float, piston_m: float, theta2_rad: float, p1_pa: float,
+                    p2_pa: float, dt_s: float, amplitude_rad: float, omega_radps: float,
+                    torque_limit_nm: float, gains, robot, est, act) -> tuple:
+    """Trajectory controller for one sensor sample.
+
+    Parameters
+    ----------
+    state : ndarray of float64, shape (ESTIMATOR_STATE_SIZE,)
+        This controller's estimator state, updated in place.
+    t_s : float
+        Gait time of the sample (s).
+    piston_m, theta2_rad, p1_pa, p2_pa : float
+        The sensor sample: piston position (m), knee angle (rad), chamber
+        pressures (Pa).
+    dt_s : float
+        Time since the previous sample (s).
+    amplitude_rad, omega_radps : float
+        Gait; a negative amplitude is the mirrored leg.
+    torque_limit_nm : float
+        The torque command is clipped to +-this (N m); ``inf`` for none.
+    gains, robot, est, act
+        ``kernel_params`` of TrajectoryGains, RobotParams, EstimatorParams,
+        ActuatorParams.
+
+    Returns
+    -------
+    (hip_torque_nm, s_radps, theta1d_rad, error_rad, switching_gain_nm, theta1_rad,
+     dtheta1_radps, saturated) : tuple
+    """
+    theta1, dtheta1, theta2, dtheta2 = estimator_update(
+        state, piston_m, theta2_rad, p1_pa, p2_pa, dt_s, est, act)[:4]
+    torque, s, theta1d, error, switching_gain = trajectory_smc(
+        t_s, theta1, dtheta1, theta2, dtheta2, amplitude_rad, omega_radps, gains, robot)
+    torque, saturated = clip(torque, torque_limit_nm)
+    return torque, s, theta1d, error, switching_gain, theta1, dtheta1, saturated
+
+
+@kernel
+def force_step(state, hip_torque_nm: float, piston_m: float, theta2_rad: float, p1_pa: float,
+               p2_pa: float, dt_s: float, force_limit_n: float, gains, est, act) -> tuple:
+    """Force controller for one sensor sample and the hip torque answering it.
+
+    Parameters
+    ----------
+    state : ndarray of float64, shape (ESTIMATOR_STATE_SIZE,)
+        This controller's estimator state, updated in place.
+    hip_torque_nm : float
+        Desired hip torque from the trajectory controller (N m).
+    piston_m, theta2_rad, p1_pa, p2_pa, dt_s : float
+        As for :func:`trajectory_step`.
+    force_limit_n : float
+        The desired force is clipped to +-this (N); ``inf`` for none.
+    gains, est, act
+        ``kernel_params`` of ForceGains, EstimatorParams, ActuatorParams.
+
+    Returns
+    -------
+    (spool_m, valve_current_a, s_n, force_measured_n, force_desired_n, p1_pa, p2_pa,
+     saturated) : tuple
+    """
+    theta1, dtheta1, theta2, dtheta2, x, dx, ddx, p1, p2 = estimator_update(
+        state, piston_m, theta2_rad, p1_pa, p2_pa, dt_s, est, act)
+    force_desired, saturated = clip(force_from_torque(hip_torque_nm, theta1, act), force_limit_n)
+    dforce_desired = force_rate_update(state, force_desired, dt_s, est)
+    spool, current, s, force_measured = force_smc(p1, p2, x, dx, ddx, force_desired,
+                                                  dforce_desired, gains, act)
+    return spool, current, s, force_measured, force_desired, p1, p2, saturated
+
+
+NO_LIMIT = math.inf

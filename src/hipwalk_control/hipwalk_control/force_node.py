@@ -1,0 +1,129 @@
+"""force_node: the force SMC of one leg as a ROS 2 node.
+
+Subscribes ``hip/sensors`` and ``hip/torque``; for every sample whose torque
+has arrived it converts torque to force through the lever geometry (eq 29),
+runs the force SMC (:mod:`hipwalk_control.force_smc`, through
+:func:`hipwalk_control.cascade.force_step`) and publishes the valve command
+on ``hip/valve_command`` and the force controller's state on ``hip/force``.
+Sensor sample and torque are paired by their sequence number, so the force
+law always uses the very sample the torque was computed from.
+"""
+from __future__ import annotations
+
+import collections
+import math
+
+from rclpy.node import Node
+
+from hipwalk_control import topics
+from hipwalk_control.cascade import force_step
+from hipwalk_control.estimator import new_estimator_state
+from hipwalk_control.geometry import piston_position
+from hipwalk_control.node_util import run_node, samples_elapsed, stamp_ns
+from hipwalk_control.params import Config, kernel_params
+from hipwalk_control.ros_params import ConfigParameters
+from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand
+
+SECTIONS = ("actuator", "force", "control", "limits", "estimator")
+# Samples kept while their torque is on its way (a few periods are plenty).
+PAIRING_WINDOW = 32
+
+
+class ForceNode(Node):
+    """Valve command from the desired hip torque and the sensor samples of one leg."""
+
+    def __init__(self) -> None:
+        super().__init__("force_controller")
+        self._params = ConfigParameters(self, SECTIONS, apply=self._configure)
+        self._configure(self._params.config)
+        self._estimator = new_estimator_state()
+        # Compile (or load from numba's cache) before the first sample arrives.
+        force_step(new_estimator_state(), 0.0, piston_position(0.0, self._kernel_args[-1]), 0.0,
+                   3e5, 3e5, self._config.control.period_s, *self._kernel_args)
+        self._samples: collections.OrderedDict[int, HipSensors] = collections.OrderedDict()
+        self._torques: collections.OrderedDict[int, HipTorque] = collections.OrderedDict()
+        self._last_ns: int | None = None
+        self._last_command: ValveCommand | None = None
+        self._valve = self.create_publisher(ValveCommand, topics.VALVE_COMMAND, topics.COMMAND_QOS)
+        self._state = self.create_publisher(ForceState, topics.FORCE, topics.STATE_QOS)
+        self.create_subscription(HipSensors, topics.SENSORS, self._on_sensors, topics.SENSOR_QOS)
+        self.create_subscription(HipTorque, topics.TORQUE, self._on_torque, topics.COMMAND_QOS)
+        self.get_logger().info(
+            f"waiting for sensor samples on {self.resolve_topic_name(topics.SENSORS)} and hip "
+            f"torque on {self.resolve_topic_name(topics.TORQUE)}")
+        self._started = False
+
+    def _configure(self, config: Config) -> None:
+        self._config = config
+        self._period_ns = round(1e9 / config.control.rate_hz)
+        self._kernel_args = (config.limits.force_n, kernel_params(config.force),
+                             kernel_params(config.estimator), kernel_params(config.actuator))
+
+    @staticmethod
+    def _remember(store: collections.OrderedDict, key: int, value: object) -> None:
+        store[key] = value
+        while len(store) > PAIRING_WINDOW:
+            store.popitem(last=False)
+
+    def _on_sensors(self, msg: HipSensors) -> None:
+        self._remember(self._samples, msg.sequence, msg)
+        self._pair(msg.sequence)
+
+    def _on_torque(self, msg: HipTorque) -> None:
+        self._remember(self._torques, msg.sequence, msg)
+        self._pair(msg.sequence)
+
+    def _pair(self, sequence: int) -> None:
+        if sequence in self._samples and sequence in self._torques:
+            self._step(self._samples.pop(sequence), self._torques.pop(sequence))
+
+    def _step(self, sample: HipSensors, torque: HipTorque) -> None:
+        now_ns = stamp_ns(sample.header.stamp)
+        gap_ns = self._period_ns if self._last_ns is None else now_ns - self._last_ns
+        if gap_ns <= 0:
+            # A sample sent again (lockstep resend) gets the same command again.
+            if self._last_command is not None and sample.sequence == self._last_command.sequence:
+                self._valve.publish(self._last_command)
+            return
+        if not self._started:
+            self._started = True
+            self.get_logger().info("first sample and torque paired: commanding the valve")
+        self._last_ns = now_ns
+        dt_s = samples_elapsed(gap_ns, self._period_ns) * self._config.control.period_s
+        spool, current, s, force_measured, force_desired, p1, p2, saturated = force_step(
+            self._estimator, torque.hip_torque_nm, sample.piston_position_m,
+            sample.knee_angle_rad, sample.chamber_1_pressure_pa, sample.chamber_2_pressure_pa,
+            dt_s, *self._kernel_args)
+        if not (math.isfinite(spool) and math.isfinite(current)):
+            self.get_logger().error("non-finite valve command: not published")
+            return
+        command = ValveCommand()
+        command.header = sample.header
+        command.sequence = sample.sequence
+        command.spool_position_m = spool
+        command.valve_current_a = current
+        command.enable = True
+        self._last_command = command
+        self._valve.publish(command)
+        state = ForceState()
+        state.header = sample.header
+        state.sequence = sample.sequence
+        state.force_desired_n = force_desired
+        state.force_measured_n = force_measured
+        state.force_error_n = force_measured - force_desired
+        state.s_n = s
+        phi = self._config.force.boundary_layer_n
+        state.boundary_layer_n = phi
+        state.in_boundary_layer = abs(s) <= phi
+        state.force_saturated = bool(saturated)
+        state.chamber_1_pressure_pa = p1
+        state.chamber_2_pressure_pa = p2
+        self._state.publish(state)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(ForceNode, "force_node", args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,50 @@
+"""Topic names and QoS of the hipwalk graph: the one place both are chosen.
+
+Names are relative, so the same nodes run per leg under a namespace
+(``/left/hip/force``) or un-namespaced for one leg (``/hip/force``).
+
+QoS choices (see README, "Topics"):
+
+* Sensor samples and joint states: **best effort, keep last 1**
+  (``qos_profile_sensor_data`` depth 1). A late sample is worthless to a
+  1 kHz controller; retransmitting it would only delay the next one.
+* Commands (hip torque, valve command): **reliable, keep last 1, volatile**
+  on the reading side. Reliable so that a command is not silently dropped on
+  a loaded machine, depth 1 so that a command never queues behind a stale
+  one: a slow reader gets the newest value, never an old backlog.
+* Controller state (``hip/force``, and ``hip/torque``, which is the
+  trajectory controller's state as well as the force node's command):
+  published reliable with keep last 1000 (1 s at 1 kHz), so that a recorder
+  or monitor keeps every message across a scheduling hiccup. QoS depth is per endpoint:
+  the force node still reads ``hip/torque`` with depth 1.
+* ``/clock``: reliable, keep last 1 (compatible with rclpy's best-effort
+  time-source subscription).
+"""
+from __future__ import annotations
+
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+
+SENSORS = "hip/sensors"
+JOINT_STATES = "joint_states"
+TORQUE = "hip/torque"
+FORCE = "hip/force"
+VALVE_COMMAND = "hip/valve_command"
+CLOCK = "/clock"
+
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+
+
+def leg_topic(leg: str, name: str) -> str:
+    """Topic ``name`` of leg ``leg`` ('' for the un-namespaced single leg)."""
+    return f"/{leg}/{name}" if leg else f"/{name}"

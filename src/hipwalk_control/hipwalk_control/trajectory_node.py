@@ -1,0 +1,117 @@
+"""trajectory_node: the trajectory SMC of one leg as a ROS 2 node.
+
+Subscribes ``hip/sensors`` (hipwalk_msgs/HipSensors), publishes the desired
+hip torque and the controller state on ``hip/torque`` (hipwalk_msgs/HipTorque)
+for every sample. The law itself is :mod:`hipwalk_control.trajectory_smc`,
+run through :func:`hipwalk_control.cascade.trajectory_step`; this node only
+converts messages and keeps the gait clock.
+
+Time: the gait time is the sensor stamp minus the stamp of the first sample
+(sim time from the simulator, the Arduino's clock on the rig), so the node
+works the same with and without ``use_sim_time``.
+"""
+from __future__ import annotations
+
+import math
+
+from rclpy.node import Node
+
+from hipwalk_control import topics
+from hipwalk_control.cascade import trajectory_step
+from hipwalk_control.estimator import new_estimator_state
+from hipwalk_control.geometry import check_working_range, piston_position
+from hipwalk_control.node_util import run_node, samples_elapsed, stamp_ns
+from hipwalk_control.params import Config, kernel_params
+from hipwalk_control.ros_params import ConfigParameters
+from hipwalk_msgs.msg import HipSensors, HipTorque
+
+SECTIONS = ("robot", "actuator", "trajectory", "control", "limits", "gait", "gaits", "estimator")
+
+
+class TrajectoryNode(Node):
+    """Hip torque from the sensor samples of one leg."""
+
+    def __init__(self) -> None:
+        super().__init__("trajectory_controller")
+        self.declare_parameter("mirror_gait", False)
+        self._mirror = bool(self.get_parameter("mirror_gait").value)
+        self._params = ConfigParameters(self, SECTIONS, apply=self._configure)
+        self._t0_ns: int | None = None
+        self._last_ns: int | None = None
+        self._estimator = new_estimator_state()
+        self._last_answer: HipTorque | None = None
+        self._configure(self._params.config)
+        # Compile (or load from numba's cache) before the first sample arrives.
+        trajectory_step(new_estimator_state(), 0.0, piston_position(0.0, self._kernel_args[-1]),
+                        0.0, 3e5, 3e5, self._config.control.period_s, *self._kernel_args)
+        self._publisher = self.create_publisher(HipTorque, topics.TORQUE, topics.STATE_QOS)
+        self.create_subscription(HipSensors, topics.SENSORS, self._on_sensors, topics.SENSOR_QOS)
+        self.get_logger().info(
+            f"gait {self._gait.name} (amplitude {self._gait.amplitude_rad} rad, omega "
+            f"{self._gait.omega_radps:.4g} rad/s{', mirrored' if self._mirror else ''}); "
+            f"waiting for sensor samples on {self.resolve_topic_name(topics.SENSORS)}")
+
+    def _configure(self, config: Config) -> None:
+        """(Re)bind the kernel parameters; a gait change keeps the phase continuous."""
+        check_working_range(config.actuator, -config.gait.amplitude_rad, config.gait.amplitude_rad)
+        new_gait = config.gait
+        old_gait = getattr(self, "_gait", None)
+        if old_gait is not None and self._t0_ns is not None and self._last_ns is not None \
+                and new_gait.omega_radps != old_gait.omega_radps:
+            # Same phase at the last sample: theta1d stays continuous.
+            phase = old_gait.omega_radps * (self._last_ns - self._t0_ns) * 1e-9
+            self._t0_ns = self._last_ns - round(phase / new_gait.omega_radps * 1e9)
+        self._gait = new_gait
+        self._config = config
+        self._period_ns = round(1e9 / config.control.rate_hz)
+        self._kernel_args = (
+            -new_gait.amplitude_rad if self._mirror else new_gait.amplitude_rad,
+            new_gait.omega_radps, config.limits.hip_torque_nm,
+            kernel_params(config.trajectory), kernel_params(config.robot),
+            kernel_params(config.estimator), kernel_params(config.actuator))
+
+    def _on_sensors(self, msg: HipSensors) -> None:
+        now_ns = stamp_ns(msg.header.stamp)
+        if self._t0_ns is None:
+            self._t0_ns = now_ns
+            self.get_logger().info("first sensor sample received: tracking")
+        gap_ns = self._period_ns if self._last_ns is None else now_ns - self._last_ns
+        if gap_ns <= 0:
+            # A sample sent again (lockstep resend) gets the same answer again,
+            # without running the law twice; an older one is ignored.
+            if self._last_answer is not None and msg.sequence == self._last_answer.sequence:
+                self._publisher.publish(self._last_answer)
+            return
+        self._last_ns = now_ns
+        dt_s = samples_elapsed(gap_ns, self._period_ns) * self._config.control.period_s
+        (torque, s, theta1d, error, switching_gain, theta1, dtheta1,
+         saturated) = trajectory_step(
+            self._estimator, (now_ns - self._t0_ns) * 1e-9, msg.piston_position_m,
+            msg.knee_angle_rad, msg.chamber_1_pressure_pa, msg.chamber_2_pressure_pa, dt_s,
+            *self._kernel_args)
+        out = HipTorque()
+        out.header = msg.header
+        out.sequence = msg.sequence
+        out.hip_torque_nm = torque
+        out.theta1_desired_rad = theta1d
+        out.theta1_rad = theta1
+        out.theta1_error_rad = error
+        out.dtheta1_radps = dtheta1
+        out.theta2_rad = msg.knee_angle_rad
+        out.s_radps = s
+        out.boundary_layer_radps = self._config.trajectory.boundary_layer_radps
+        out.switching_gain_nm = switching_gain
+        out.torque_saturated = bool(saturated)
+        if not math.isfinite(torque):
+            self.get_logger().error("non-finite hip torque: not published")
+            return
+        self._last_answer = out
+        self._publisher.publish(out)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(TrajectoryNode, "trajectory_node", args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

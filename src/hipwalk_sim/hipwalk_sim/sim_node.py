@@ -1,0 +1,220 @@
+"""sim_node: the plant simulator standing in for the Arduino driver.
+
+Publishes, per leg, exactly what the driver publishes (``hip/sensors``,
+``joint_states``, same types, frame ids and rate) and subscribes the valve
+command, plus ``/clock``. One node serves every leg, as one Arduino does.
+
+Timing modes (parameter ``timing_mode``):
+
+* ``lockstep``: the plant advances one control period only when the valve
+  command answering the last sample has arrived from every leg. Results are
+  deterministic and independent of machine load. If no command arrives
+  within ``lockstep_timeout_s`` the same sample is sent again (with a
+  warning), so a lost message never changes the result.
+* ``realtime``: the plant runs on the wall clock at the control rate and
+  uses the newest command of each leg, as the hardware does.
+
+The plant itself is :class:`hipwalk_sim.simulated_leg.SimulatedLeg`.
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from hipwalk_control import topics
+from hipwalk_control.geometry import theta1_from_piston
+from hipwalk_control.node_util import run_node, to_stamp
+from hipwalk_control.params import Config, ConfigError, kernel_params
+from hipwalk_control.ros_params import ConfigParameters
+from hipwalk_msgs.msg import HipSensors, ValveCommand
+from hipwalk_sim.simulated_leg import SimulatedLeg
+
+SECTIONS = ("robot", "actuator", "sim", "sensors", "control")
+TIMING_MODES = ("lockstep", "realtime")
+
+
+def _descriptor(text: str) -> ParameterDescriptor:
+    return ParameterDescriptor(description=text)
+
+
+class LegPort:
+    """The topics of one simulated leg and its newest command."""
+
+    def __init__(self, node: Node, leg: str, plant: SimulatedLeg, on_command) -> None:
+        self.leg = leg
+        self.plant = plant
+        self.frame_id = f"{leg}_hip" if leg else "hip"
+        self.joint_names = [f"{leg}_hip" if leg else "hip", f"{leg}_knee" if leg else "knee"]
+        self.sensors = node.create_publisher(HipSensors, topics.leg_topic(leg, topics.SENSORS),
+                                             topics.SENSOR_QOS)
+        self.joints = node.create_publisher(JointState, topics.leg_topic(leg, topics.JOINT_STATES),
+                                            topics.SENSOR_QOS)
+        self.commands = node.create_subscription(
+            ValveCommand, topics.leg_topic(leg, topics.VALVE_COMMAND),
+            lambda msg: on_command(self, msg), topics.COMMAND_QOS)
+        self.latest: ValveCommand | None = None
+        self.last_sample: HipSensors | None = None
+
+
+class SimNode(Node):
+    """Plant simulator for one or two legs."""
+
+    def __init__(self) -> None:
+        super().__init__("sim")
+        self.exit_code = 0
+        self.done = False
+        legs = self.declare_parameter(
+            "legs", [""], _descriptor("leg namespaces: [''] for one leg, ['left', 'right'] for two")
+        ).value
+        self._mode = self.declare_parameter(
+            "timing_mode", "lockstep", _descriptor("lockstep | realtime")).value
+        self._timeout_s = float(self.declare_parameter(
+            "lockstep_timeout_s", 2.0,
+            _descriptor("lockstep: resend the sample after this long without a command, s")).value)
+        self._duration_s = float(self.declare_parameter(
+            "duration_s", 0.0, _descriptor("stop after this much simulated time, s (0: run on)")).value)
+        self._min_subscribers = int(self.declare_parameter(
+            "min_sensor_subscribers", 1,
+            _descriptor("start once every leg's hip/sensors has this many subscribers")).value)
+        self._joint_divider = int(self.declare_parameter(
+            "joint_state_divider", 1, _descriptor("publish joint_states every N samples")).value)
+        if self._mode not in TIMING_MODES:
+            raise ConfigError(f"timing_mode must be one of {', '.join(TIMING_MODES)}, got {self._mode!r}")
+        if not (self._timeout_s > 0.0 and self._duration_s >= 0.0 and self._joint_divider >= 1):
+            raise ConfigError("lockstep_timeout_s must be > 0, duration_s >= 0, joint_state_divider >= 1")
+        if len(set(legs)) != len(legs) or not legs or ("" in legs and len(legs) > 1):
+            raise ConfigError(f"legs must be [''] or distinct names, got {list(legs)!r}")
+        self._params = ConfigParameters(self, SECTIONS)
+        config: Config = self._params.config
+        self._period_ns = round(1e9 / config.control.rate_hz)
+        self._act = kernel_params(config.actuator)
+        # Leg i gets seed sim.seed + i: independent noise, the first leg as offline.
+        self._legs = [LegPort(self, leg, SimulatedLeg(config, config.sim.seed + i), self._on_command)
+                      for i, leg in enumerate(legs)]
+        self._clock_pub = self.create_publisher(Clock, topics.CLOCK, topics.CLOCK_QOS)
+        self._k = 0
+        self._lock = threading.Lock()
+        self._started = False
+        self._sent_at = 0.0
+        self.create_timer(0.1, self._supervise)
+        names = ", ".join(self.resolve_topic_name(topics.leg_topic(p.leg, topics.VALVE_COMMAND))
+                          for p in self._legs)
+        self.get_logger().info(f"{self._mode} mode, {len(self._legs)} leg(s); waiting for a "
+                               f"valve command publisher on {names} (start force_node and "
+                               f"trajectory_node)")
+
+    # --- common ---------------------------------------------------------------
+    def _stamp_ns(self) -> int:
+        if self._mode == "lockstep":
+            return self._k * self._period_ns
+        return self.get_clock().now().nanoseconds
+
+    def _publish_samples(self, resend: bool = False) -> None:
+        stamp_ns = self._stamp_ns()
+        if not resend:
+            self._clock_pub.publish(Clock(clock=to_stamp(self._k * self._period_ns)))
+        for port in self._legs:
+            if resend and port.last_sample is not None:
+                port.sensors.publish(port.last_sample)
+                continue
+            piston_m, theta2_rad, p1_pa, p2_pa = port.plant.sample()
+            msg = HipSensors()
+            msg.header.stamp = to_stamp(stamp_ns)
+            msg.header.frame_id = port.frame_id
+            msg.sequence = self._k
+            msg.chamber_1_pressure_pa = p1_pa
+            msg.chamber_2_pressure_pa = p2_pa
+            msg.piston_position_m = piston_m
+            msg.knee_angle_rad = theta2_rad
+            port.last_sample = msg
+            port.sensors.publish(msg)
+            if self._k % self._joint_divider == 0:
+                joints = JointState()
+                joints.header = msg.header
+                joints.name = port.joint_names
+                joints.position = [theta1_from_piston(piston_m, self._act), theta2_rad]
+                port.joints.publish(joints)
+        self._sent_at = time.monotonic()
+
+    def _advance(self) -> None:
+        for port in self._legs:
+            command = port.latest
+            port.plant.advance(command.valve_current_a if command is not None and command.enable
+                               else None)
+        self._k += 1
+        if self._duration_s > 0.0 and self._k * self._period_ns >= self._duration_s * 1e9:
+            self.get_logger().info(f"duration {self._duration_s} s reached after {self._k} samples")
+            self.done = True
+            return
+        self._publish_samples()
+
+    def _ready(self) -> bool:
+        return all(p.commands.get_publisher_count() > 0
+                   and p.sensors.get_subscription_count() >= self._min_subscribers
+                   for p in self._legs)
+
+    # --- lockstep -------------------------------------------------------------
+    def _on_command(self, port: LegPort, msg: ValveCommand) -> None:
+        if self._mode == "realtime":
+            port.latest = msg
+            return
+        if self.done or msg.sequence != self._k:
+            return  # an answer to an older sample
+        port.latest = msg
+        if all(p.latest is not None and p.latest.sequence == self._k for p in self._legs):
+            self._advance()
+
+    def _supervise(self) -> None:
+        if self.done:
+            return
+        if not self._started:
+            if not self._ready():
+                return
+            self._started = True
+            self.get_logger().info("controllers found: simulating")
+            if self._mode == "lockstep":
+                self._publish_samples()
+            else:
+                threading.Thread(target=self._realtime_loop, daemon=True).start()
+            return
+        if self._mode == "lockstep" and time.monotonic() - self._sent_at > self._timeout_s:
+            missing = [p.leg or "/" for p in self._legs
+                       if p.latest is None or p.latest.sequence != self._k]
+            self.get_logger().warning(
+                f"no valve command for sample {self._k} from leg(s) {', '.join(missing)} within "
+                f"{self._timeout_s} s: sending the sample again")
+            self._publish_samples(resend=True)
+
+    # --- realtime -------------------------------------------------------------
+    def _realtime_loop(self) -> None:
+        period_s = self._period_ns * 1e-9
+        next_time = time.monotonic()
+        self._publish_samples()
+        while not self.done:
+            next_time += period_s
+            delay = next_time - time.monotonic()
+            if delay > 0.0:
+                time.sleep(delay)
+            elif delay < -10 * period_s:
+                next_time = time.monotonic()  # fell far behind: do not try to catch up
+            self._advance()
+
+
+def _spin(node: SimNode) -> None:
+    import rclpy
+
+    while rclpy.ok() and not node.done:
+        rclpy.spin_once(node, timeout_sec=0.1)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(SimNode, "sim_node", args, spin=_spin)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
