@@ -1,0 +1,100 @@
+"""Graph tests through bringup: two legs, Ctrl-C, a dying child, bad parameters."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from hipwalk_msgs.msg import HipTorque
+
+from graph import executable, wait_until
+from test_graph_lockstep import Recorder
+
+
+def tagged_processes(tag: str) -> list[int]:
+    """PIDs of live processes whose environment carries HIPWALK_TEST_TAG=tag."""
+    needle = f"HIPWALK_TEST_TAG={tag}".encode()
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            if needle in (entry / "environ").read_bytes().split(b"\0"):
+                status = (entry / "status").read_text()
+                if "State:\tZ" not in status:
+                    pids.append(int(entry.name))
+        except OSError:
+            continue
+    return pids
+
+
+def start_bringup(processes, *args: str, tag: str):
+    return processes.start("hipwalk_bringup", "bringup", *args, env={"HIPWALK_TEST_TAG": tag})
+
+
+def test_two_legs_walk_in_antiphase(processes, ros_node):
+    left = Recorder(ros_node, HipTorque, "/left/hip/torque")
+    right = Recorder(ros_node, HipTorque, "/right/hip/torque")
+    bringup = start_bringup(processes, "--legs", "2", "--duration", "2", "--quiet", tag=uuid.uuid4().hex)
+    wait_until(lambda: bringup.poll() is not None, 240.0, ros_node.spin_once, "bringup to finish")
+    assert bringup.returncode == 0, processes.output("bringup")
+    common = sorted(set(left.messages) & set(right.messages))
+    assert len(common) > 1500
+    theta_left = np.array([left.messages[k].theta1_desired_rad for k in common])
+    theta_right = np.array([right.messages[k].theta1_desired_rad for k in common])
+    np.testing.assert_allclose(theta_right, -theta_left, atol=1e-12)
+    assert np.max(np.abs(theta_left)) > 0.25  # the gait really moves
+    for record in (left, right):
+        errors = np.array([record.messages[k].theta1_error_rad for k in common if k >= 1000])
+        assert np.max(np.abs(errors)) < 0.03
+    output = processes.output("bringup")
+    assert "Tracking metrics" in output and "| left | right |" in output
+
+
+def test_ctrl_c_stops_every_process_without_traceback(processes, ros_node):
+    tag = uuid.uuid4().hex
+    torque = Recorder(ros_node, HipTorque, "/hip/torque")
+    bringup = start_bringup(processes, tag=tag)  # runs until interrupted
+    wait_until(lambda: len(torque.messages) > 200, 120.0, ros_node.spin_once, "the graph running")
+    assert len(tagged_processes(tag)) >= 4  # bringup, sim, two controllers
+    os.killpg(bringup.pid, signal.SIGINT)
+    bringup.wait(timeout=15.0)
+    output = processes.output("bringup")
+    assert bringup.returncode == 0, output
+    assert "Traceback" not in output
+    wait_until(lambda: not tagged_processes(tag), 5.0, what="no process left behind")
+
+
+def test_a_dying_child_stops_the_rest_and_names_it(processes, ros_node):
+    tag = uuid.uuid4().hex
+    torque = Recorder(ros_node, HipTorque, "/hip/torque")
+    bringup = start_bringup(processes, "--quiet", tag=tag)
+    wait_until(lambda: len(torque.messages) > 200, 120.0, ros_node.spin_once, "the graph running")
+    force_nodes = [pid for pid in tagged_processes(tag)
+                   if b"force_node" in Path(f"/proc/{pid}/cmdline").read_bytes()]
+    assert len(force_nodes) == 1
+    os.kill(force_nodes[0], signal.SIGKILL)
+    bringup.wait(timeout=20.0)
+    assert bringup.returncode != 0
+    assert "force_node exited with code" in processes.output("bringup")
+    wait_until(lambda: not tagged_processes(tag), 5.0, what="no process left behind")
+
+
+def test_bad_parameter_is_refused_at_start_with_its_reason():
+    for package, name, param, word in (
+            ("hipwalk_control", "trajectory_node", "trajectory.lambda_per_s:=0.0", "lambda_per_s"),
+            ("hipwalk_control", "trajectory_node", "trajectory.boundary_layer_radps:=-0.5", "boundary_layer_radps"),
+            ("hipwalk_control", "trajectory_node", "gait.name:=sprint", "unknown gait"),
+            ("hipwalk_control", "trajectory_node", "actuator.lever_angle_rad:=0.0", "moment arm vanishes"),
+            ("hipwalk_control", "force_node", "force.kv_npers:=-3.0", "kv_npers"),
+            ("hipwalk_sim", "sim_node", "sim.step_s:=0.0003", "step_s")):
+        result = subprocess.run([str(executable(package, name)), "--ros-args", "-p", param],
+                                capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2, (name, param, result.stdout, result.stderr)
+        lines = [line for line in result.stderr.splitlines() if line.strip()]
+        assert len(lines) == 1 and word in lines[0], (name, param, result.stderr)

@@ -1,0 +1,101 @@
+"""Graph tests: the real sim, trajectory and force nodes in lockstep mode.
+
+One 3 s run of the average walk (module fixture) serves the checks of
+tracking, rate and agreement with the offline simulator.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hipwalk_control import topics
+from hipwalk_control.params import load_config
+from hipwalk_msgs.msg import ForceState, HipTorque
+from hipwalk_sim.closed_loop import run_closed_loop
+
+from graph import Processes, wait_until
+
+DURATION_S = 3.0
+SETTLE_S = 1.5
+
+
+class Recorder:
+    """Collects messages of one topic keyed by sequence."""
+
+    def __init__(self, node, msg_type, topic: str) -> None:
+        self.messages: dict[int, object] = {}
+        self.subscription = node.create_subscription(
+            msg_type, topic, lambda m: self.messages.__setitem__(m.sequence, m), topics.STATE_QOS)
+
+
+def run_lockstep(processes: Processes, ros_node, duration_s: float, extra: list[str] | None = None,
+                 namespace: str = "") -> tuple[Recorder, Recorder]:
+    """Start the controllers, then the sim for ``duration_s``; return torque and force recorders."""
+    extra = extra or []
+    ns_args = ["-r", f"__ns:=/{namespace}"] if namespace else []
+    processes.start("hipwalk_control", "trajectory_node", "--ros-args", *ns_args, *extra)
+    processes.start("hipwalk_control", "force_node", "--ros-args", *ns_args, *extra)
+    prefix = f"/{namespace}" if namespace else ""
+    torque = Recorder(ros_node, HipTorque, f"{prefix}/hip/torque")
+    force = Recorder(ros_node, ForceState, f"{prefix}/hip/force")
+    wait_until(lambda: torque.subscription.get_publisher_count() > 0
+               and force.subscription.get_publisher_count() > 0,
+               60.0, ros_node.spin_once, "the controllers' publishers")
+    legs = f"['{namespace}']"
+    sim = processes.start("hipwalk_sim", "sim_node", "--ros-args", "-p", f"legs:={legs}",
+                          "-p", f"duration_s:={duration_s}", "-p", "min_sensor_subscribers:=2",
+                          *extra)
+    wait_until(lambda: sim.poll() is not None, 240.0, ros_node.spin_once, "the sim to finish")
+    assert sim.returncode == 0, processes.output("sim_node")
+    n = int(round(duration_s * 1000))
+    wait_until(lambda: len(torque.messages) >= n and len(force.messages) >= n, 10.0,
+               ros_node.spin_once, "the last messages")
+    ros_node.destroy_subscription(torque.subscription)
+    ros_node.destroy_subscription(force.subscription)
+    return torque, force
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(ros_node, tmp_path_factory):
+    group = Processes(tmp_path_factory.mktemp("lockstep"))
+    try:
+        yield run_lockstep(group, ros_node, DURATION_S)
+    finally:
+        group.stop_all()
+
+
+def test_force_state_arrives_for_every_control_period(lockstep_run):
+    _, force = lockstep_run
+    sequences = sorted(force.messages)
+    assert sequences == list(range(int(DURATION_S * 1000)))
+    stamps = np.array([force.messages[k].header.stamp.sec + force.messages[k].header.stamp.nanosec
+                       * 1e-9 for k in sequences])
+    np.testing.assert_allclose(np.diff(stamps), 1e-3, atol=1e-9)  # 1 kHz of simulated time
+
+
+def test_lockstep_graph_tracks_the_average_walk(lockstep_run):
+    torque, force = lockstep_run
+    settled = [m for k, m in torque.messages.items() if k >= SETTLE_S * 1000]
+    errors = np.array([m.theta1_error_rad for m in settled])
+    assert np.sqrt(np.mean(errors ** 2)) < 0.01
+    assert np.max(np.abs(errors)) < 0.03
+    force_errors = np.array([m.force_error_n for k, m in force.messages.items() if k >= SETTLE_S * 1000])
+    assert np.sqrt(np.mean(force_errors ** 2)) < 5.0
+
+
+def test_lockstep_graph_agrees_with_offline_simulator(lockstep_run):
+    """Same kernels, same order, same seed: equal up to float rounding (1e-6 tolerance)."""
+    torque, force = lockstep_run
+    result = run_closed_loop(load_config(), "average", duration_s=DURATION_S)
+    n = int(DURATION_S * 1000)
+    graph_torque = np.array([torque.messages[k].hip_torque_nm for k in range(n)])
+    graph_error = np.array([torque.messages[k].theta1_error_rad for k in range(n)])
+    graph_force = np.array([force.messages[k].force_desired_n for k in range(n)])
+    np.testing.assert_allclose(graph_error, result.series["error_measured"][:n], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(graph_torque, result.series["torque"][:n], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(graph_force, result.series["force_desired"][:n], rtol=0, atol=1e-4)
+    # The comparison can fail: another gait's offline run does not match.
+    other = run_closed_loop(load_config(), "brisk", duration_s=0.5)
+    assert np.max(np.abs(other.series["torque"] - result.series["torque"][:500])) > 1e-3

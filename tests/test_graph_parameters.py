@@ -1,0 +1,60 @@
+"""Run-time parameter changes: validated before they apply; the gait switches live."""
+from __future__ import annotations
+
+import numpy as np
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+
+from hipwalk_msgs.msg import HipTorque
+
+from graph import wait_until
+from test_graph_lockstep import Recorder
+
+
+def set_parameter(ros_node, client: AsyncParameterClient, name: str, value):
+    future = client.set_parameters([Parameter(name, value=value)])
+    wait_until(future.done, 30.0, ros_node.spin_once, f"set_parameters {name}")
+    return future.result().results[0]
+
+
+def test_gait_switches_live_and_bad_values_are_refused(processes, ros_node):
+    torque = Recorder(ros_node, HipTorque, "/hip/torque")
+    processes.start("hipwalk_control", "trajectory_node")
+    processes.start("hipwalk_control", "force_node")
+    client = AsyncParameterClient(ros_node, "trajectory_controller")
+    assert client.wait_for_services(timeout_sec=60.0)
+    wait_until(lambda: torque.subscription.get_publisher_count() > 0, 60.0, ros_node.spin_once,
+               "trajectory_node")
+    sim = processes.start("hipwalk_sim", "sim_node", "--ros-args", "-p", "duration_s:=4.0",
+                          "-p", "min_sensor_subscribers:=2")
+
+    refused = set_parameter(ros_node, client, "trajectory.lambda_per_s", -1.0)
+    assert not refused.successful and "lambda_per_s" in refused.reason
+    refused = set_parameter(ros_node, client, "gait.name", "sprint")
+    assert not refused.successful and "unknown gait" in refused.reason
+
+    wait_until(lambda: len(torque.messages) > 1500, 120.0, ros_node.spin_once, "1.5 s of walking")
+    accepted = set_parameter(ros_node, client, "gait.name", "brisk")
+    assert accepted.successful, accepted.reason
+    switched_after = max(torque.messages)
+    wait_until(lambda: sim.poll() is not None, 240.0, ros_node.spin_once, "the sim to finish")
+    wait_until(lambda: len(torque.messages) >= 4000, 10.0, ros_node.spin_once, "the last messages")
+
+    seq = np.arange(4000)
+    theta1d = np.array([torque.messages[k].theta1_desired_rad for k in seq])
+    lam = np.array([torque.messages[k].s_radps for k in seq])
+    assert np.all(np.isfinite(lam))
+    # Continuous through the switch: no step larger than the brisk gait's 1 ms travel.
+    assert np.max(np.abs(np.diff(theta1d))) < 0.3 * 2 * np.pi * 1e-3 * 1.05
+    # Before: average walk (period 2 s); after: brisk (period 1 s): count zero crossings.
+    def crossings(values):
+        return int(np.count_nonzero(np.signbit(values[1:]) != np.signbit(values[:-1])))
+    before = theta1d[200:1400]
+    after = theta1d[switched_after + 100:switched_after + 1300]
+    assert crossings(before) == 1       # 1.2 s of a 2 s period
+    assert crossings(after) in (2, 3)   # 1.2 s of a 1 s period
+    # The loop stays closed after the switch. The brisk walk tracks poorly where
+    # the knee stop hits (the paper's finding; offline: max |e| ~0.25 rad):
+    # bounded, not diverging.
+    errors = np.array([torque.messages[k].theta1_error_rad for k in seq[switched_after + 500:]])
+    assert np.max(np.abs(errors)) < 0.35
