@@ -82,6 +82,8 @@ def build_children(options: argparse.Namespace) -> tuple[ChildGroup, list[str]]:
                 args += ["-r", f"__ns:=/{leg}"]
             if leg == "right" and role == "trajectory_node":
                 args += ["-p", "mirror_gait:=true"]
+            if options.timing == "lockstep":
+                args += ["-p", "use_sim_time:=true"]  # the sim's /clock is the time
             group.add(f"{leg + '/' if leg else ''}{role}", args)
     return group, legs
 

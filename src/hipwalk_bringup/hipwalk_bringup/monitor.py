@@ -52,6 +52,9 @@ def knee_contact(theta2_rad: np.ndarray, stop_rad: float, release_rad: float) ->
     return contact
 
 
+COUNT_KEYS = ("knee_impacts", "samples")
+
+
 class LegRecord:
     """Messages of one leg, keyed by sample sequence."""
 
@@ -141,6 +144,11 @@ class Monitor(Node):
             cells = []
             for leg in legs:
                 value = metrics[leg].get(key, math.nan)
-                cells.append(f"{value:.4g}" if math.isfinite(value) else "n/a")
+                if not math.isfinite(value):
+                    cells.append("n/a")
+                elif key in COUNT_KEYS:
+                    cells.append(str(int(value)))
+                else:
+                    cells.append(f"{value:.4g}")
             lines.append(f"| {label}{f' ({unit})' if unit else ''} | " + " | ".join(cells) + " |")
         return "\n".join(lines)
