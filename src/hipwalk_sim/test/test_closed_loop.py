@@ -1,0 +1,173 @@
+"""Closed-loop tests of the full cascade (valve, tubes, chambers, knee stop, sensors)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hipwalk_control.params import load_config
+from hipwalk_sim import closed_loop as cl
+
+DURATION_S = 4.0
+SETTLE_S = 2.0
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config()
+
+
+@pytest.fixture(scope="module")
+def runs(cfg):
+    """The runs several tests look at (computed once)."""
+    out = {}
+    for gait in ("stroll", "average", "brisk"):
+        out[gait] = cl.run_closed_loop(cfg, gait, duration_s=DURATION_S, settle_s=SETTLE_S)
+    out["brisk_no_stop"] = cl.run_closed_loop(cfg, "brisk", duration_s=DURATION_S,
+                                              settle_s=SETTLE_S, knee_stop=False)
+    return out
+
+
+@pytest.mark.parametrize("gait", ["stroll", "average"])
+def test_tracks_stroll_and_average(cfg, runs, gait):
+    m = runs[gait].metrics
+    assert m["failed"] == 0.0
+    # 0.3 rad amplitude; the boundary layer alone allows Phi/lambda = 0.025 rad.
+    assert m["rms_error_rad"] < 0.012, m
+    assert m["max_error_rad"] < 0.03, m
+    assert m["rms_force_error_n"] < 5.0, m
+    assert 0.3 < m["peak_torque_nm"] < 3.0, m
+    s = runs[gait].series
+    # The gait really is followed: the leg swings through most of the amplitude.
+    late = s["t"] >= SETTLE_S
+    assert np.ptp(s["theta1"][late]) > 0.9 * np.ptp(s["theta1d"][late]) > 0.25
+
+
+def test_brisk_walk_suffers_from_the_knee_stop(runs):
+    with_stop = runs["brisk"].metrics
+    without = runs["brisk_no_stop"].metrics
+    assert with_stop["knee_impacts"] > 0
+    assert without["knee_impacts"] == 0
+    assert without["rms_error_rad"] < 0.012
+    assert with_stop["rms_error_rad"] > 3.0 * without["rms_error_rad"]
+    # The knee-locked (negative) peak is the one that suffers (MODEL_NOTES 7).
+    assert with_stop["error_neg_peak_rad"] > 3.0 * with_stop["error_pos_peak_rad"]
+
+
+def test_series_are_consistent(cfg, runs):
+    r = runs["average"]
+    s = r.series
+    n = int(round(DURATION_S * cfg.control.rate_hz))
+    assert set(s) == set(cl.CHANNELS)
+    assert all(v.shape == (n,) for v in s.values())
+    assert np.allclose(np.diff(s["t"]), cfg.control.period_s)
+    g = cfg.gaits.get("average")
+    assert np.allclose(s["theta1d"], -g.amplitude_rad * np.sin(g.omega_radps * s["t"]))
+    assert np.allclose(s["error"], s["theta1"] - s["theta1d"])
+    assert np.all(np.abs(s["torque"]) <= cfg.limits.hip_torque_nm)
+    assert np.all(np.abs(s["spool"]) <= cfg.actuator.spool_max_m)
+    assert np.all(s["p1"] > cfg.actuator.ambient_pressure_pa * 0.5)
+    assert np.all(s["p1"] < cfg.actuator.supply_pressure_pa * 1.05)
+    # The estimate follows the true velocity (10-bit sensors; a finite
+    # difference of theta1 would be ~1 rad/s noisy, the gait peaks at ~0.94).
+    # The truth has some fast jitter the observer does not follow.
+    late = s["t"] >= SETTLE_S
+    assert np.sqrt(np.mean((s["dtheta1_est"] - s["dtheta1"])[late] ** 2)) < 0.1
+
+
+def test_online_metrics_equal_metrics_of_the_series(cfg, runs):
+    for key in ("stroll", "brisk", "brisk_no_stop"):
+        r = runs[key]
+        offline = cl.compute_metrics(r.series, SETTLE_S, cfg.trajectory.boundary_layer_radps,
+                                     cfg.force.boundary_layer_n, cfg.control.period_s,
+                                     r.gait.omega_radps)
+        for name in cl.METRIC_NAMES:
+            a, b = r.metrics[name], offline[name]
+            assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-9), name
+
+
+def test_compute_metrics_on_a_synthetic_series():
+    dt = 1e-3
+    t = np.arange(0.0, 4.0, dt)
+    w = math.pi
+    th1d = -0.3 * np.sin(w * t)
+    err = np.where(th1d > 0, 0.01, -0.04) * np.abs(np.sin(w * t))
+    contact = np.zeros_like(t)
+    contact[(t > 1.0) & (t < 1.5)] = 1.0   # onset before settle
+    contact[(t > 2.5) & (t < 2.6)] = 1.0   # two onsets after
+    contact[(t > 3.0) & (t < 3.2)] = 1.0
+    s_traj = np.where(t < 1.234, 5.0, 0.0)
+    series = dict(t=t, theta1d=th1d, error=err, torque=np.where(t > 3, -2.0, 1.0),
+                  s_traj=s_traj, s_force=np.ones_like(t), force_desired=np.full_like(t, 3.0),
+                  force_measured=np.full_like(t, 1.0), knee_contact=contact)
+    m = cl.compute_metrics(series, 2.0, 0.5, 0.5, dt, w)
+    assert m["knee_impacts"] == 3 and m["knee_impacts_after_settle"] == 2
+    assert m["error_pos_peak_rad"] == pytest.approx(0.01, rel=1e-4)
+    assert m["error_neg_peak_rad"] == pytest.approx(0.04, rel=1e-4)
+    assert m["t_reach_traj_s"] == pytest.approx(1.234, abs=1.5 * dt)
+    assert math.isnan(m["t_reach_force_s"])       # outside its layer to the end
+    assert m["rms_force_error_n"] == pytest.approx(2.0)
+    assert m["peak_torque_nm"] == 2.0
+    assert m["max_error_rad"] == pytest.approx(0.04, rel=1e-3)
+
+
+def test_vectorised_identical_draws_equal_the_single_run(cfg):
+    single = cl.run_closed_loop(cfg, "average", duration_s=2.5, settle_s=1.0)
+    many = cl.run_draws(cfg, cl.nominal_draws(cfg, 3), "average", duration_s=2.5, settle_s=1.0)
+    for name in cl.METRIC_NAMES:
+        values = many[name]
+        assert values.shape == (3,)
+        a = single.metrics[name]
+        for v in values:
+            assert (math.isnan(a) and math.isnan(v)) or v == a, name
+
+
+def test_each_draw_changes_the_plant_only(cfg):
+    """A draw must act like the same values given to the plant (controller nominal)."""
+    nominal = cl.nominal_draws(cfg, 1)
+    changes = {"upper_mass_kg": 1.15, "lower_mass_kg": 1.2, "upper_inertia_kgm2": 0.85,
+               "lower_inertia_kgm2": 1.2, "viscous_friction_nspm": 0.8,
+               "coulomb_friction_n": 1.2, "supply_pressure_pa": 0.85}
+    draws = {k: np.repeat(v, len(changes) + 1) for k, v in nominal.items()}
+    for i, (name, factor) in enumerate(changes.items()):
+        draws[name][i] *= factor
+    many = cl.run_draws(cfg, draws, "average", duration_s=1.5, settle_s=0.5)
+    base = many["rms_error_rad"][-1]
+    for i, (name, factor) in enumerate(changes.items()):
+        value = float(draws[name][i])
+        single = cl.run_closed_loop(cfg, "average", duration_s=1.5, settle_s=0.5,
+                                    plant_overrides={name: value})
+        for metric in ("rms_error_rad", "rms_force_error_n", "peak_torque_nm"):
+            assert many[metric][i] == pytest.approx(single.metrics[metric], rel=1e-12), name
+        assert many["rms_error_rad"][i] != base, name   # the draw did change something
+
+
+def test_random_draws_are_reproducible_and_spread(cfg):
+    d1 = cl.draw_parameters(cfg, 50, 0.2, seed=5)
+    d2 = cl.draw_parameters(cfg, 50, 0.2, seed=5)
+    for name, section in cl.DRAW_FIELDS.items():
+        nominal = getattr(getattr(cfg, section), name)
+        assert np.array_equal(d1[name], d2[name])
+        assert np.all(np.abs(d1[name] / nominal - 1.0) <= 0.2 + 1e-12)
+        assert np.std(d1[name] / nominal) > 0.05
+
+
+def test_options(cfg):
+    exact = cl.controller_gains(cfg, model_error=False)
+    assert (exact.mass_factor, exact.coriolis_factor, exact.gravity_factor) == (1.0, 1.0, 1.0)
+    assert cl.controller_gains(cfg, model_error=True) == cfg.trajectory
+    g = cl.resolve_gait(cfg, "stroll", omega_radps=2.0)
+    assert g.name == "custom" and g.omega_radps == 2.0
+    assert g.amplitude_rad == cfg.gaits.get("stroll").amplitude_rad
+    ideal = cl.run_closed_loop(cfg, "stroll", duration_s=0.5, settle_s=0.0, ideal_sensors=True)
+    noisy = cl.run_closed_loop(cfg, "stroll", duration_s=0.5, settle_s=0.0)
+    # Exact sensing: only the round trip theta1 -> x -> theta1 differs.
+    assert np.allclose(ideal.series["error_measured"], ideal.series["error"], rtol=0, atol=1e-12)
+    assert not np.array_equal(noisy.series["error_measured"], noisy.series["error"])
+    with pytest.raises(ValueError):
+        cl.run_closed_loop(cfg, "stroll", duration_s=-1.0)
+    with pytest.raises(ValueError):
+        cl.run_closed_loop(cfg, "stroll", duration_s=1.0, plant_overrides={"bogus": 1.0})
+    with pytest.raises(ValueError):
+        cl.run_draws(cfg, {"upper_mass_kg": np.ones(2)}, "stroll", duration_s=1.0)
