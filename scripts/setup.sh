@@ -125,7 +125,7 @@ fi
 source "$ROOT/scripts/env.sh" --no-install
 build_stamp=$ROOT/build/.hipwalk-built
 if [ -f "$build_stamp" ] && [ -f "$ROOT/install/setup.bash" ] \
-   && [ -z "$(find "$ROOT/src" "$stamp" -newer "$build_stamp" -print -quit)" ]; then
+   && [ -z "$(find "$ROOT/src" "$stamp" -type d \( -name __pycache__ -o -name '.?*' \) -prune -o -newer "$build_stamp" -print -quit)" ]; then
   exit 0
 fi
 say "colcon build"

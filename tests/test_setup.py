@@ -1,0 +1,84 @@
+"""The setup step: clear one-line reasons for missing prerequisites, and idempotence."""
+from __future__ import annotations
+
+import os
+import shutil
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from graph import ROOT
+
+SETUP = ROOT / "scripts" / "setup.sh"
+
+
+def run_setup(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(["bash", str(SETUP), *args], capture_output=True, text=True,
+                          timeout=120, env={**os.environ, **(env or {})})
+
+
+def path_without(tmp_path: Path, *missing: str) -> str:
+    """A PATH holding every tool of this one except ``missing``."""
+    folder = tmp_path / "bin"
+    folder.mkdir()
+    for directory in os.environ["PATH"].split(os.pathsep):
+        if not os.path.isdir(directory):
+            continue
+        for entry in os.scandir(directory):
+            target = folder / entry.name
+            if entry.name in missing or target.exists():
+                continue
+            if entry.is_file() and os.access(entry.path, os.X_OK):
+                target.symlink_to(entry.path)
+    return str(folder)
+
+
+def one_line_failure(result: subprocess.CompletedProcess) -> str:
+    assert result.returncode != 0, result.stdout
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("setup: ")
+    return lines[0]
+
+
+def test_prerequisites_pass_here():
+    result = run_setup("--check")
+    assert result.returncode == 0, result.stderr
+    assert "prerequisites OK" in result.stdout
+
+
+def test_too_old_python_is_named(tmp_path):
+    fake = tmp_path / "python3.9"
+    fake.write_text("#!/bin/sh\necho 3.9\n")
+    fake.chmod(fake.stat().st_mode | stat.S_IXUSR)
+    line = one_line_failure(run_setup("--check", env={"PYTHON": str(fake)}))
+    assert "Python 3.9 is not supported" in line
+
+
+def test_missing_cmake_is_named(tmp_path):
+    line = one_line_failure(run_setup("--check", env={"PATH": path_without(tmp_path, "cmake")}))
+    assert "cmake is missing" in line
+
+
+def test_missing_compiler_is_named(tmp_path):
+    compilers = ("c++", "g++", "cc", "gcc") + tuple(
+        name for name in os.listdir("/usr/bin") if name.startswith(("g++-", "gcc-", "x86_64-linux-gnu-g")))
+    line = one_line_failure(run_setup("--check", env={"PATH": path_without(tmp_path, *compilers)}))
+    assert "C++ compiler" in line or "C compiler" in line
+
+
+def test_unreachable_registry_shows_the_underlying_error():
+    # Port 9 (discard) on loopback: nothing listens, the connection is refused.
+    line = one_line_failure(run_setup("--check", env={"PIP_INDEX_URL": "http://127.0.0.1:9/simple"}))
+    assert "cannot reach the Python package registry" in line
+    assert "Connection refused" in line
+
+
+def test_second_setup_run_does_no_work():
+    """After make test's own setup, nothing changed: no install, no colcon build."""
+    result = run_setup()
+    assert result.returncode == 0, result.stderr
+    assert "installing" not in result.stdout and "colcon build" not in result.stdout, result.stdout
