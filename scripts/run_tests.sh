@@ -5,4 +5,6 @@ ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 # shellcheck source=env.sh
 source "$ROOT/scripts/env.sh"
 cd "$ROOT"
-exec python -m pytest -ra "$@" src/hipwalk_control/test src/hipwalk_sim/test src/hipwalk_driver/test src/hipwalk_bringup/test tests
+dirs=()
+for d in src/*/test tests; do [ -d "$d" ] && dirs+=("$d"); done
+exec python -m pytest -ra "$@" "${dirs[@]}"

@@ -39,7 +39,8 @@ TIMING_MODES = ("lockstep", "realtime")
 
 
 def _descriptor(text: str) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text)
+    # dynamic typing: `-p duration_s:=5` (an integer) is as good as 5.0
+    return ParameterDescriptor(description=text, dynamic_typing=True)
 
 
 class LegPort:
@@ -73,16 +74,23 @@ class SimNode(Node):
         ).value
         self._mode = self.declare_parameter(
             "timing_mode", "lockstep", _descriptor("lockstep | realtime")).value
-        self._timeout_s = float(self.declare_parameter(
+        self._timeout_s = (self.declare_parameter(
             "lockstep_timeout_s", 2.0,
             _descriptor("lockstep: resend the sample after this long without a command, s")).value)
-        self._duration_s = float(self.declare_parameter(
+        self._duration_s = (self.declare_parameter(
             "duration_s", 0.0, _descriptor("stop after this much simulated time, s (0: run on)")).value)
-        self._min_subscribers = int(self.declare_parameter(
+        self._min_subscribers = (self.declare_parameter(
             "min_sensor_subscribers", 1,
             _descriptor("start once every leg's hip/sensors has this many subscribers")).value)
-        self._joint_divider = int(self.declare_parameter(
+        self._joint_divider = (self.declare_parameter(
             "joint_state_divider", 1, _descriptor("publish joint_states every N samples")).value)
+        try:
+            self._timeout_s = float(self._timeout_s)
+            self._duration_s = float(self._duration_s)
+            self._joint_divider = int(self._joint_divider)
+            self._min_subscribers = int(self._min_subscribers)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"sim_node parameters must be numbers: {exc}") from exc
         if self._mode not in TIMING_MODES:
             raise ConfigError(f"timing_mode must be one of {', '.join(TIMING_MODES)}, got {self._mode!r}")
         if not (self._timeout_s > 0.0 and self._duration_s >= 0.0 and self._joint_divider >= 1):
