@@ -30,8 +30,8 @@
       critical_pressure_ratio: 0.528  # Pcr
       air_viscosity_pas: 1.81e-5      # mu
       # Tubes valve -> chamber (one per chamber, equal)
-      tube_length_m: 0.3
-      tube_inner_diameter_m: 0.0025
+      tube_length_m: 0.3              # tube length valve -> chamber, m
+      tube_inner_diameter_m: 0.0025   # tube inner diameter D, m
       # Proportional valve: current -> spool -> orifice area
       valve_max_area_m2: 2.0e-6       # orifice area at full spool travel
       spool_max_m: 0.001              # spool travel from centre to full open
@@ -39,4 +39,4 @@
       valve_current_center_a: 0.012   # 4..20 mA valve, 12 mA = spool centred
       valve_current_span_a: 0.008     # +-8 mA moves the spool +-spool_max_m
       spool_natural_freq_hz: 100.0    # plant only: second-order spool dynamics
-      spool_damping_ratio: 0.7
+      spool_damping_ratio: 0.7        # plant only: spool damping ratio

@@ -11,9 +11,9 @@
       eta_nm: 0.8                     # eta > 0, sliding condition margin (tuned on the full plant, offline_sim)
       model_error_fraction: 0.2       # K = fraction * |M th1r'' + C th1r' + G| + eta (eq 23)
       # Model error of the controller's model (eqs 26-28): Mhat = 0.9 M etc.
-      mass_factor: 0.9
-      coriolis_factor: 0.8
-      gravity_factor: 0.9
+      mass_factor: 0.9                # Mhat = mass_factor * Mtilde (eq 26)
+      coriolis_factor: 0.8            # Chat = coriolis_factor * Ctilde (eq 27)
+      gravity_factor: 0.9             # Ghat = gravity_factor * Gtilde (eq 28)
       leg_model: physical             # controller's leg model: physical | paper
     force:
       # s = P1 A1 - P2 A2 - Pa Ar - beta x' - Fd (eq 30)
@@ -23,7 +23,7 @@
       kv_npers: 3000.0                # Kv, sliding gain on ds/dt (reaching rate)
       boundary_layer_n: 15.0          # Phi
     control:
-      rate_hz: 1000.0
+      rate_hz: 1000.0                 # control rate, Hz (one sensor sample and one command per period)
     limits:
       # Commands saturate here; saturation shows in HipTorque/ForceState.
       hip_torque_nm: 6.0              # |tau| limit of the trajectory controller, N m

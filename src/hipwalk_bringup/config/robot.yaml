@@ -4,7 +4,7 @@
 /**:
   ros__parameters:
     robot:
-      gravity_mps2: 9.81
+      gravity_mps2: 9.81              # g, m/s^2
       upper_length_m: 0.408        # l1, hip to knee
       upper_mass_kg: 0.67          # m1
       upper_com_m: 0.1523          # lc1, hip to upper-leg centre of mass
@@ -17,6 +17,6 @@
       # flexion is negative, the stop forbids theta2 > knee_stop_angle_rad
       # (hyperextension). With the leg swung back (theta1 < 0), gravity holds
       # the knee against the stop and the leg moves as one link.
-      knee_stop_angle_rad: 0.0
-      knee_stop_stiffness_nm_per_rad: 200.0
-      knee_stop_damping_nms_per_rad: 2.0
+      knee_stop_angle_rad: 0.0        # knee stop: largest theta2 (straight leg), rad
+      knee_stop_stiffness_nm_per_rad: 200.0  # knee stop stiffness while penetrating, N m/rad
+      knee_stop_damping_nms_per_rad: 2.0  # knee stop damping while penetrating, N m s/rad

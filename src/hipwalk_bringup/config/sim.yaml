@@ -9,18 +9,18 @@
       # metrics move by < 2e-4 rad and < 0.02 N (vs 5e-5 s). 1e-3 s is not
       # enough (pressure errors ~20 kPa).
       step_s: 0.0005                  # fixed RK4 integration step (s)
-      seed: 1
-      knee_stop_enabled: true
+      seed: 1                         # sensor-noise seed (leg i uses seed + i)
+      knee_stop_enabled: true         # false removes the knee stop from the plant
       coulomb_smoothing_mps: 0.001    # Coulomb piston friction Fc tanh(x'/v): v, smooths the sign
     sensors:
-      adc_bits: 10
+      adc_bits: 10                    # ADC resolution of every sensor, bits
       pressure_min_pa: 0.0            # sensor range mapped onto the ADC
-      pressure_max_pa: 1000000.0
+      pressure_max_pa: 1000000.0      # pressure sensor range top, Pa
       pressure_noise_pa: 500.0        # 1-sigma noise before quantisation
       position_range_m: 0.10          # piston sensor range (0 .. range)
-      position_noise_m: 2.0e-5
+      position_noise_m: 2.0e-5        # piston sensor noise (1 sigma), m
       knee_range_rad: 3.0             # knee sensor range (-range/2 .. range/2)
-      knee_noise_rad: 0.001
+      knee_noise_rad: 0.001           # knee sensor noise (1 sigma), rad
     estimator:
       # Pole frequencies of the tracking observers (hipwalk_control.estimator):
       # type-3/4 loops, so the gait's 0.25-1 Hz content passes without lag and
