@@ -33,6 +33,7 @@ from hipwalk_control.params import Config, ConfigError, kernel_params
 from hipwalk_control.ros_params import ConfigParameters
 from hipwalk_msgs.msg import HipSensors, ValveCommand
 from hipwalk_sim.simulated_leg import SimulatedLeg
+from hipwalk_sim.timing import LoopTiming
 
 SECTIONS = ("robot", "actuator", "sim", "sensors", "control")
 TIMING_MODES = ("lockstep", "realtime")
@@ -60,6 +61,7 @@ class LegPort:
             lambda msg: on_command(self, msg), topics.COMMAND_QOS)
         self.latest: ValveCommand | None = None
         self.last_sample: HipSensors | None = None
+        self.timing = LoopTiming()
 
 
 class SimNode(Node):
@@ -82,6 +84,8 @@ class SimNode(Node):
         self._min_subscribers = (self.declare_parameter(
             "min_sensor_subscribers", 1,
             _descriptor("start once every leg's hip/sensors has this many subscribers")).value)
+        self._stats_file = str(self.declare_parameter(
+            "stats_file", "", _descriptor("write loop timing statistics (JSON) here at the end")).value)
         self._joint_divider = (self.declare_parameter(
             "joint_state_divider", 1, _descriptor("publish joint_states every N samples")).value)
         try:
@@ -141,6 +145,7 @@ class SimNode(Node):
             msg.knee_angle_rad = theta2_rad
             port.last_sample = msg
             port.sensors.publish(msg)
+            port.timing.published(self._k, time.monotonic())
             if self._k % self._joint_divider == 0:
                 joints = JointState()
                 joints.header = msg.header
@@ -157,6 +162,7 @@ class SimNode(Node):
         self._k += 1
         if self._duration_s > 0.0 and self._k * self._period_ns >= self._duration_s * 1e9:
             self.get_logger().info(f"duration {self._duration_s} s reached after {self._k} samples")
+            self._report_timing()
             self.done = True
             return
         self._publish_samples()
@@ -166,8 +172,22 @@ class SimNode(Node):
                    and p.sensors.get_subscription_count() >= self._min_subscribers
                    for p in self._legs)
 
+    def _report_timing(self) -> None:
+        stats = {p.leg or "leg": p.timing.summary(self._period_ns * 1e-9) for p in self._legs}
+        for leg, values in stats.items():
+            self.get_logger().info(
+                f"{leg}: sample -> command latency p50 {values['latency_ms_p50']:.3f} ms, p99 "
+                f"{values['latency_ms_p99']:.3f} ms, max {values['latency_ms_max']:.3f} ms; "
+                f"missed deadlines {values['missed_pct']:.2f} %")
+        if self._stats_file:
+            import json
+
+            with open(self._stats_file, "w", encoding="utf-8") as stream:
+                json.dump({"timing_mode": self._mode, "legs": stats}, stream, indent=2)
+
     # --- lockstep -------------------------------------------------------------
     def _on_command(self, port: LegPort, msg: ValveCommand) -> None:
+        port.timing.answered(msg.sequence, time.monotonic())
         if self._mode == "realtime":
             port.latest = msg
             return

@@ -1,0 +1,60 @@
+"""Timing statistics of a control loop (no ROS in here).
+
+The sim node records, per sample, when it was published and when the
+command answering it arrived (monotonic clock of the sim process, the one
+place both events are seen), so latency needs no cross-process clock.
+A deadline is missed when the answer arrives after the next sample was
+published: on the rig, that command would come too late for its period.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class LoopTiming:
+    """Publish times, answer latencies and missed deadlines of one leg."""
+
+    def __init__(self, window: int = 4096) -> None:
+        self._published: dict[int, float] = {}
+        self._window = window
+        self._newest = -1
+        self.publish_times: list[float] = []
+        self.latencies_s: list[float] = []
+        self.missed = 0
+        self.unanswered = 0
+
+    def published(self, sequence: int, now_s: float) -> None:
+        """Sample ``sequence`` was published at ``now_s`` (s, monotonic)."""
+        if sequence in self._published:
+            return  # a resend keeps the first publish time
+        self._published[sequence] = now_s
+        self._newest = max(self._newest, sequence)
+        self.publish_times.append(now_s)
+        stale = sequence - self._window
+        if stale in self._published:
+            del self._published[stale]
+            self.unanswered += 1
+
+    def answered(self, sequence: int, now_s: float) -> None:
+        """The command answering ``sequence`` arrived at ``now_s``."""
+        sent = self._published.pop(sequence, None)
+        if sent is None:
+            return  # duplicate or too old
+        self.latencies_s.append(now_s - sent)
+        if sequence < self._newest:
+            self.missed += 1
+
+    def summary(self, period_s: float) -> dict[str, float]:
+        """Latency and period-jitter percentiles (ms) and the missed share (%)."""
+        latency = np.array(self.latencies_s) * 1e3
+        periods = np.diff(np.array(self.publish_times)) * 1e3
+        jitter = np.abs(periods - period_s * 1e3)
+        samples = len(self.publish_times)
+        out = {"samples": float(samples), "answered": float(latency.size)}
+        for name, values in (("latency_ms", latency), ("jitter_ms", jitter)):
+            for label, q in (("p50", 50), ("p99", 99)):
+                out[f"{name}_{label}"] = float(np.percentile(values, q)) if values.size else float("nan")
+            out[f"{name}_max"] = float(values.max()) if values.size else float("nan")
+        unanswered = samples - latency.size
+        out["missed_pct"] = 100.0 * (self.missed + unanswered) / samples if samples else float("nan")
+        return out
