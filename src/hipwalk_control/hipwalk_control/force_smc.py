@@ -41,9 +41,11 @@ Branch selection and sign of the area
 So the signed area (positive = path a) has the sign of N, i.e. of the s' that
 the valve must add to the open-valve-free s' = -W x' - beta x'' - F_d'; it is
 not the sign of s. Only one path is ever open. |Av| is saturated at
-``valve_max_area_m2``; if D of the needed path is not positive (a chamber
-beyond the supply pressure or below ambient) that path cannot help and the
-valve is centred. Where Av is not saturated, s' = -Kv sat(s/Phi) exactly on
+``valve_max_area_m2``. Each path's flows are taken along the path's
+intended direction and floored at zero (a chamber measured above the
+believed supply, e.g. with a higher true supply, adds nothing rather than a
+reversed flow), so D of a path is positive while either of its sides can act;
+only if neither can (D = 0) is the valve centred. Where Av is not saturated, s' = -Kv sat(s/Phi) exactly on
 the reduced model.
 
 Comparison with the printed equations
@@ -104,16 +106,20 @@ def _path_gains(p1: float, p2: float, x_m: float, act) -> tuple:
     rt = act.gas_constant_jpkgk * act.temperature_k
     phi1 = tube_attenuation(p1, act)
     phi2 = tube_attenuation(p2, act)
-    # Per-unit-area flows, signed as named (into 1, out of 2, out of 1, into 2).
-    m_s1 = mass_flow(ps, p1, 1.0, act)
-    m_2e = mass_flow(p2, pa, 1.0, act)
-    m_1e = mass_flow(p1, pa, 1.0, act)
-    m_s2 = mass_flow(ps, p2, 1.0, act)
-    # Heat-transfer coefficient by direction relative to the chamber.
-    al_s1 = act.alpha_in if m_s1 >= 0.0 else act.alpha_out
-    al_2e = act.alpha_out if m_2e >= 0.0 else act.alpha_in
-    al_1e = act.alpha_out if m_1e >= 0.0 else act.alpha_in
-    al_s2 = act.alpha_in if m_s2 >= 0.0 else act.alpha_out
+    # Per-unit-area flows along each path's intended direction (into 1, out of 2,
+    # out of 1, into 2), floored at zero: a chamber measured beyond the
+    # supply pressure the controller believes in (a higher true supply, a
+    # pressure spike) contributes nothing rather than a reversed flow, so the
+    # other side of the path still acts. Without the floor, D of the needed
+    # path could turn negative and the valve would stay centred for good.
+    m_s1 = max(mass_flow(ps, p1, 1.0, act), 0.0)
+    m_2e = max(mass_flow(p2, pa, 1.0, act), 0.0)
+    m_1e = max(mass_flow(p1, pa, 1.0, act), 0.0)
+    m_s2 = max(mass_flow(ps, p2, 1.0, act), 0.0)
+    al_s1 = act.alpha_in
+    al_2e = act.alpha_out
+    al_1e = act.alpha_out
+    al_s2 = act.alpha_in
     d_a = rt * (a1 * phi1 * al_s1 * m_s1 / v1 + a2 * phi2 * al_2e * m_2e / v2)
     d_b = rt * (a1 * phi1 * al_1e * m_1e / v1 + a2 * phi2 * al_s2 * m_s2 / v2)
     w = act.alpha_work * (a1 * a1 * p1 / v1 + a2 * a2 * p2 / v2)

@@ -171,3 +171,14 @@ def test_options(cfg):
         cl.run_closed_loop(cfg, "stroll", duration_s=1.0, plant_overrides={"bogus": 1.0})
     with pytest.raises(ValueError):
         cl.run_draws(cfg, {"upper_mass_kg": np.ones(2)}, "stroll", duration_s=1.0)
+
+
+@pytest.mark.parametrize("supply_factor", [0.8, 1.3])
+def test_force_controller_survives_a_supply_pressure_it_does_not_know(supply_factor):
+    """A true supply 30 % above the controller's belief drives the chambers beyond
+    the believed Ps; the valve must still act (it once centred for good: RMS 0.36 rad)."""
+    cfg = load_config()
+    result = cl.run_closed_loop(cfg, "average", duration_s=4.0, plant_overrides={
+        "supply_pressure_pa": supply_factor * cfg.actuator.supply_pressure_pa})
+    assert result.metrics["failed"] == 0.0
+    assert result.metrics["rms_error_rad"] < 0.01
