@@ -11,11 +11,18 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>hipwalk_msgs</exec_depend>
   <exec_depend>hipwalk_control</exec_depend>
+  <exec_depend>hipwalk_sim</exec_depend>
+  <!-- The configuration (hipwalk_bringup/config, incl. driver.yaml) is needed at run time but
+       not declared here: hipwalk_bringup starts this driver in hardware mode (no cycles). -->
   <exec_depend>python3-serial</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

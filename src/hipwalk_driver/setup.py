@@ -18,7 +18,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-
+            "driver_node = hipwalk_driver.driver_node:main",
+            "arduino_emulator = hipwalk_driver.emulator:main",
         ],
     },
 )

@@ -30,6 +30,7 @@ TORQUE = "hip/torque"
 FORCE = "hip/force"
 VALVE_COMMAND = "hip/valve_command"
 CLOCK = "/clock"
+DIAGNOSTICS = "/diagnostics"
 
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.BEST_EFFORT,

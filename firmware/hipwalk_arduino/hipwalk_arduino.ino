@@ -1,0 +1,211 @@
+// hipwalk Arduino firmware: samples every leg's sensors at 1 kHz from a timer,
+// streams them to the host, applies the valve set-points it receives and puts
+// a leg's valve in its safe state when no valid command for it arrived for
+// 50 ms or its enable flag is off. Protocol: docs/PROTOCOL.md (version 1);
+// the frame codec and the failsafe logic are in hipwalk_protocol.h, shared
+// with the host test program (firmware/test/host_test.cpp).
+//
+// Board: Arduino Nano (ATmega328P, 16 MHz, 8 analog inputs A0-A7) for two
+// legs; an Uno (6 analog inputs) serves one leg (-DHIPWALK_LEGS=1).
+// Valve output: MCP4922 dual 12-bit SPI DAC (channel A = leg 0, B = leg 1;
+// CS on D10, LDAC tied low) driving a voltage-to-current stage for the
+// valve's 4..20 mA input. The V/I stage must map DAC mid-scale (2048) to the
+// valve's centre current: that is the safe state before the host has sent
+// its configuration.
+//
+// SAFE STATE: spool centred (not both chambers vented). The valve is a
+// closed-centre proportional 5/3 valve: in its centre position it blocks
+// both chambers, so the air in them holds the leg where it is (a stiff air
+// spring) and nothing drops or swings; venting both chambers would need an
+// exhaust-centre valve, which this valve is not, and would let the leg fall
+// freely under gravity. Before handling the rig, dump the supply with the
+// manual valve: the chambers keep their pressure while the spool is centred.
+//
+// Timing: Timer1 (CTC) interrupts every period_us (1000 us by default, the
+// host may reconfigure it); its ISR records micros() and starts the ADC,
+// whose own ISR converts the channels one after the other (prescaler 64:
+// 250 kHz ADC clock, 52 us per conversion, 8 channels in 0.42 ms). The main
+// loop, never an ISR, sends the frame (40 bytes = 0.4 ms at 1 Mbaud, fits
+// the 64-byte TX buffer), drains the receive buffer (a command frame is 18
+// bytes, one per leg per period) and runs the watchdog once per sample.
+// Nothing blocks with interrupts off for longer than an ADC ISR, so no
+// received byte is lost at 1 Mbaud (10 us per byte, 2-byte UART FIFO).
+#include <Arduino.h>
+#include <SPI.h>
+#include <avr/wdt.h>
+
+#include "hipwalk_protocol.h"
+
+#ifndef HIPWALK_LEGS
+#define HIPWALK_LEGS 2
+#endif
+static_assert(HIPWALK_LEGS >= 1 && HIPWALK_LEGS <= 2,
+              "the ATmega328P has 8 analog inputs (2 legs) and the MCP4922 2 channels");
+
+namespace {
+
+const uint32_t BAUD = 1000000;  // exact at 16 MHz with U2X (UBRR = 1); see docs/PROTOCOL.md
+const uint8_t N_LEGS = HIPWALK_LEGS;
+const uint8_t N_CHANNELS = 4 * N_LEGS;
+// ADC input of (leg, sensor): chamber 1, chamber 2, piston, knee.
+const uint8_t ADC_INPUT[4][4] = {{0, 1, 2, 3}, {4, 5, 6, 7}, {8, 9, 10, 11}, {12, 13, 14, 15}};
+const uint8_t DAC_CS_PIN = 10;
+const uint16_t DAC_MID_SCALE = 2048;  // spool centred through the V/I stage (see above)
+
+hipwalk::ValveSupervisor supervisor(N_LEGS, DAC_MID_SCALE);
+hipwalk::FrameReader reader;
+
+volatile uint16_t adc_counts[4 * hipwalk::MAX_LEGS];
+volatile uint8_t adc_channel = 0;
+volatile bool converting = false;
+volatile bool sample_ready = false;
+volatile bool overrun = false;
+volatile uint32_t sample_us = 0;
+
+uint32_t seq = 0;
+uint16_t rx_errors = 0;
+bool rx_overflow = false;
+
+void start_conversion(uint8_t channel) {
+  uint8_t input = ADC_INPUT[channel / 4][channel % 4];
+  ADMUX = static_cast<uint8_t>(_BV(REFS0) | (input & 0x07));  // AVcc reference
+  ADCSRA |= _BV(ADSC);
+}
+
+void set_period(uint16_t period_us) {
+  // Timer1, CTC on OCR1A, prescaler 8: 0.5 us per count at 16 MHz.
+  noInterrupts();
+  TCCR1A = 0;
+  TCCR1B = _BV(WGM12) | _BV(CS11);
+  OCR1A = static_cast<uint16_t>(2u * period_us - 1u);
+  TCNT1 = 0;
+  TIMSK1 = _BV(OCIE1A);
+  interrupts();
+}
+
+void write_dac(uint8_t channel, uint16_t counts) {
+  // MCP4922 word: channel, unbuffered, gain 1x, active, 12 data bits.
+  uint16_t word = static_cast<uint16_t>((channel ? 0x8000u : 0u) | 0x3000u | (counts & 0x0FFFu));
+  digitalWrite(DAC_CS_PIN, LOW);
+  SPI.transfer(static_cast<uint8_t>(word >> 8));
+  SPI.transfer(static_cast<uint8_t>(word));
+  digitalWrite(DAC_CS_PIN, HIGH);
+}
+
+void write_outputs() {
+  for (uint8_t leg = 0; leg < N_LEGS && leg < 2; ++leg) {
+    write_dac(leg, supervisor.output(leg));
+  }
+}
+
+void handle_piece() {
+  switch (reader.result()) {
+    case hipwalk::DECODED_CONFIG: {
+      uint16_t old_period = supervisor.period_us();
+      if (supervisor.on_config(reader.frame().config)) {
+        if (supervisor.period_us() != old_period) {
+          set_period(supervisor.period_us());
+        }
+      } else {
+        ++rx_errors;  // refused configuration (watchdog too long, wrong leg count, ...)
+      }
+      write_outputs();
+      break;
+    }
+    case hipwalk::DECODED_COMMAND:
+      if (supervisor.on_command(reader.frame().command, micros())) {
+        write_outputs();  // at once, not at the next sample
+      }
+      break;
+    case hipwalk::DECODED_SENSOR:
+      ++rx_errors;  // the host never sends sensor frames
+      break;
+    default:
+      ++rx_errors;
+      break;
+  }
+  if (reader.take_overflow()) {
+    rx_overflow = true;
+  }
+}
+
+void send_sample() {
+  hipwalk::SensorFrame frame;
+  noInterrupts();
+  for (uint8_t i = 0; i < N_CHANNELS; ++i) {
+    frame.counts[i / 4][i % 4] = adc_counts[i];
+  }
+  frame.t_us = sample_us;
+  bool missed = overrun;
+  overrun = false;
+  sample_ready = false;
+  interrupts();
+  supervisor.tick(frame.t_us);  // the watchdog, once per sample
+  write_outputs();
+  frame.seq = seq++;
+  frame.n_legs = N_LEGS;
+  frame.status = static_cast<uint8_t>((supervisor.configured() ? hipwalk::STATUS_CONFIGURED : 0) |
+                                      (missed ? hipwalk::STATUS_OVERRUN : 0) |
+                                      (rx_overflow ? hipwalk::STATUS_RX_OVERFLOW : 0));
+  rx_overflow = false;
+  frame.safe_mask = supervisor.safe_mask();
+  frame.watchdog_mask = supervisor.watchdog_mask();
+  frame.rx_errors = rx_errors;
+  frame.cmd_seq = supervisor.cmd_seq();
+  uint8_t wire[hipwalk::MAX_WIRE_SIZE];
+  size_t n = hipwalk::encode_sensor(frame, wire);
+  Serial.write(wire, n);
+}
+
+}  // namespace
+
+ISR(TIMER1_COMPA_vect) {
+  if (converting || sample_ready) {
+    overrun = true;  // the previous sample was not finished or not sent: skip this one
+    return;
+  }
+  sample_us = micros();
+  converting = true;
+  adc_channel = 0;
+  start_conversion(0);
+}
+
+ISR(ADC_vect) {
+  adc_counts[adc_channel] = ADC;
+  if (++adc_channel < N_CHANNELS) {
+    start_conversion(adc_channel);
+  } else {
+    converting = false;
+    sample_ready = true;
+  }
+}
+
+void setup() {
+  // Safe outputs first: the DAC keeps its last value across a reset of the
+  // AVR, so a reset in mid-stride must centre the spool before anything else.
+  pinMode(DAC_CS_PIN, OUTPUT);
+  digitalWrite(DAC_CS_PIN, HIGH);
+  SPI.begin();
+  SPI.beginTransaction(SPISettings(8000000, MSBFIRST, SPI_MODE0));
+  write_outputs();
+  // Hardware watchdog: the valve watchdog runs in loop(), so a hung loop must
+  // not leave the valve commanded. After 30 ms without wdt_reset() the AVR
+  // resets (Optiboot starts the sketch at once after a watchdog reset) and
+  // setup() centres the spool.
+  wdt_enable(WDTO_30MS);
+  Serial.begin(BAUD);
+  ADCSRA = static_cast<uint8_t>(_BV(ADEN) | _BV(ADIE) | _BV(ADPS2) | _BV(ADPS1));  // prescaler 64
+  set_period(supervisor.period_us());
+}
+
+void loop() {
+  wdt_reset();
+  while (Serial.available() > 0) {
+    if (reader.push(static_cast<uint8_t>(Serial.read()))) {
+      handle_piece();
+    }
+  }
+  if (sample_ready) {
+    send_sample();
+  }
+}

@@ -1,0 +1,523 @@
+// hipwalk serial protocol, version 1 (docs/PROTOCOL.md): frame codec and the
+// valve supervisor (per-leg command watchdog), shared by the Arduino sketch
+// (hipwalk_arduino.ino) and the host test program (firmware/test/host_test.cpp).
+//
+// The same protocol is implemented in Python by src/hipwalk_driver/hipwalk_driver/codec.py
+// (codec) and emulator.py (supervisor); firmware/test/vectors.txt holds test
+// vectors both must reproduce byte for byte.
+//
+// Plain C++11 for avr-gcc and g++: no heap, no exceptions, no standard
+// library beyond <stdint.h>/<stddef.h>/<string.h>.
+//
+// Wire format: COBS(payload + CRC) followed by one 0x00 delimiter. Payload
+// fields are little-endian; the CRC (CRC-16/CCITT-FALSE of the payload) is
+// appended most significant byte first, so the CRC of a whole valid frame is 0.
+#ifndef HIPWALK_PROTOCOL_H
+#define HIPWALK_PROTOCOL_H
+
+#include <stddef.h>
+#include <stdint.h>
+#include <string.h>
+
+namespace hipwalk {
+
+const uint8_t PROTOCOL_VERSION = 1;
+const uint8_t SENSOR_TYPE = 0x53;   // 'S'  Arduino -> host, one per sample
+const uint8_t COMMAND_TYPE = 0x56;  // 'V'  host -> Arduino, valve set-points
+const uint8_t CONFIG_TYPE = 0x43;   // 'C'  host -> Arduino, failsafe configuration
+const uint8_t MAX_LEGS = 4;
+const uint16_t WATCHDOG_CEILING_MS = 50;  // a longer watchdog is refused
+const uint16_t PERIOD_MIN_US = 250;       // accepted sample periods
+const uint16_t PERIOD_MAX_US = 20000;
+
+// SensorFrame::status flags
+const uint8_t STATUS_CONFIGURED = 0x01;   // a valid ConfigFrame was accepted since reset
+const uint8_t STATUS_OVERRUN = 0x02;      // a sample period was missed since the previous frame
+const uint8_t STATUS_RX_OVERFLOW = 0x04;  // an over-long incoming frame was discarded since the previous frame
+
+const size_t SENSOR_HEAD_SIZE = 20;
+const size_t COMMAND_HEAD_SIZE = 10;
+const size_t CONFIG_HEAD_SIZE = 11;
+const size_t CRC_SIZE = 2;
+const size_t MAX_FRAME_SIZE = SENSOR_HEAD_SIZE + 8 * MAX_LEGS + CRC_SIZE;  // payload + CRC
+const size_t MAX_ENCODED_SIZE = MAX_FRAME_SIZE + MAX_FRAME_SIZE / 254 + 1;  // COBS, no delimiter
+const size_t MAX_WIRE_SIZE = MAX_ENCODED_SIZE + 1;                          // with delimiter
+
+// ---------------------------------------------------------------------------
+// CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, no reflection, xorout 0.
+// Check value: crc16("123456789") == 0x29B1. Bitwise (no 512-byte table in
+// the AVR's 2 KB of RAM); about 40 us for a 38-byte frame at 16 MHz.
+inline uint16_t crc16_ccitt_false(const uint8_t *data, size_t length) {
+  uint16_t crc = 0xFFFF;
+  for (size_t i = 0; i < length; ++i) {
+    crc ^= static_cast<uint16_t>(data[i]) << 8;
+    for (uint8_t bit = 0; bit < 8; ++bit) {
+      crc = (crc & 0x8000) ? static_cast<uint16_t>((crc << 1) ^ 0x1021)
+                           : static_cast<uint16_t>(crc << 1);
+    }
+  }
+  return crc;
+}
+
+// ---------------------------------------------------------------------------
+// COBS (Cheshire & Baker 1999), canonical: a 254-byte block that ends the
+// input is not followed by an empty block. Returns the encoded length (no
+// delimiter written). `out` needs length + length / 254 + 1 bytes.
+inline size_t cobs_encode(const uint8_t *in, size_t length, uint8_t *out) {
+  size_t code_index = 0;
+  size_t write = 1;
+  uint8_t code = 1;
+  for (size_t i = 0; i < length; ++i) {
+    if (in[i] != 0) {
+      out[write++] = in[i];
+      ++code;
+    }
+    if (in[i] == 0 || code == 0xFF) {
+      out[code_index] = code;
+      code = 1;
+      code_index = write;
+      if (in[i] == 0 || i + 1 < length) {
+        ++write;
+      }
+    }
+  }
+  if (code_index < write) {
+    out[code_index] = code;
+  }
+  return write;
+}
+
+// Decodes `length` COBS bytes (no delimiter). Returns the decoded length, or
+// 0 if the input is malformed (empty, a zero byte, a block running past the end).
+inline size_t cobs_decode(const uint8_t *in, size_t length, uint8_t *out) {
+  size_t read = 0;
+  size_t write = 0;
+  if (length == 0) {
+    return 0;
+  }
+  while (read < length) {
+    uint8_t code = in[read];
+    if (code == 0 || read + code > length) {
+      return 0;
+    }
+    ++read;
+    for (uint8_t i = 1; i < code; ++i) {
+      out[write++] = in[read++];
+    }
+    if (code != 0xFF && read < length) {
+      out[write++] = 0;
+    }
+  }
+  return write;
+}
+
+// ---------------------------------------------------------------------------
+// Little-endian field access.
+inline void put_u16(uint8_t *p, uint16_t v) {
+  p[0] = static_cast<uint8_t>(v);
+  p[1] = static_cast<uint8_t>(v >> 8);
+}
+inline void put_u32(uint8_t *p, uint32_t v) {
+  for (uint8_t i = 0; i < 4; ++i) {
+    p[i] = static_cast<uint8_t>(v >> (8 * i));
+  }
+}
+inline uint16_t get_u16(const uint8_t *p) {
+  return static_cast<uint16_t>(p[0] | (static_cast<uint16_t>(p[1]) << 8));
+}
+inline uint32_t get_u32(const uint8_t *p) {
+  return static_cast<uint32_t>(p[0]) | (static_cast<uint32_t>(p[1]) << 8) |
+         (static_cast<uint32_t>(p[2]) << 16) | (static_cast<uint32_t>(p[3]) << 24);
+}
+
+// ---------------------------------------------------------------------------
+// Frames (field meanings: docs/PROTOCOL.md and codec.py).
+struct SensorFrame {
+  uint32_t seq;
+  uint32_t t_us;
+  uint8_t n_legs;
+  uint8_t status;
+  uint8_t safe_mask;
+  uint8_t watchdog_mask;
+  uint16_t rx_errors;
+  uint32_t cmd_seq;
+  uint16_t counts[MAX_LEGS][4];  // per leg: chamber 1, chamber 2, piston, knee
+};
+
+struct CommandFrame {
+  uint32_t seq;
+  uint8_t heartbeat;
+  uint8_t enable_mask;
+  uint8_t fresh_mask;
+  uint8_t n_legs;
+  uint16_t setpoint[MAX_LEGS];
+};
+
+struct ConfigFrame {
+  uint32_t seq;
+  uint16_t watchdog_ms;
+  uint16_t period_us;
+  uint8_t n_legs;
+  uint16_t safe[MAX_LEGS];
+  uint16_t min[MAX_LEGS];
+  uint16_t max[MAX_LEGS];
+};
+
+// Appends the CRC, COBS-encodes `payload` into `out` and adds the delimiter.
+// Returns the wire length. `out` needs MAX_WIRE_SIZE bytes.
+inline size_t finish_frame(uint8_t *payload, size_t length, uint8_t *out) {
+  uint16_t crc = crc16_ccitt_false(payload, length);
+  payload[length] = static_cast<uint8_t>(crc >> 8);
+  payload[length + 1] = static_cast<uint8_t>(crc);
+  size_t n = cobs_encode(payload, length + CRC_SIZE, out);
+  out[n] = 0;
+  return n + 1;
+}
+
+inline size_t encode_sensor(const SensorFrame &f, uint8_t *out) {
+  uint8_t p[MAX_FRAME_SIZE];
+  uint8_t legs = f.n_legs > MAX_LEGS ? MAX_LEGS : f.n_legs;
+  p[0] = PROTOCOL_VERSION;
+  p[1] = SENSOR_TYPE;
+  put_u32(p + 2, f.seq);
+  put_u32(p + 6, f.t_us);
+  p[10] = legs;
+  p[11] = f.status;
+  p[12] = f.safe_mask;
+  p[13] = f.watchdog_mask;
+  put_u16(p + 14, f.rx_errors);
+  put_u32(p + 16, f.cmd_seq);
+  for (uint8_t leg = 0; leg < legs; ++leg) {
+    for (uint8_t k = 0; k < 4; ++k) {
+      put_u16(p + SENSOR_HEAD_SIZE + 8 * leg + 2 * k, f.counts[leg][k]);
+    }
+  }
+  return finish_frame(p, SENSOR_HEAD_SIZE + 8 * legs, out);
+}
+
+inline size_t encode_command(const CommandFrame &f, uint8_t *out) {
+  uint8_t p[MAX_FRAME_SIZE];
+  uint8_t legs = f.n_legs > MAX_LEGS ? MAX_LEGS : f.n_legs;
+  p[0] = PROTOCOL_VERSION;
+  p[1] = COMMAND_TYPE;
+  put_u32(p + 2, f.seq);
+  p[6] = f.heartbeat;
+  p[7] = f.enable_mask;
+  p[8] = f.fresh_mask;
+  p[9] = legs;
+  for (uint8_t leg = 0; leg < legs; ++leg) {
+    put_u16(p + COMMAND_HEAD_SIZE + 2 * leg, f.setpoint[leg]);
+  }
+  return finish_frame(p, COMMAND_HEAD_SIZE + 2 * legs, out);
+}
+
+inline size_t encode_config(const ConfigFrame &f, uint8_t *out) {
+  uint8_t p[MAX_FRAME_SIZE];
+  uint8_t legs = f.n_legs > MAX_LEGS ? MAX_LEGS : f.n_legs;
+  p[0] = PROTOCOL_VERSION;
+  p[1] = CONFIG_TYPE;
+  put_u32(p + 2, f.seq);
+  put_u16(p + 6, f.watchdog_ms);
+  put_u16(p + 8, f.period_us);
+  p[10] = legs;
+  for (uint8_t leg = 0; leg < legs; ++leg) {
+    put_u16(p + CONFIG_HEAD_SIZE + 6 * leg, f.safe[leg]);
+    put_u16(p + CONFIG_HEAD_SIZE + 6 * leg + 2, f.min[leg]);
+    put_u16(p + CONFIG_HEAD_SIZE + 6 * leg + 4, f.max[leg]);
+  }
+  return finish_frame(p, CONFIG_HEAD_SIZE + 6 * legs, out);
+}
+
+// Decode result: which frame (if any) a delimited piece held.
+enum DecodeResult {
+  DECODED_SENSOR,
+  DECODED_COMMAND,
+  DECODED_CONFIG,
+  ERROR_COBS,
+  ERROR_CRC,
+  ERROR_LENGTH,
+  ERROR_VERSION,
+  ERROR_TYPE
+};
+
+struct AnyFrame {
+  SensorFrame sensor;
+  CommandFrame command;
+  ConfigFrame config;
+};
+
+// Decodes the bytes between two delimiters. A frame is returned only if its
+// CRC is right.
+inline DecodeResult decode_frame(const uint8_t *encoded, size_t length, AnyFrame &f) {
+  uint8_t p[MAX_ENCODED_SIZE];
+  if (length == 0 || length > MAX_ENCODED_SIZE) {
+    return length == 0 ? ERROR_COBS : ERROR_LENGTH;
+  }
+  size_t n = cobs_decode(encoded, length, p);
+  if (n == 0) {
+    return ERROR_COBS;
+  }
+  if (n < 2 + CRC_SIZE) {
+    return ERROR_LENGTH;
+  }
+  size_t body = n - CRC_SIZE;
+  uint16_t crc = static_cast<uint16_t>((static_cast<uint16_t>(p[body]) << 8) | p[body + 1]);
+  if (crc16_ccitt_false(p, body) != crc) {
+    return ERROR_CRC;
+  }
+  if (p[0] != PROTOCOL_VERSION) {
+    return ERROR_VERSION;
+  }
+  if (p[1] == SENSOR_TYPE) {
+    if (body < SENSOR_HEAD_SIZE) return ERROR_LENGTH;
+    uint8_t legs = p[10];
+    if (legs < 1 || legs > MAX_LEGS || body != SENSOR_HEAD_SIZE + 8u * legs) return ERROR_LENGTH;
+    SensorFrame &s = f.sensor;
+    s.seq = get_u32(p + 2);
+    s.t_us = get_u32(p + 6);
+    s.n_legs = legs;
+    s.status = p[11];
+    s.safe_mask = p[12];
+    s.watchdog_mask = p[13];
+    s.rx_errors = get_u16(p + 14);
+    s.cmd_seq = get_u32(p + 16);
+    for (uint8_t leg = 0; leg < legs; ++leg) {
+      for (uint8_t k = 0; k < 4; ++k) {
+        s.counts[leg][k] = get_u16(p + SENSOR_HEAD_SIZE + 8 * leg + 2 * k);
+      }
+    }
+    return DECODED_SENSOR;
+  }
+  if (p[1] == COMMAND_TYPE) {
+    if (body < COMMAND_HEAD_SIZE) return ERROR_LENGTH;
+    uint8_t legs = p[9];
+    if (legs < 1 || legs > MAX_LEGS || body != COMMAND_HEAD_SIZE + 2u * legs) return ERROR_LENGTH;
+    CommandFrame &c = f.command;
+    c.seq = get_u32(p + 2);
+    c.heartbeat = p[6];
+    c.enable_mask = p[7];
+    c.fresh_mask = p[8];
+    c.n_legs = legs;
+    for (uint8_t leg = 0; leg < legs; ++leg) {
+      c.setpoint[leg] = get_u16(p + COMMAND_HEAD_SIZE + 2 * leg);
+    }
+    return DECODED_COMMAND;
+  }
+  if (p[1] == CONFIG_TYPE) {
+    if (body < CONFIG_HEAD_SIZE) return ERROR_LENGTH;
+    uint8_t legs = p[10];
+    if (legs < 1 || legs > MAX_LEGS || body != CONFIG_HEAD_SIZE + 6u * legs) return ERROR_LENGTH;
+    ConfigFrame &g = f.config;
+    g.seq = get_u32(p + 2);
+    g.watchdog_ms = get_u16(p + 6);
+    g.period_us = get_u16(p + 8);
+    g.n_legs = legs;
+    for (uint8_t leg = 0; leg < legs; ++leg) {
+      g.safe[leg] = get_u16(p + CONFIG_HEAD_SIZE + 6 * leg);
+      g.min[leg] = get_u16(p + CONFIG_HEAD_SIZE + 6 * leg + 2);
+      g.max[leg] = get_u16(p + CONFIG_HEAD_SIZE + 6 * leg + 4);
+    }
+    return DECODED_CONFIG;
+  }
+  return ERROR_TYPE;
+}
+
+// ---------------------------------------------------------------------------
+// Incremental receiver: push bytes one by one; at each delimiter the piece is
+// decoded. Back in sync at the next 0x00 after any garbage. A piece longer
+// than any valid frame is discarded up to the next delimiter (overflow).
+class FrameReader {
+ public:
+  FrameReader() : length_(0), overflow_(false) {}
+
+  // Returns true when `byte` completed a piece; then result() tells what it held.
+  bool push(uint8_t byte) {
+    if (byte != 0) {
+      if (length_ < MAX_ENCODED_SIZE) {
+        buffer_[length_++] = byte;
+      } else {
+        overflow_ = true;
+      }
+      return false;
+    }
+    if (overflow_) {
+      overflow_ = false;
+      length_ = 0;
+      result_ = ERROR_LENGTH;
+      overflowed_ = true;
+      return true;
+    }
+    if (length_ == 0) {
+      return false;  // empty piece: two delimiters in a row
+    }
+    result_ = decode_frame(buffer_, length_, frame_);
+    length_ = 0;
+    return true;
+  }
+
+  DecodeResult result() const { return result_; }
+  const AnyFrame &frame() const { return frame_; }
+  // True once after an over-long piece was discarded (reported in the status flags).
+  bool take_overflow() {
+    bool was = overflowed_;
+    overflowed_ = false;
+    return was;
+  }
+
+ private:
+  uint8_t buffer_[MAX_ENCODED_SIZE];
+  size_t length_;
+  bool overflow_;
+  bool overflowed_ = false;
+  DecodeResult result_ = ERROR_COBS;
+  AnyFrame frame_;
+};
+
+// ---------------------------------------------------------------------------
+// Valve supervisor: what the valve outputs are, given the frames received and
+// the time. The failsafe lives here.
+//
+// * Until a valid ConfigFrame arrives every leg is safe at `default_safe`
+//   (the DAC mid-scale the V/I stage maps to the spool centre) and commands
+//   are ignored.
+// * A command frame counts only if it is valid (CRC), has this Arduino's leg
+//   count and a heartbeat different from the previous command's.
+// * Leg i: enable bit clear -> safe at once. Enable and fresh bits set -> the
+//   set-point, clamped to [min, max], is applied and leg i's watchdog fed.
+// * tick(now): a leg whose last fresh command is more than watchdog_us old
+//   goes safe (watchdog bit set). A new fresh command re-enables it.
+//
+// Times are microseconds of a free-running 32-bit clock (micros()); the
+// differences are taken modulo 2^32, so the wrap every 71.6 min is harmless.
+class ValveSupervisor {
+ public:
+  explicit ValveSupervisor(uint8_t n_legs, uint16_t default_safe)
+      : n_legs_(n_legs > MAX_LEGS ? MAX_LEGS : n_legs) {
+    for (uint8_t i = 0; i < MAX_LEGS; ++i) {
+      safe_[i] = default_safe;
+      min_[i] = default_safe;
+      max_[i] = default_safe;
+      output_[i] = default_safe;
+      last_us_[i] = 0;
+    }
+    reset_state();
+  }
+
+  // Returns false (and changes nothing) if the configuration is invalid.
+  bool on_config(const ConfigFrame &f) {
+    if (f.n_legs != n_legs_ || f.watchdog_ms == 0 || f.watchdog_ms > WATCHDOG_CEILING_MS ||
+        f.period_us < PERIOD_MIN_US || f.period_us > PERIOD_MAX_US) {
+      return false;
+    }
+    for (uint8_t i = 0; i < n_legs_; ++i) {
+      if (!(f.min[i] <= f.safe[i] && f.safe[i] <= f.max[i])) {
+        return false;
+      }
+    }
+    for (uint8_t i = 0; i < n_legs_; ++i) {
+      safe_[i] = f.safe[i];
+      min_[i] = f.min[i];
+      max_[i] = f.max[i];
+    }
+    watchdog_us_ = static_cast<uint32_t>(f.watchdog_ms) * 1000u;
+    period_us_ = f.period_us;
+    configured_ = true;
+    go_safe(0xFF, false);  // a (re)configuration starts safe
+    return true;
+  }
+
+  // Returns false if the frame was ignored (not configured, wrong leg count,
+  // repeated heartbeat).
+  bool on_command(const CommandFrame &f, uint32_t now_us) {
+    if (!configured_ || f.n_legs != n_legs_) {
+      return false;
+    }
+    if (have_heartbeat_ && f.heartbeat == last_heartbeat_) {
+      return false;
+    }
+    have_heartbeat_ = true;
+    last_heartbeat_ = f.heartbeat;
+    cmd_seq_ = f.seq;
+    for (uint8_t i = 0; i < n_legs_; ++i) {
+      uint8_t bit = static_cast<uint8_t>(1u << i);
+      if (!(f.enable_mask & bit)) {
+        go_safe(bit, false);
+      } else if (f.fresh_mask & bit) {
+        uint16_t v = f.setpoint[i];
+        output_[i] = v < min_[i] ? min_[i] : (v > max_[i] ? max_[i] : v);
+        last_us_[i] = now_us;
+        active_mask_ |= bit;
+        safe_mask_ &= static_cast<uint8_t>(~bit);
+        watchdog_mask_ &= static_cast<uint8_t>(~bit);
+      }
+    }
+    return true;
+  }
+
+  // The watchdog; call once per sample period (after the received bytes).
+  void tick(uint32_t now_us) {
+    for (uint8_t i = 0; i < n_legs_; ++i) {
+      uint8_t bit = static_cast<uint8_t>(1u << i);
+      if ((active_mask_ & bit) && static_cast<uint32_t>(now_us - last_us_[i]) > watchdog_us_) {
+        go_safe(bit, true);
+      }
+    }
+  }
+
+  uint16_t output(uint8_t leg) const { return output_[leg]; }
+  uint8_t safe_mask() const { return safe_mask_; }
+  uint8_t watchdog_mask() const { return watchdog_mask_; }
+  bool configured() const { return configured_; }
+  uint32_t cmd_seq() const { return cmd_seq_; }
+  uint16_t period_us() const { return period_us_; }
+  uint8_t n_legs() const { return n_legs_; }
+
+ private:
+  void reset_state() {
+    configured_ = false;
+    have_heartbeat_ = false;
+    last_heartbeat_ = 0;
+    cmd_seq_ = 0;
+    active_mask_ = 0;
+    safe_mask_ = static_cast<uint8_t>((1u << n_legs_) - 1u);
+    watchdog_mask_ = 0;
+    watchdog_us_ = static_cast<uint32_t>(WATCHDOG_CEILING_MS) * 1000u;
+    period_us_ = 1000;
+  }
+
+  void go_safe(uint8_t bits, bool by_watchdog) {
+    for (uint8_t i = 0; i < n_legs_; ++i) {
+      uint8_t bit = static_cast<uint8_t>(1u << i);
+      if (bits & bit) {
+        output_[i] = safe_[i];
+        active_mask_ &= static_cast<uint8_t>(~bit);
+        safe_mask_ |= bit;
+        if (by_watchdog) {
+          watchdog_mask_ |= bit;
+        } else {
+          watchdog_mask_ &= static_cast<uint8_t>(~bit);
+        }
+      }
+    }
+  }
+
+  uint8_t n_legs_;
+  bool configured_;
+  bool have_heartbeat_;
+  uint8_t last_heartbeat_;
+  uint32_t cmd_seq_;
+  uint8_t active_mask_;
+  uint8_t safe_mask_;
+  uint8_t watchdog_mask_;
+  uint32_t watchdog_us_;
+  uint16_t period_us_;
+  uint16_t safe_[MAX_LEGS];
+  uint16_t min_[MAX_LEGS];
+  uint16_t max_[MAX_LEGS];
+  uint16_t output_[MAX_LEGS];
+  uint32_t last_us_[MAX_LEGS];
+};
+
+}  // namespace hipwalk
+
+#endif  // HIPWALK_PROTOCOL_H

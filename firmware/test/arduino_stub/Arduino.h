@@ -1,0 +1,30 @@
+// Host stand-in for the Arduino API and the ATmega328P registers the sketch
+// uses: only for `make sketch-syntax` (type and syntax check with g++), never
+// linked or run. The AVR build uses the real Arduino core.
+#ifndef HIPWALK_ARDUINO_STUB_H
+#define HIPWALK_ARDUINO_STUB_H
+#include <stddef.h>
+#include <stdint.h>
+
+#define _BV(bit) (1u << (bit))
+#define ISR(vector) extern "C" void vector(void)
+extern volatile uint8_t ADMUX, ADCSRA, TCCR1A, TCCR1B, TIMSK1;
+extern volatile uint16_t ADC, OCR1A, TCNT1;
+enum { REFS0 = 6, ADSC = 6, ADEN = 7, ADIE = 3, ADPS2 = 2, ADPS1 = 1, WGM12 = 3, CS11 = 1,
+       OCIE1A = 1 };
+enum { LOW = 0, HIGH = 1, OUTPUT = 1 };
+void noInterrupts();
+void interrupts();
+unsigned long micros();
+void pinMode(uint8_t pin, uint8_t mode);
+void digitalWrite(uint8_t pin, uint8_t value);
+
+class HardwareSerial {
+ public:
+  void begin(unsigned long baud);
+  int available();
+  int read();
+  size_t write(const uint8_t *data, size_t n);
+};
+extern HardwareSerial Serial;
+#endif

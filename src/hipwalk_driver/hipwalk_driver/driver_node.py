@@ -1,0 +1,414 @@
+"""driver_node: the Arduino driver, a managed (lifecycle) node.
+
+Bridges the Arduino (serial, protocol in docs/PROTOCOL.md) to exactly the
+topics the sim node uses, so the controllers run unchanged on the rig. One
+node serves every leg, as one Arduino does (parameter ``legs``: ``['']``
+for one un-namespaced leg, ``['left', 'right']`` for two; leg i uses the
+Arduino's slot i and ``driver.calibration.leg<i>``). Per leg:
+
+* publishes ``hip/sensors`` (hipwalk_msgs/HipSensors: stamp from the
+  Arduino's clock, frame_id ``hip`` or ``<leg>_hip``, sequence = the
+  frame's sequence) and ``joint_states`` (hip = theta1 from the piston
+  position through the lever geometry, knee = theta2);
+* subscribes ``hip/valve_command`` (ValveCommand: ``valve_current_a`` and
+  ``enable``) and sends each command to the Arduino at once; a NaN or
+  infinite current is never sent (the leg goes to its safe state, logged),
+  an out-of-range one is clamped to ``driver.current_min_a .. current_max_a``
+  (logged);
+
+and publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray: the serial
+link and each valve, OK/WARN/ERROR, with the counters).
+
+Lifecycle (``autostart:=true``, the default, configures and activates at
+start; with ``autostart:=false`` a lifecycle manager drives it through the
+standard ``~/change_state`` service):
+
+* configure: open the port (retrying with backoff in the background) and
+  stream; diagnostics start; nothing is published on the sensor topics and
+  no command is forwarded;
+* activate: sensor topics published, valve commands forwarded;
+* deactivate: every valve to its safe state at once (enable bits cleared);
+  sensors no longer published;
+* cleanup / shutdown: safe state, port closed.
+
+Inside the configured states the link has its own explicit states
+(:class:`hipwalk_driver.link.LinkState`: disconnected -> waiting ->
+streaming, stalled), reported in the diagnostics. Unplugging the port is
+logged, reported as ERROR and retried with backoff; streaming resumes when
+the port is back, without a restart. Stamps: see :mod:`hipwalk_driver.link`.
+"""
+from __future__ import annotations
+
+import copy
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from sensor_msgs.msg import JointState
+
+from hipwalk_control import params as P
+from hipwalk_control import topics
+from hipwalk_control.geometry import theta1_from_piston
+from hipwalk_control.node_util import run_node, to_stamp
+from hipwalk_control.params import Config, ConfigError, kernel_params
+from hipwalk_control.ros_params import ConfigParameters
+from hipwalk_driver import calibration as cal
+from hipwalk_driver.link import LinkState, SerialLink, diagnose
+from hipwalk_msgs.msg import HipSensors, ValveCommand
+
+SECTIONS = ("actuator", "control")
+NODE_NAME = "arduino_driver"
+#: Aggregated diagnostics topic of ROS (absolute name, as diagnostic_updater uses).
+#: How often the diagnostics timer looks for a link state change to report at once (s).
+DIAGNOSTICS_POLL_S = 0.05
+#: How often the driver checks whether joint_states has a subscriber (s).
+JOINT_CHECK_S = 0.1
+
+
+def _descriptor(text: str, read_only: bool = False) -> ParameterDescriptor:
+    return ParameterDescriptor(description=text, read_only=read_only)
+
+
+class DriverParameters:
+    """The ``driver.*`` parameters of driver.yaml, declared and kept valid (cf. ros_params)."""
+
+    def __init__(self, node: LifecycleNode, check, apply) -> None:
+        self._node = node
+        self._check = check
+        self._apply = apply
+        self._section = cal.load_driver_sections()
+        comments = cal.yaml_comments()
+        self._names = list(cal.flatten(self._section))
+        for dotted, default in cal.flatten(self._section).items():
+            node.declare_parameter(dotted, default, ParameterDescriptor(
+                description=comments.get(dotted, dotted), dynamic_typing=True))
+        for dotted in self._names:
+            P.apply_override(self._section, dotted.split(".", 1)[1],
+                             node.get_parameter(dotted).value)
+        self.config = cal.driver_config_from_section(self._section)  # raises ConfigError
+        node.add_on_set_parameters_callback(self._validate)
+        node.add_post_set_parameters_callback(self._applied)
+
+    def _candidate(self, changes) -> tuple[dict, cal.DriverConfig]:
+        section = copy.deepcopy(self._section)
+        for change in changes:
+            if change.name.startswith(cal.SECTION + "."):
+                P.apply_override(section, change.name.split(".", 1)[1], change.value)
+        return section, cal.driver_config_from_section(section)
+
+    def _validate(self, changes) -> SetParametersResult:
+        if not any(c.name.startswith(cal.SECTION + ".") for c in changes):
+            return SetParametersResult(successful=True)
+        try:
+            self._check(self._candidate(changes)[1], None)
+        except (ConfigError, TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _applied(self, changes) -> None:
+        if not any(c.name.startswith(cal.SECTION + ".") for c in changes):
+            return
+        self._section, self.config = self._candidate(changes)
+        self._node.get_logger().info(
+            "parameters changed: " + ", ".join(f"{c.name}={c.value}" for c in changes))
+        self._apply(self.config)
+
+
+class LegPort:
+    """The topics of one leg."""
+
+    def __init__(self, leg: str) -> None:
+        self.leg = leg
+        self.frame_id = f"{leg}_hip" if leg else "hip"
+        self.joint_names = [f"{leg}_hip" if leg else "hip", f"{leg}_knee" if leg else "knee"]
+        self.sensors = None
+        self.joints = None
+        self.commands = None
+
+
+class DriverNode(LifecycleNode):
+    """The Arduino of one or two legs on the ROS graph."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.exit_code = 0
+        self.done = False
+        legs = list(self.declare_parameter(
+            "legs", [""], _descriptor("leg namespaces: [''] for one leg, ['left', 'right'] for "
+                                      "two; leg i is the Arduino's slot i", read_only=True)).value)
+        self._autostart = bool(self.declare_parameter(
+            "autostart", True, _descriptor("configure and activate at start (false: wait for a "
+                                           "lifecycle manager)", read_only=True)).value)
+        self._duration_s = float(self.declare_parameter(
+            "duration_s", 0.0, _descriptor("stop after this much Arduino time of published "
+                                           "samples, s (0: run on)", read_only=True)).value)
+        self._joint_divider = int(self.declare_parameter(
+            "joint_state_divider", 1, _descriptor("publish joint_states every N samples",
+                                                  read_only=True)).value)
+        if len(set(legs)) != len(legs) or not legs or ("" in legs and len(legs) > 1):
+            raise ConfigError(f"legs must be [''] or distinct names, got {legs!r}")
+        if not (self._duration_s >= 0.0 and math.isfinite(self._duration_s)
+                and self._joint_divider >= 1):
+            raise ConfigError("duration_s must be >= 0 and joint_state_divider >= 1")
+        self._legs = legs
+        self._params = ConfigParameters(self, SECTIONS, apply=self._on_config)
+        self._driver = DriverParameters(self, self._check, self._on_driver_config)
+        self._check(self._driver.config, self._params.config)
+        self._configure_numbers(self._params.config)
+        theta1_from_piston(0.05, self._act)  # compile (or load from numba's cache) now
+        self._link: SerialLink | None = None
+        self._ports = [LegPort(leg) for leg in legs]
+        self._active = False
+        self._first_stamp_ns: int | None = None
+        self._joints_wanted = True
+        self._joint_check_ns = 0
+        self._diagnostics = None
+        self._timer = None
+        self._last_report = None
+        self._last_report_at = 0.0
+        self._last_state = None
+        self.get_logger().info(
+            f"{len(legs)} leg(s) on {self._driver.config.port} at {self._driver.config.baud} "
+            f"baud, watchdog {self._driver.config.watchdog_ms} ms"
+            f"{'' if self._autostart else '; waiting for a lifecycle manager to configure'}")
+        if self._autostart:
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise ConfigError("configure transition failed (see the log)")
+            self.trigger_activate()
+
+    # --- configuration ----------------------------------------------------------------
+    def _check(self, driver: cal.DriverConfig, config: Config | None) -> None:
+        """ConfigError unless ``driver`` (with ``config``) can run ``self._legs``."""
+        config = config or self._params.config
+        if len(driver.calibration) < len(self._legs):
+            raise ConfigError(f"driver.calibration has {len(driver.calibration)} slot(s) for "
+                              f"{len(self._legs)} legs")
+        cal.check_bandwidth(driver.baud, len(self._legs), config.control.rate_hz)
+        centre = config.actuator.valve_current_center_a
+        if not driver.current_min_a <= centre <= driver.current_max_a:
+            raise ConfigError(f"the valve's centre current {centre} A (the safe state) is outside "
+                              f"driver.current_min_a .. current_max_a")
+        period_us = 1e6 / config.control.rate_hz
+        if abs(period_us - round(period_us)) > 1e-6:
+            raise ConfigError(f"control.rate_hz = {config.control.rate_hz} gives a sample period "
+                              f"that is not a whole number of microseconds")
+
+    def _configure_numbers(self, config: Config) -> None:
+        self._act = kernel_params(config.actuator)
+        self._period_us = round(1e6 / config.control.rate_hz)
+        self._safe_currents = [config.actuator.valve_current_center_a] * len(self._legs)
+
+    def _on_config(self, config: Config) -> None:
+        self._check(self._driver.config, config)
+        self._configure_numbers(config)
+        if self._link is not None:
+            self._link.period_us = self._period_us
+            self._link.reconfigure(self._driver.config, self._safe_currents)
+
+    def _on_driver_config(self, driver: cal.DriverConfig) -> None:
+        if self._link is not None:
+            self._link.reconfigure(driver, self._safe_currents)
+
+    # --- lifecycle --------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            for index, port in enumerate(self._ports):
+                port.sensors = self.create_publisher(
+                    HipSensors, topics.leg_topic(port.leg, topics.SENSORS), topics.SENSOR_QOS)
+                port.joints = self.create_publisher(
+                    JointState, topics.leg_topic(port.leg, topics.JOINT_STATES), topics.SENSOR_QOS)
+                port.commands = self.create_subscription(
+                    ValveCommand, topics.leg_topic(port.leg, topics.VALVE_COMMAND),
+                    lambda msg, i=index: self._on_command(i, msg), topics.COMMAND_QOS)
+            self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                                      topics.STATE_QOS)
+            self._link = SerialLink(self._driver.config, len(self._legs), self._period_us,
+                                    self._safe_currents, self._on_sample,
+                                    now_ns=lambda: self.get_clock().now().nanoseconds,
+                                    log=self._log)
+            self._link.start()
+            self._timer = self.create_timer(DIAGNOSTICS_POLL_S, self._publish_diagnostics)
+        except Exception as exc:  # rclpy swallows exceptions of transition callbacks
+            self.get_logger().error(f"configure failed: {exc}")
+            self._teardown()
+            return TransitionCallbackReturn.FAILURE
+        self.get_logger().info("configured: port opening and streaming (not publishing yet)")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = True
+        self._first_stamp_ns = None
+        names = ", ".join(self.resolve_topic_name(topics.leg_topic(p.leg, topics.SENSORS))
+                          for p in self._ports)
+        self.get_logger().info(f"active: publishing {names}, forwarding valve commands")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        sent = self._link.disable() if self._link is not None else False
+        self.get_logger().info("inactive: valves sent to their safe state"
+                               + ("" if sent else " (no port open: the Arduino's watchdog does it)"))
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._teardown()
+        self.get_logger().info("cleaned up: port closed")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _teardown(self) -> None:
+        self._active = False
+        if self._link is not None:
+            self._link.stop()  # safe state first, then close (no ROS needed for that)
+            self._link = None
+        try:
+            self._destroy_entities()
+        except Exception as exc:  # the context may already be shut down (Ctrl-C)
+            self.get_logger().debug(f"destroying entities: {exc}")
+
+    def _destroy_entities(self) -> None:
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+            self._timer = None
+        for port in self._ports:
+            for attr, destroy in (("sensors", self.destroy_publisher),
+                                  ("joints", self.destroy_publisher),
+                                  ("commands", self.destroy_subscription)):
+                entity = getattr(port, attr)
+                if entity is not None:
+                    destroy(entity)
+                    setattr(port, attr, None)
+        if self._diagnostics is not None:
+            self.destroy_publisher(self._diagnostics)
+            self._diagnostics = None
+
+    def destroy_node(self) -> None:
+        # Ctrl-C or shutdown: the valves go safe before the port closes.
+        if self._link is not None:
+            self._teardown()
+            self.get_logger().info("stopped: valves sent to their safe state, port closed")
+        super().destroy_node()
+
+    # --- data -------------------------------------------------------------------------
+    def _log(self, level: str, message: str) -> None:
+        # One call site per severity: rclpy refuses a call site whose severity changes.
+        logger = self.get_logger()
+        if level == "error":
+            logger.error(message)
+        elif level == "warn":
+            logger.warning(message)
+        else:
+            logger.info(message)
+
+    def _on_sample(self, sample) -> None:
+        """A sensor frame (reader thread): publish every leg's sensors and joints."""
+        if not self._active or self.done:
+            return
+        try:
+            self._publish_sample(sample)
+        except Exception:
+            if self.context.ok():
+                raise
+            # Ctrl-C shut the context down under this thread; the teardown follows.
+
+    def _publish_sample(self, sample) -> None:
+        stamp = to_stamp(sample.stamp_ns)
+        if sample.rx_ns >= self._joint_check_ns:
+            # Building joint states costs as much as publishing the samples: skip them while
+            # nobody listens (re-checked every JOINT_CHECK_S, so a new subscriber gets them).
+            self._joints_wanted = any(p.joints.get_subscription_count() > 0 for p in self._ports)
+            self._joint_check_ns = sample.rx_ns + int(JOINT_CHECK_S * 1e9)
+        joints_now = self._joints_wanted and sample.sequence % self._joint_divider == 0
+        for port, (p1_pa, p2_pa, piston_m, knee_rad) in zip(self._ports, sample.legs):
+            msg = HipSensors()
+            msg.header.stamp = stamp
+            msg.header.frame_id = port.frame_id
+            msg.sequence = sample.sequence
+            msg.chamber_1_pressure_pa = p1_pa
+            msg.chamber_2_pressure_pa = p2_pa
+            msg.piston_position_m = piston_m
+            msg.knee_angle_rad = knee_rad
+            port.sensors.publish(msg)
+            if joints_now:
+                joints = JointState()
+                joints.header = msg.header
+                joints.name = port.joint_names
+                joints.position = [theta1_from_piston(piston_m, self._act), knee_rad]
+                port.joints.publish(joints)
+        if self._duration_s > 0.0:
+            if self._first_stamp_ns is None:
+                self._first_stamp_ns = sample.stamp_ns
+            elif sample.stamp_ns - self._first_stamp_ns >= self._duration_s * 1e9:
+                self.get_logger().info(f"duration {self._duration_s:g} s reached")
+                self.done = True
+
+    def _on_command(self, leg: int, msg: ValveCommand) -> None:
+        if not self._active or self._link is None:
+            return
+        problem = self._link.command(leg, msg.valve_current_a, bool(msg.enable), msg.sequence)
+        name = self._ports[leg].leg or "hip"
+        if problem == "non-finite":
+            self.get_logger().error(
+                f"{name}: valve current {msg.valve_current_a!r} A is not finite: not sent, the "
+                f"valve goes to its safe state", throttle_duration_sec=1.0)
+        elif problem == "clamped":
+            config = self._driver.config
+            self.get_logger().warning(
+                f"{name}: valve current {msg.valve_current_a:.6g} A outside "
+                f"{config.current_min_a:g} .. {config.current_max_a:g} A: clamped",
+                throttle_duration_sec=1.0)
+
+    # --- diagnostics --------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        if self._link is None or self._diagnostics is None:
+            return
+        snapshot = self._link.snapshot()
+        due = snapshot.monotonic_s - self._last_report_at >= self._driver.config.diagnostics_period_s
+        if not due and snapshot.state == self._last_state:
+            return
+        self._last_state = snapshot.state
+        reports = diagnose(snapshot, self._last_report, self._driver.config, self._legs,
+                           self._active, NODE_NAME)
+        self._last_report, self._last_report_at = snapshot, snapshot.monotonic_s
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        for report in reports:
+            array.status.append(DiagnosticStatus(
+                level=bytes([report.level]), name=report.name, message=report.message,
+                hardware_id=snapshot.port,
+                values=[KeyValue(key=k, value=v) for k, v in report.values]))
+        self._diagnostics.publish(array)
+
+    @property
+    def link_state(self) -> LinkState | None:
+        return None if self._link is None else self._link.state
+
+
+def _spin(node: DriverNode) -> None:
+    import rclpy
+
+    while rclpy.ok() and not node.done:
+        try:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        except Exception:
+            if node.context.ok():
+                raise
+            return  # Ctrl-C shut the context down while spinning: a normal stop
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(DriverNode, "driver_node", args, spin=_spin)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,661 @@
+"""Arduino emulator: the firmware's behaviour on a pseudo-terminal, backed by the plant.
+
+ROS-free. It opens a pty, speaks protocol version 1 (docs/PROTOCOL.md) on
+it exactly as the firmware does, and stands in for the rig: the sensors are
+those of :class:`hipwalk_sim.simulated_leg.SimulatedLeg` (truth plant,
+sensor noise, ADC quantisation of sim.yaml), turned into ADC counts with the
+inverse of driver.yaml's calibration, and the valve set-point it receives
+(DAC counts) is turned back into a valve current with the inverse of the
+valve calibration and drives the plant. So the real driver, through real
+serial I/O, runs the full graph::
+
+    arduino_emulator --link /tmp/hipwalk_arduino &
+    bringup --hardware --port /tmp/hipwalk_arduino
+
+Like the Arduino it runs on the wall clock: one sample per period at
+absolute deadlines (a late tick is caught up, never skipped unless the
+process was stopped for over a second). Per tick: read what the host sent
+and apply it through :class:`~hipwalk_driver.supervisor.ValveSupervisor`
+(the firmware's failsafe, same rules), run the watchdog, sample the plant
+and send the frame, then advance the plant one period with the valve
+set-points held. Its clock (``t_us`` of the frames) is that of the plant:
+``start_us + k * period_us``, wrapping at 2^32 like ``micros()``.
+
+Faults, switchable at run time (methods, or datagrams on ``--control``):
+
+* ``corrupt P``: each frame is damaged with probability P (a flipped byte,
+  or a burst of garbage bytes before it);
+* ``drop P``: each frame is dropped with probability P;
+* ``stall S``: no frame is sent for S seconds (the Arduino keeps running:
+  its watchdog makes the valve safe when the commands stop);
+* ``unplug S [reset]``: the pty is closed (the host sees a hang-up) and its
+  link removed for S seconds, then a new pty appears under the same link;
+  with ``reset`` the Arduino restarts (sequence and clock from 0,
+  unconfigured);
+* ``clear``: no fault.
+
+Every safe-state transition of a leg is an :class:`ValveEvent`, with the
+time since that leg's last valid command on the emulator's clock and on the
+wall clock (``--events`` writes them as JSON lines): that is how the
+watchdog bound (safe within watchdog + one period of the last command) is
+measured.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import errno
+import json
+import math
+import os
+import random
+import signal
+import socket
+import sys
+import threading
+import time
+import tty
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from hipwalk_control.params import Config, ConfigError, kernel_params, load_config
+from hipwalk_driver import codec
+from hipwalk_driver.calibration import DriverConfig, load_driver_config
+from hipwalk_driver.supervisor import ValveSupervisor
+
+_U32 = 0xFFFFFFFF
+#: DAC mid-scale: the firmware's safe output before configuration (the V/I stage centres the spool there).
+DEFAULT_SAFE_FRACTION = 0.5
+#: A process stopped for longer than this (s) resynchronises instead of catching up.
+RESYNC_AFTER_S = 1.0
+
+
+@dataclass(frozen=True)
+class ValveEvent:
+    """A leg's valve entering (``safe``) or leaving (``active``) its safe state."""
+
+    event: str                  # "safe" | "active"
+    leg: int
+    reason: str                 # safe: "watchdog" | "disabled" | "configured" | "reset"; active: "command"
+    t_us: int                   # emulator clock at the transition (us since start, not wrapped)
+    wall_ns: int                # time.monotonic_ns() at the transition
+    last_command_t_us: int | None
+    last_command_wall_ns: int | None
+
+    @property
+    def elapsed_ms(self) -> float | None:
+        """Emulator-clock time from the leg's last valid command to this event (ms)."""
+        if self.last_command_t_us is None:
+            return None
+        return (self.t_us - self.last_command_t_us) * 1e-3
+
+    @property
+    def elapsed_wall_ms(self) -> float | None:
+        """Wall-clock time from the leg's last valid command to this event (ms)."""
+        if self.last_command_wall_ns is None:
+            return None
+        return (self.wall_ns - self.last_command_wall_ns) * 1e-6
+
+    def as_dict(self) -> dict:
+        out = dataclasses.asdict(self)
+        out["elapsed_ms"] = self.elapsed_ms
+        out["elapsed_wall_ms"] = self.elapsed_wall_ms
+        return out
+
+
+@dataclass
+class EmulatorCounters:
+    """What the emulator did (for tests and the exit summary)."""
+
+    ticks: int = 0
+    frames_sent: int = 0
+    frames_dropped: int = 0       # dropped by the 'drop' fault
+    frames_corrupted: int = 0     # damaged by the 'corrupt' fault
+    frames_stalled: int = 0       # not sent during a 'stall' or while unplugged
+    tx_overflow: int = 0          # not (fully) sent because the host did not read
+    commands: int = 0             # command frames applied
+    configs: int = 0              # configurations accepted
+    rx_errors: int = 0            # frames refused (as reported in SensorFrame.rx_errors)
+    resyncs: int = 0              # the process was stopped and the clock jumped
+    end_stops: int = 0            # periods that ended with the piston on an end cap (_end_stops)
+    plant_failures: int = 0       # a leg's plant state became unusable and was reset to rest
+    errors: int = 0               # unexpected exceptions in a tick (reported, not fatal)
+
+
+class ArduinoEmulator:
+    """The firmware on a pty, with the plant behind it.
+
+    Parameters
+    ----------
+    config : Config
+        Plant, sensor and control parameters (the YAML files of hipwalk_bringup).
+    driver : DriverConfig
+        Calibration (its inverse turns SI values into counts) and ADC/DAC bits.
+    n_legs : int
+        Legs of this Arduino (1 or 2; leg slot i uses calibration slot i).
+    link : path, optional
+        A symlink to the pty's slave that follows it across ``unplug``.
+    start_us : int
+        The clock's value at the first sample (set near 2^32 to test the wrap).
+    seed : int, optional
+        Faults' random seed; the sensor noise uses sim.seed + leg as the sim node does.
+    on_event : callable, optional
+        Called with every :class:`ValveEvent` (from the emulator's thread).
+    on_record : callable, optional
+        Called with a dict for every other notable event (fault switched,
+        unplugged, plugged), for logs.
+    """
+
+    def __init__(self, config: Config, driver: DriverConfig, n_legs: int = 1,
+                 link: str | Path | None = None, start_us: int = 0, seed: int = 0,
+                 on_event: Callable[[ValveEvent], None] | None = None,
+                 on_record: Callable[[dict], None] | None = None) -> None:
+        from hipwalk_sim.simulated_leg import SimulatedLeg  # numba compile/cache load: not at import
+
+        if not 1 <= n_legs <= len(driver.calibration):
+            raise ConfigError(f"n_legs must be in 1..{len(driver.calibration)} (calibration slots "
+                              f"of driver.yaml), got {n_legs}")
+        self.config = config
+        self.driver = driver
+        self.n_legs = n_legs
+        self.link = Path(link) if link is not None else None
+        self.period_us = round(config.control.period_s * 1e6)
+        self._start_us = start_us & _U32
+        self._rng = random.Random(seed)
+        self._on_event = on_event
+        self._on_record = on_record
+        self._act = kernel_params(config.actuator)
+        self._new_plant = lambda leg: SimulatedLeg(config, config.sim.seed + leg)
+        self._plants = [self._new_plant(i) for i in range(n_legs)]
+        self._default_safe = round(((1 << driver.dac_bits) - 1) * DEFAULT_SAFE_FRACTION + 0.5)
+        self.events: list[ValveEvent] = []
+        self.counters = EmulatorCounters()
+        self.slave_name: str | None = None
+        self._master: int | None = None
+        self._slave: int | None = None
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        # Faults (plain attributes: set from any thread).
+        self.corrupt_rate = 0.0
+        self.drop_rate = 0.0
+        self._stall_until = 0.0
+        self._unplug_until = 0.0
+        self._unplug_reset = False
+        self._reset_arduino()
+
+    # --- Arduino state ----------------------------------------------------------
+    def _reset_arduino(self) -> None:
+        self.supervisor = ValveSupervisor(self.n_legs, self._default_safe)
+        self._decoder = codec.FrameDecoder(skip_partial=False)
+        self._decoder_errors = 0
+        self._decoder_length_errors = 0
+        self._seq = 0
+        self._k = 0                 # samples since reset (the clock)
+        self._rx_overflow = False
+        self._overrun = False
+        self._rx_errors = 0
+        self._last_command_t_us = [None] * self.n_legs
+        self._last_command_wall_ns = [None] * self.n_legs
+        self._prev_safe_mask = self.supervisor.safe_mask
+
+    @property
+    def t_us(self) -> int:
+        """The emulator's clock, us since start (not wrapped)."""
+        return self._k * self.period_us
+
+    @property
+    def clock_us(self) -> int:
+        """The Arduino's ``micros()`` now: start_us + t_us, wrapped to 32 bits."""
+        return (self._start_us + self.t_us) & _U32
+
+    # --- pty ----------------------------------------------------------------------
+    def open_port(self) -> str:
+        """Create the pty (and its link); returns the slave's device path."""
+        master, slave = os.openpty()
+        tty.setraw(slave)  # no echo, no line editing: a raw byte pipe like a UART
+        os.set_blocking(master, False)
+        self._master, self._slave = master, slave
+        self.slave_name = os.ttyname(slave)
+        if self.link is not None:
+            temporary = self.link.with_name(self.link.name + ".new")
+            temporary.unlink(missing_ok=True)
+            os.symlink(self.slave_name, temporary)
+            os.replace(temporary, self.link)  # atomic: the host never sees a half-made link
+        return self.slave_name
+
+    def close_port(self) -> None:
+        """Close the pty (the host's open port hangs up) and remove the link."""
+        if self.link is not None and self.link.is_symlink():
+            self.link.unlink(missing_ok=True)
+        for fd in (self._master, self._slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self._master = self._slave = None
+
+    @property
+    def port(self) -> str:
+        """Where the host opens the port: the link if there is one, else the slave device."""
+        if self.link is not None:
+            return str(self.link)
+        if self.slave_name is None:
+            raise RuntimeError("open_port() first")
+        return self.slave_name
+
+    # --- faults -------------------------------------------------------------------
+    def set_faults(self, corrupt: float | None = None, drop: float | None = None) -> None:
+        """Probability per frame of corrupting / dropping it (None: unchanged)."""
+        for name, value in (("corrupt", corrupt), ("drop", drop)):
+            if value is not None and not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} probability must be in 0..1, got {value!r}")
+        if corrupt is not None:
+            self.corrupt_rate = corrupt
+        if drop is not None:
+            self.drop_rate = drop
+
+    def stall(self, seconds: float) -> None:
+        """Send nothing for ``seconds`` (the Arduino keeps running)."""
+        self._stall_until = time.monotonic() + seconds
+
+    def unplug(self, seconds: float, reset: bool = False) -> None:
+        """Pull the cable for ``seconds``; ``reset``: the Arduino restarts when it is back."""
+        self._unplug_reset = reset
+        self._unplug_until = time.monotonic() + seconds
+
+    def clear_faults(self) -> None:
+        self.corrupt_rate = self.drop_rate = 0.0
+        self._stall_until = 0.0
+        self._unplug_until = min(self._unplug_until, time.monotonic())
+
+    def control(self, line: str) -> str:
+        """Apply one control command (``corrupt 0.05``, ``stall 0.5``, ``clear``, ...)."""
+        words = line.split()
+        if not words:
+            return "empty"
+        name, args = words[0], words[1:]
+        try:
+            if name == "corrupt" and len(args) == 1:
+                self.set_faults(corrupt=float(args[0]))
+            elif name == "drop" and len(args) == 1:
+                self.set_faults(drop=float(args[0]))
+            elif name == "stall" and len(args) == 1:
+                self.stall(float(args[0]))
+            elif name == "unplug" and len(args) in (1, 2) and args[1:] in ([], ["reset"]):
+                self.unplug(float(args[0]), reset=args[1:] == ["reset"])
+            elif name == "clear" and not args:
+                self.clear_faults()
+            elif name == "quit" and not args:
+                self.request_stop()
+            else:
+                return f"unknown command {line!r}"
+        except ValueError as exc:
+            return f"bad command {line!r}: {exc}"
+        self._emit_raw({"event": "fault", "command": line.strip(), "t_us": self.t_us,
+                        "wall_ns": time.monotonic_ns()})
+        return "ok"
+
+    # --- running ------------------------------------------------------------------
+    def start(self) -> str:
+        """Open the port and run in a thread; returns the port path."""
+        if self._master is None:
+            self.open_port()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self.run, name="arduino_emulator", daemon=True)
+        self._thread.start()
+        return self.port
+
+    def request_stop(self) -> None:
+        """Make :meth:`run` return after the current tick (safe from a signal handler)."""
+        self._stop.set()
+
+    def stop(self) -> None:
+        """Stop the thread and close the port."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        self.close_port()
+
+    def run(self, poll: Callable[[], None] | None = None) -> None:
+        """The real-time loop (until :meth:`stop` or ``quit``); ``poll`` is called every tick."""
+        if self._master is None:
+            self.open_port()
+        period_s = self.period_us * 1e-6
+        next_time = time.monotonic()
+        while not self._stop.is_set():
+            next_time += period_s
+            delay = next_time - time.monotonic()
+            if delay > 0.0:
+                time.sleep(delay)
+            elif delay < -RESYNC_AFTER_S:
+                # The process was stopped: the Arduino's clock ran on without samples.
+                skipped = int(-delay / period_s)
+                self._k += skipped
+                self._overrun = True
+                self.counters.resyncs += 1
+                next_time = time.monotonic()
+            try:
+                if poll is not None:
+                    poll()
+                self.tick()
+            except Exception as exc:  # the Arduino never stops: report and go on
+                self.counters.errors += 1
+                if self.counters.errors == 1:
+                    print(f"arduino_emulator: error in a tick: {exc!r} (counted, not repeated)",
+                          file=sys.stderr, flush=True)
+                self._emit_raw({"event": "error", "error": repr(exc), "t_us": self.t_us,
+                                "wall_ns": time.monotonic_ns()})
+
+    def tick(self) -> None:
+        """One sample period (called by :meth:`run`; tests may call it directly)."""
+        with self._lock:
+            self._tick()
+
+    def _tick(self) -> None:
+        now = time.monotonic()
+        self._handle_unplug(now)
+        wall_ns = time.monotonic_ns()
+        t_wire = self.clock_us
+        # 1. What the host sent since the last tick.
+        for frame in self._decoder.feed(self._receive()):
+            self._apply(frame, t_wire, wall_ns)
+        errors = sum(self._decoder.errors.values())
+        if errors != self._decoder_errors:
+            self._rx_errors += errors - self._decoder_errors
+            self._decoder_errors = errors
+        if self._decoder.errors["length"] != self._decoder_length_errors:
+            self._rx_overflow = True  # (the firmware reports only over-long pieces this way)
+            self._decoder_length_errors = self._decoder.errors["length"]
+        # 2. The watchdog.
+        self.supervisor.tick(t_wire)
+        self._record_transitions(wall_ns, "watchdog")
+        # 3. Sample, send.
+        frame = codec.SensorFrame(
+            seq=self._seq & _U32, t_us=t_wire,
+            status=((codec.STATUS_CONFIGURED if self.supervisor.configured else 0)
+                    | (codec.STATUS_OVERRUN if self._overrun else 0)
+                    | (codec.STATUS_RX_OVERFLOW if self._rx_overflow else 0)),
+            safe_mask=self.supervisor.safe_mask, watchdog_mask=self.supervisor.watchdog_mask,
+            rx_errors=self._rx_errors & 0xFFFF, cmd_seq=self.supervisor.cmd_seq & _U32,
+            legs=tuple(self._sample(i) for i in range(self.n_legs)))
+        self._overrun = self._rx_overflow = False
+        self._seq += 1
+        self._send(codec.encode(frame), now)
+        # 4. The plant over the next period, valve set-points held.
+        for i, plant in enumerate(self._plants):
+            current = (self.driver.calibration[i].valve.to_current(self.supervisor.outputs[i])
+                       if self.supervisor.configured
+                       else None)  # DAC mid-scale before configuration: spool centred
+            try:
+                plant.advance(current)
+                self._end_stops(i)
+            except ValueError as exc:
+                self._plant_failure(i, exc)
+        self._k += 1
+        self.counters.ticks += 1
+        self.counters.rx_errors = self._rx_errors
+
+    def _end_stops(self, leg: int) -> None:
+        """The cylinder's end caps (the plant model has none).
+
+        After each period, a piston beyond 0 or the stroke L is put back on the
+        cap it passed; its motion into the cap stops (an inelastic impact) and
+        the chamber pressures follow the volume change polytropically
+        (P V^alpha_work constant, the plant's own gas law), so the gas state
+        stays consistent. Within one period the overshoot is a millimetre or
+        two, far from where the plant refuses a vanishing chamber volume.
+        """
+        from hipwalk_control.geometry import piston_position, piston_velocity, theta1_from_piston
+        from hipwalk_control.pneumatics import chamber_volumes
+        from hipwalk_sim.plant import DTHETA1, P1, P2, THETA1
+
+        state = self._plants[leg].state
+        act = self._act
+        x = piston_position(float(state[THETA1]), act)
+        if 0.0 <= x <= act.stroke_m:
+            return
+        x_cap = min(max(x, 0.0), act.stroke_m)
+        v1, v2 = chamber_volumes(x, act)
+        w1, w2 = chamber_volumes(x_cap, act)
+        state[P1] *= (v1 / w1) ** act.alpha_work
+        state[P2] *= (v2 / w2) ** act.alpha_work
+        dx = piston_velocity(float(state[THETA1]), float(state[DTHETA1]), act)
+        state[THETA1] = theta1_from_piston(x_cap, act)
+        if (x > act.stroke_m and dx > 0.0) or (x < 0.0 and dx < 0.0):
+            state[DTHETA1] = 0.0
+        self.counters.end_stops += 1
+
+    def _plant_failure(self, leg: int, exc: ValueError) -> None:
+        """The plant refused its state: put the leg back at rest, as an operator would."""
+        self.counters.plant_failures += 1
+        self._plants[leg] = self._new_plant(leg)
+        self._emit_raw({"event": "plant_failure", "leg": leg, "error": str(exc),
+                        "t_us": self.t_us, "wall_ns": time.monotonic_ns()})
+
+    def _sample(self, leg: int) -> tuple[int, int, int, int]:
+        piston_m, theta2_rad, p1_pa, p2_pa = self._plants[leg].sample()
+        return self.driver.calibration[leg].to_adc(p1_pa, p2_pa, piston_m, theta2_rad,
+                                                   self.driver.adc_bits)
+
+    def _apply(self, frame: codec.Frame, t_wire: int, wall_ns: int) -> None:
+        if isinstance(frame, codec.ConfigFrame):
+            if frame.period_us != self.period_us:
+                self._rx_errors += 1  # the emulated plant runs at control.rate_hz only
+                return
+            if self.supervisor.on_config(frame):
+                self.counters.configs += 1
+                self._record_transitions(wall_ns, "configured")
+            else:
+                self._rx_errors += 1
+        elif isinstance(frame, codec.CommandFrame):
+            if self.supervisor.on_command(frame, t_wire):
+                self.counters.commands += 1
+                for i in range(self.n_legs):
+                    bit = 1 << i
+                    if frame.enable_mask & bit and frame.fresh_mask & bit:
+                        self._last_command_t_us[i] = self.t_us
+                        self._last_command_wall_ns[i] = wall_ns
+                self._record_transitions(wall_ns, "disabled")
+        else:
+            self._rx_errors += 1  # a sensor frame sent to the Arduino
+
+    def _record_transitions(self, wall_ns: int, safe_reason: str) -> None:
+        now_mask = self.supervisor.safe_mask
+        changed = now_mask ^ self._prev_safe_mask
+        self._prev_safe_mask = now_mask
+        for i in range(self.n_legs):
+            bit = 1 << i
+            if not changed & bit:
+                continue
+            if now_mask & bit:
+                event = ValveEvent("safe", i, safe_reason, self.t_us, wall_ns,
+                                   self._last_command_t_us[i], self._last_command_wall_ns[i])
+            else:
+                event = ValveEvent("active", i, "command", self.t_us, wall_ns,
+                                   self._last_command_t_us[i], self._last_command_wall_ns[i])
+            self.events.append(event)
+            self._emit(event)
+
+    def _emit(self, event: ValveEvent) -> None:
+        if self._on_event is not None:
+            self._on_event(event)
+
+    def _emit_raw(self, record: dict) -> None:
+        if self._on_record is not None:
+            self._on_record(record)
+
+    # --- I/O ----------------------------------------------------------------------
+    def _receive(self) -> bytes:
+        if self._master is None:
+            return b""
+        chunks = []
+        while True:
+            try:
+                data = os.read(self._master, 4096)
+            except BlockingIOError:
+                break
+            except OSError as exc:
+                if exc.errno == errno.EIO:  # no one has the slave open
+                    break
+                raise
+            if not data:
+                break
+            chunks.append(data)
+        return b"".join(chunks)
+
+    def _send(self, wire: bytes, now: float) -> None:
+        if self._master is None or now < self._stall_until:
+            self.counters.frames_stalled += 1
+            return
+        if self.drop_rate and self._rng.random() < self.drop_rate:
+            self.counters.frames_dropped += 1
+            return
+        if self.corrupt_rate and self._rng.random() < self.corrupt_rate:
+            self.counters.frames_corrupted += 1
+            wire = self._corrupt(wire)
+        try:
+            written = os.write(self._master, wire)
+        except BlockingIOError:
+            self.counters.tx_overflow += 1
+            return
+        except OSError as exc:
+            if exc.errno == errno.EIO:
+                self.counters.tx_overflow += 1
+                return
+            raise
+        if written == len(wire):
+            self.counters.frames_sent += 1
+        else:
+            self.counters.tx_overflow += 1
+
+    def _corrupt(self, wire: bytes) -> bytes:
+        data = bytearray(wire)
+        if self._rng.random() < 0.5:
+            index = self._rng.randrange(len(data))  # may hit the delimiter: two frames merge
+            data[index] ^= self._rng.randrange(1, 256)
+            return bytes(data)
+        garbage = bytes(self._rng.randrange(256) for _ in range(self._rng.randrange(1, 24)))
+        return garbage + bytes(data)
+
+    def _handle_unplug(self, now: float) -> None:
+        if now < self._unplug_until:
+            if self._master is not None:
+                self.close_port()
+                self._emit_raw({"event": "unplugged", "t_us": self.t_us,
+                                "wall_ns": time.monotonic_ns()})
+        elif self._master is None and self._unplug_until > 0.0:
+            self._unplug_until = 0.0
+            if self._unplug_reset:
+                self._unplug_reset = False
+                before = self._prev_safe_mask
+                self._reset_arduino()
+                self._prev_safe_mask = before
+                self._record_transitions(time.monotonic_ns(), "reset")
+            self.open_port()
+            self._emit_raw({"event": "plugged", "port": self.slave_name, "t_us": self.t_us,
+                            "wall_ns": time.monotonic_ns()})
+
+
+# --- console script -----------------------------------------------------------
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="arduino_emulator",
+        description="Emulate the hipwalk Arduino on a pseudo-terminal, backed by the plant.")
+    parser.add_argument("--legs", type=int, default=1, choices=(1, 2), help="legs (default 1)")
+    parser.add_argument("--link", help="symlink to the pty, kept across unplug (e.g. /tmp/hipwalk_arduino)")
+    parser.add_argument("--events", help="write valve safe-state events (JSON lines) to this file")
+    parser.add_argument("--control", help="Unix datagram socket for fault commands "
+                                          "(corrupt P | drop P | stall S | unplug S [reset] | clear | quit)")
+    parser.add_argument("--driver-config", help="driver.yaml to take the calibration from "
+                                                "(default: the installed one)")
+    parser.add_argument("--start-us", type=int, default=0,
+                        help="clock value at the first sample (e.g. 4294000000 to cross the 2^32 wrap)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the fault draws")
+    parser.add_argument("--corrupt", type=float, default=0.0, help="start with this corruption probability")
+    parser.add_argument("--drop", type=float, default=0.0, help="start with this drop probability")
+    parser.add_argument("--priority", type=int, default=0, metavar="NICE",
+                        help="lower this process's nice value by NICE (e.g. 10) when permitted: "
+                             "the emulator stands in for a separate microcontroller, so the "
+                             "host's load should not starve it (default 0: unchanged)")
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    options = parse_args(sys.argv[1:] if argv is None else argv)
+    if options.priority:
+        try:
+            os.nice(-abs(options.priority))
+        except OSError as exc:  # not permitted (no CAP_SYS_NICE): run at normal priority
+            print(f"arduino_emulator: cannot raise the priority ({exc}); running at normal "
+                  f"priority", file=sys.stderr, flush=True)
+    events = open(options.events, "a", encoding="utf-8") if options.events else None
+
+    def write(record: dict) -> None:
+        if events is not None:
+            events.write(json.dumps(record) + "\n")
+            events.flush()
+
+    try:
+        emulator = ArduinoEmulator(load_config(), load_driver_config(options.driver_config),
+                                   n_legs=options.legs, link=options.link,
+                                   start_us=options.start_us, seed=options.seed,
+                                   on_event=lambda event: write(event.as_dict()), on_record=write)
+        emulator.set_faults(corrupt=options.corrupt, drop=options.drop)
+    except (ConfigError, ValueError) as exc:
+        print(f"arduino_emulator: {exc}", file=sys.stderr)
+        return 2
+    control = None
+    if options.control:
+        Path(options.control).unlink(missing_ok=True)
+        control = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        control.bind(options.control)
+        control.setblocking(False)
+
+    def poll() -> None:
+        if control is None:
+            return
+        while True:
+            try:
+                data = control.recv(256)
+            except BlockingIOError:
+                return
+            answer = emulator.control(data.decode("utf-8", errors="replace"))
+            if answer != "ok":
+                print(f"arduino_emulator: {answer}", file=sys.stderr, flush=True)
+
+    def interrupt(signum, frame):  # noqa: ARG001
+        emulator.request_stop()
+
+    signal.signal(signal.SIGINT, interrupt)
+    signal.signal(signal.SIGTERM, interrupt)
+    device = emulator.open_port()
+    print(f"arduino_emulator: pty {device}"
+          f"{f' (link {emulator.link})' if emulator.link else ''}, {emulator.n_legs} leg(s) at "
+          f"{1e6 / emulator.period_us:g} Hz; Ctrl-C to stop", flush=True)
+    try:
+        emulator.run(poll)
+    finally:
+        emulator.close_port()
+        if control is not None:
+            control.close()
+            Path(options.control).unlink(missing_ok=True)
+        c = emulator.counters
+        print(f"arduino_emulator: stopped after {c.ticks} samples: {c.frames_sent} frames sent, "
+              f"{c.frames_dropped} dropped, {c.frames_corrupted} corrupted, {c.frames_stalled} "
+              f"not sent (stall/unplug), {c.tx_overflow} lost (host not reading); "
+              f"{c.commands} commands, {c.configs} configurations, {c.rx_errors} refused; "
+              f"{c.end_stops} end-stop impact(s), {c.plant_failures} plant failure(s), "
+              f"{c.errors} error(s)",
+              flush=True)
+        if events is not None:
+            events.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
