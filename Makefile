@@ -1,12 +1,16 @@
 # hipwalk: the two commands are `make test` and `make demo` (see README).
 SHELL := /bin/bash
-.PHONY: setup test demo clean
+.PHONY: setup test test-hil demo clean
 
 setup:
 	@scripts/setup.sh
 
 test: setup
 	@scripts/run_tests.sh
+
+# Realtime hardware-in-the-loop tests (emulator + driver on the wall clock): on a quiet machine.
+test-hil: setup
+	@source scripts/env.sh && python -m pytest -ra tests/realtime
 
 clean:
 	rm -rf build install log .venv

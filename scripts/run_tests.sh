@@ -7,4 +7,5 @@ source "$ROOT/scripts/env.sh"
 cd "$ROOT"
 dirs=()
 for d in src/*/test tests; do [ -d "$d" ] && dirs+=("$d"); done
-exec python -m pytest -ra "$@" "${dirs[@]}"
+# tests/realtime (HIL on the wall clock) runs separately: `make test-hil`.
+exec python -m pytest -ra --ignore=tests/realtime "$@" "${dirs[@]}"

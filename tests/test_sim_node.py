@@ -63,4 +63,5 @@ def test_realtime_mode_runs_on_the_wall_clock_and_tracks(processes, ros_node):
     # Realtime depends on machine load (late commands disturb the loop), so the
     # bound is loose; lockstep is where exact tracking is tested.
     errors = np.array([m.theta1_error_rad for m in late])
-    assert np.sqrt(np.mean(errors ** 2)) < 0.03
+    # Untracked, the RMS error would be ~0.21 rad; seen here 0.004-0.044 with load.
+    assert np.sqrt(np.mean(errors ** 2)) < 0.08
