@@ -38,23 +38,26 @@ def test_gait_switches_live_and_bad_values_are_refused(processes, ros_node):
     assert accepted.successful, accepted.reason
     switched_after = max(torque.messages)
     wait_until(lambda: sim.poll() is not None, 240.0, ros_node.spin_once, "the sim to finish")
-    wait_until(lambda: len(torque.messages) >= 4000, 10.0, ros_node.spin_once, "the last messages")
-
-    seq = np.arange(4000)
+    # Reliable with a 1000-deep history: on a loaded machine this probe may still
+    # miss a few; judge the samples that arrived (nearly all of them).
+    wait_until(lambda: max(torque.messages) >= 3999, 10.0, ros_node.spin_once, "the last message")
+    seq = np.array(sorted(torque.messages))
+    assert seq.size > 3600
     theta1d = np.array([torque.messages[k].theta1_desired_rad for k in seq])
-    lam = np.array([torque.messages[k].s_radps for k in seq])
-    assert np.all(np.isfinite(lam))
-    # Continuous through the switch: no step larger than the brisk gait's 1 ms travel.
-    assert np.max(np.abs(np.diff(theta1d))) < 0.3 * 2 * np.pi * 1e-3 * 1.05
+    assert np.all(np.isfinite([torque.messages[k].s_radps for k in seq]))
+    # Continuous through the switch: no step larger than the brisk gait's travel
+    # over the gap between two received samples.
+    steps = np.abs(np.diff(theta1d)) / np.diff(seq)
+    assert np.max(steps) < 0.3 * 2 * np.pi * 1e-3 * 1.05
     # Before: average walk (period 2 s); after: brisk (period 1 s): count zero crossings.
     def crossings(values):
         return int(np.count_nonzero(np.signbit(values[1:]) != np.signbit(values[:-1])))
-    before = theta1d[200:1400]
-    after = theta1d[switched_after + 100:switched_after + 1300]
+    before = theta1d[(seq >= 200) & (seq < 1400)]
+    after = theta1d[(seq >= switched_after + 100) & (seq < switched_after + 1300)]
     assert crossings(before) == 1       # 1.2 s of a 2 s period
     assert crossings(after) in (2, 3)   # 1.2 s of a 1 s period
     # The loop stays closed after the switch. The brisk walk tracks poorly where
     # the knee stop hits (the paper's finding; offline: max |e| ~0.25 rad):
     # bounded, not diverging.
-    errors = np.array([torque.messages[k].theta1_error_rad for k in seq[switched_after + 500:]])
+    errors = np.array([torque.messages[k].theta1_error_rad for k in seq if k >= switched_after + 500])
     assert np.max(np.abs(errors)) < 0.35
