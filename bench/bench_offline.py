@@ -121,7 +121,7 @@ def _breakdown(cfg) -> None:
     import numba
     import numpy as np
 
-    from hipwalk_control.cascade import force_step, trajectory_step
+    from hipwalk_control.cascade import TRAJECTORY_STATE_SIZE, force_step, trajectory_step
     from hipwalk_control.estimator import ESTIMATOR_STATE_SIZE
     from hipwalk_control.params import kernel_params
     from hipwalk_sim.plant import new_plant, plant_step, sample_sensors
@@ -143,14 +143,15 @@ def _breakdown(cfg) -> None:
 
     @numba.njit
     def control_loop(n, rk, ak, tk, fk, ek, torque_limit, force_limit):
-        e1 = np.zeros(ESTIMATOR_STATE_SIZE)
+        e1 = np.zeros(TRAJECTORY_STATE_SIZE)
         e2 = np.zeros(ESTIMATOR_STATE_SIZE)
+        sine = np.zeros(0)  # the gait's Fourier shape: none, the sine
         acc = 0.0
         for i in range(n):
             t = i * 1e-3
             x = 0.05 + 0.02 * math.sin(3.0 * t)
-            r = trajectory_step(e1, t, x, -0.1, 3e5, 2e5, 1e-3, 0.3, 3.14, torque_limit, tk, rk,
-                                ek, ak)
+            r = trajectory_step(e1, t, x, -0.1, 3e5, 2e5, 1e-3, 0.3, 3.14, sine, torque_limit, tk,
+                                rk, ek, ak)
             f = force_step(e2, r[0], x, -0.1, 3e5, 2e5, 1e-3, force_limit, fk, ek, ak)
             acc += f[0]
         return acc

@@ -15,6 +15,17 @@
       coriolis_factor: 0.8            # Chat = coriolis_factor * Ctilde (eq 27)
       gravity_factor: 0.9             # Ghat = gravity_factor * Gtilde (eq 28)
       leg_model: physical             # controller's leg model: physical | paper
+      # Which law: the paper's SMC (eqs 19-28, the reference) or the knee-stop-aware
+      # hybrid of hipwalk_control.hybrid_smc (locked-knee model at the stop, hip
+      # momentum across the impact). The fields below are the hybrid's only.
+      controller: paper               # trajectory controller: paper | hybrid
+      # The knee sensor resolves 3 rad in 10 bits (2.9 mrad per count, 1 mrad noise):
+      # detect the stop with two counts to enter and seven to leave (hysteresis).
+      knee_lock_enter_rad: 0.006      # hybrid: knee on its stop once theta2 >= stop - this, rad
+      knee_lock_exit_rad: 0.02        # hybrid: knee off its stop once theta2 < stop - this, rad
+      knee_lock_rate_radps: 3.0       # hybrid: not on the stop while flexing faster than this, rad/s
+      impact_horizon_s: 0.04          # hybrid: knee impact predicted within this: track the hip momentum, s
+      reach_rate_per_s: 20.0          # hybrid: extra reaching rate for |s| beyond the layer, 1/s (0: none)
     force:
       # s = P1 A1 - P2 A2 - Pa Ar - beta x' - Fd (eq 30)
       # Inside the layer s' = -(Kv/Phi) s: Kv/Phi = 200 1/s keeps the loop well

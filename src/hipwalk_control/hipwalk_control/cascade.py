@@ -8,7 +8,12 @@ the offline simulator agree (tests/test_graph_lockstep.py checks it).
 Each controller keeps its own estimator state (both estimate from the same
 sensor sample with the same code, so both see the same theta1 and rates):
 
-1. :func:`trajectory_step`: estimator -> trajectory SMC -> hip torque.
+1. :func:`trajectory_step`: estimator -> gait reference -> trajectory SMC
+   -> hip torque. The law is ``trajectory.controller``: the paper's
+   (:func:`hipwalk_control.trajectory_smc.trajectory_smc_law`, default) or
+   the knee-stop-aware hybrid (:func:`hipwalk_control.hybrid_smc.hybrid_smc`),
+   whose mode memory is the tail of the trajectory controller's state
+   (:func:`new_trajectory_state`).
 2. :func:`force_step`: estimator -> eq 29 (torque -> force) -> Fd' -> force
    SMC -> spool command.
 """
@@ -16,11 +21,23 @@ from __future__ import annotations
 
 import math
 
-from hipwalk_control.estimator import estimator_update, force_rate_update
+import numpy as np
+
+from hipwalk_control.estimator import ESTIMATOR_STATE_SIZE, estimator_update, force_rate_update
 from hipwalk_control.force_smc import force_smc
+from hipwalk_control.gaits import shaped_reference
 from hipwalk_control.geometry import force_from_torque
+from hipwalk_control.hybrid_smc import HYBRID_CONTROLLER, HYBRID_STATE_SIZE, hybrid_smc
 from hipwalk_control.kernel import kernel
-from hipwalk_control.trajectory_smc import trajectory_smc
+from hipwalk_control.trajectory_smc import trajectory_smc_law
+
+#: Length of the trajectory controller's state: the estimator's, then the hybrid law's.
+TRAJECTORY_STATE_SIZE: int = ESTIMATOR_STATE_SIZE + HYBRID_STATE_SIZE
+
+
+def new_trajectory_state() -> np.ndarray:
+    """A fresh trajectory-controller state (estimator + hybrid mode), zeros."""
+    return np.zeros(TRAJECTORY_STATE_SIZE)
 
 
 @kernel
@@ -35,14 +52,15 @@ def clip(value: float, limit: float) -> tuple:
 
 @kernel
 def trajectory_step(state, t_s: float, piston_m: float, theta2_rad: float, p1_pa: float,
-                    p2_pa: float, dt_s: float, amplitude_rad: float, omega_radps: float,
+                    p2_pa: float, dt_s: float, amplitude_rad: float, omega_radps: float, shape,
                     torque_limit_nm: float, gains, robot, est, act) -> tuple:
     """Trajectory controller for one sensor sample.
 
     Parameters
     ----------
-    state : ndarray of float64, shape (ESTIMATOR_STATE_SIZE,)
-        This controller's estimator state, updated in place.
+    state : ndarray of float64, shape (TRAJECTORY_STATE_SIZE,)
+        This controller's state (:func:`new_trajectory_state`), updated in
+        place. The paper's law needs only the first ESTIMATOR_STATE_SIZE.
     t_s : float
         Gait time of the sample (s).
     piston_m, theta2_rad, p1_pa, p2_pa : float
@@ -50,8 +68,10 @@ def trajectory_step(state, t_s: float, piston_m: float, theta2_rad: float, p1_pa
         pressures (Pa).
     dt_s : float
         Time since the previous sample (s).
-    amplitude_rad, omega_radps : float
-        Gait; a negative amplitude is the mirrored leg.
+    amplitude_rad, omega_radps, shape
+        Gait (rad, rad/s, float64 array; empty for the sine, where a negative
+        amplitude is the mirrored leg): see
+        :func:`hipwalk_control.gaits.shaped_reference` and ``gait_kernel_args``.
     torque_limit_nm : float
         The torque command is clipped to +-this (N m); ``inf`` for none.
     gains, robot, est, act
@@ -65,8 +85,14 @@ def trajectory_step(state, t_s: float, piston_m: float, theta2_rad: float, p1_pa
     """
     theta1, dtheta1, theta2, dtheta2 = estimator_update(
         state, piston_m, theta2_rad, p1_pa, p2_pa, dt_s, est, act)[:4]
-    torque, s, theta1d, error, switching_gain = trajectory_smc(
-        t_s, theta1, dtheta1, theta2, dtheta2, amplitude_rad, omega_radps, gains, robot)
+    theta1d, dtheta1d, ddtheta1d = shaped_reference(t_s, amplitude_rad, omega_radps, shape)
+    if gains.controller_id == HYBRID_CONTROLLER:
+        torque, s, error, switching_gain = hybrid_smc(
+            theta1d, dtheta1d, ddtheta1d, theta1, dtheta1, theta2, dtheta2, gains, robot,
+            state[ESTIMATOR_STATE_SIZE:])
+    else:
+        torque, s, error, switching_gain = trajectory_smc_law(
+            theta1d, dtheta1d, ddtheta1d, theta1, dtheta1, theta2, dtheta2, gains, robot)
     torque, saturated = clip(torque, torque_limit_nm)
     return torque, s, theta1d, error, switching_gain, theta1, dtheta1, saturated
 

@@ -21,8 +21,11 @@ from typing import Any, Mapping
 
 import yaml
 
-GAIT_NAMES = ("stroll", "average", "brisk", "custom")
+GAIT_NAMES = ("stroll", "average", "brisk", "custom", "passive")
 LEG_MODELS = ("physical", "paper")
+#: Trajectory controllers: the paper's SMC (eqs 19-28) and the knee-stop-aware
+#: hybrid of hipwalk_control.hybrid_smc.
+CONTROLLERS = ("paper", "hybrid")
 
 
 class ConfigError(ValueError):
@@ -160,7 +163,11 @@ class ActuatorParams:
 
 @dataclass(frozen=True)
 class TrajectoryGains:
-    """Trajectory SMC (eqs 19-28). lambda 1/s, Phi rad/s, eta N m."""
+    """Trajectory SMC (eqs 19-28). lambda 1/s, Phi rad/s, eta N m.
+
+    ``controller`` selects the law (``paper`` | ``hybrid``); the ``knee_*`` and
+    ``impact_*`` fields are the hybrid controller's (hipwalk_control.hybrid_smc).
+    """
 
     lambda_per_s: float
     boundary_layer_radps: float
@@ -170,14 +177,26 @@ class TrajectoryGains:
     coriolis_factor: float
     gravity_factor: float
     leg_model: str
+    controller: str
+    knee_lock_enter_rad: float
+    knee_lock_exit_rad: float
+    knee_lock_rate_radps: float
+    impact_horizon_s: float
+    reach_rate_per_s: float
 
     def __post_init__(self) -> None:
         _require(self.leg_model in LEG_MODELS,
                  f"unknown leg model {self.leg_model!r}, expected one of {', '.join(LEG_MODELS)}")
-        _positive(self, "lambda_per_s", "boundary_layer_radps", "eta_nm")
+        _require(self.controller in CONTROLLERS,
+                 f"unknown trajectory controller {self.controller!r}, expected one of "
+                 f"{', '.join(CONTROLLERS)}")
+        _positive(self, "lambda_per_s", "boundary_layer_radps", "eta_nm", "knee_lock_exit_rad")
         _non_negative(self, "model_error_fraction", "mass_factor", "coriolis_factor",
-                      "gravity_factor")
+                      "gravity_factor", "knee_lock_enter_rad", "knee_lock_rate_radps",
+                      "impact_horizon_s", "reach_rate_per_s")
         _require(self.mass_factor > 0.0, "TrajectoryGains.mass_factor must be > 0")
+        _require(self.knee_lock_exit_rad > self.knee_lock_enter_rad,
+                 "TrajectoryGains.knee_lock_exit_rad must exceed knee_lock_enter_rad (hysteresis)")
 
 
 @dataclass(frozen=True)
@@ -218,27 +237,64 @@ class ControlParams:
 
 @dataclass(frozen=True)
 class Gait:
-    """theta1d(t) = -amplitude_rad * sin(omega_radps * t)."""
+    """theta1d(t) = -amplitude_rad * sin(omega_radps * t), or a periodic shape.
+
+    With ``fourier`` = (a0, a1, b1, a2, b2, ...) (computed, never in the YAML:
+    the passive gait) theta1d(t) = amplitude_rad * (a0 + sum_k a_k cos(k w t)
+    + b_k sin(k w t)), w = omega_radps (hipwalk_control.gaits.shaped_reference).
+    """
 
     name: str
     amplitude_rad: float
     omega_radps: float
+    fourier: tuple = field(default=(), metadata={"derived": True})
 
     def __post_init__(self) -> None:
         _require(self.name in GAIT_NAMES,
                  f"unknown gait {self.name!r}, expected one of {', '.join(GAIT_NAMES)}")
         _non_negative(self, "amplitude_rad")
         _positive(self, "omega_radps")
+        _require(len(self.fourier) == 0 or len(self.fourier) % 2 == 1,
+                 "Gait.fourier must hold a0 and (a_k, b_k) pairs")
+        _require(all(math.isfinite(c) for c in self.fourier), "Gait.fourier must be finite")
+
+
+@dataclass(frozen=True)
+class PassiveGaitParams:
+    """Compass-gait limit cycle of the ``passive`` gait (hipwalk_control.passive_gait).
+
+    Slope rad, hip point mass kg, number of Fourier harmonics of the reference.
+    """
+
+    slope_rad: float
+    hip_mass_kg: float
+    harmonics: int
+
+    def __post_init__(self) -> None:
+        _require(math.isfinite(self.slope_rad) and 0.0 < self.slope_rad < 0.3,
+                 f"PassiveGaitParams.slope_rad must be in (0, 0.3) rad, got {self.slope_rad!r}")
+        _require(math.isfinite(self.hip_mass_kg) and self.hip_mass_kg >= 0.0,
+                 f"PassiveGaitParams.hip_mass_kg must be >= 0, got {self.hip_mass_kg!r}")
+        _require(isinstance(self.harmonics, int) and not isinstance(self.harmonics, bool)
+                 and 1 <= self.harmonics <= 40,
+                 f"PassiveGaitParams.harmonics must be an integer in 1..40, got {self.harmonics!r}")
 
 
 @dataclass(frozen=True)
 class GaitTable:
-    """The named gaits of gaits.yaml and the selected one."""
+    """The named gaits of gaits.yaml and the selected one.
+
+    ``passive`` (the compass-gait parameters of gaits.passive) and ``robot``
+    (the legs it is computed for) make the ``passive`` gait; it is computed on
+    first use (hipwalk_control.passive_gait, cached).
+    """
 
     name: str
     custom_amplitude_rad: float
     custom_omega_radps: float
     named: Mapping[str, Gait] = field(default_factory=dict)
+    passive: PassiveGaitParams | None = None
+    robot: RobotParams | None = None
 
     def __post_init__(self) -> None:
         _require(self.name in GAIT_NAMES,
@@ -249,6 +305,12 @@ class GaitTable:
         name = self.name if name is None else name
         if name == "custom":
             return Gait("custom", self.custom_amplitude_rad, self.custom_omega_radps)
+        if name == "passive":
+            _require(self.passive is not None and self.robot is not None,
+                     "gait 'passive' needs the section gaits.passive (gaits.yaml)")
+            # Imported here: scipy is only needed when the passive gait is used.
+            from hipwalk_control.passive_gait import passive_gait
+            return passive_gait(self.robot, self.passive)
         if name not in self.named:
             raise ConfigError(f"unknown gait {name!r}, expected one of {', '.join(GAIT_NAMES)}")
         return self.named[name]
@@ -341,7 +403,9 @@ CONFIG_FILES = ("robot.yaml", "actuator.yaml", "gains.yaml", "gaits.yaml", "sim.
 
 def build_section(cls: type, values: Mapping[str, Any], section: str) -> Any:
     """Build dataclass ``cls`` from ``values``; unknown or missing keys raise ConfigError."""
-    names = {f.name for f in fields(cls) if f.init and f.name != "named"}
+    # Derived fields (Gait.fourier) are computed, never YAML keys.
+    names = {f.name for f in fields(cls)
+             if f.init and f.name != "named" and not f.metadata.get("derived")}
     unknown = set(values) - names
     missing = names - set(values)
     _require(not unknown, f"section {section!r}: unknown key(s) {', '.join(sorted(unknown))}")
@@ -394,11 +458,16 @@ def config_from_sections(sections: Mapping[str, Any]) -> Config:
     _require("gait" in sections and "gaits" in sections, "missing section 'gait' or 'gaits'")
     named = {
         gait_name: build_section(Gait, {"name": gait_name, **body}, f"gaits.{gait_name}")
-        for gait_name, body in sections["gaits"].items()
+        for gait_name, body in sections["gaits"].items() if gait_name != "passive"
     }
-    built["gaits"] = GaitTable(named=named, **{
+    passive = None
+    if "passive" in sections["gaits"]:
+        passive = build_section(PassiveGaitParams, sections["gaits"]["passive"], "gaits.passive")
+    built["gaits"] = GaitTable(named=named, passive=passive, robot=built["robot"], **{
         k: (float(v) if isinstance(v, int) else v) for k, v in sections["gait"].items()
     })
+    if built["gaits"].name == "passive":
+        built["gaits"].get()  # computes (or loads) the limit cycle; ConfigError if there is none
     return Config(**built)
 
 
@@ -483,6 +552,9 @@ def flatten(config: Config) -> dict[str, Any]:
     for gait_name, gait in config.gaits.named.items():
         flat[f"gaits.{gait_name}.amplitude_rad"] = gait.amplitude_rad
         flat[f"gaits.{gait_name}.omega_radps"] = gait.omega_radps
+    if config.gaits.passive is not None:
+        for f in fields(config.gaits.passive):
+            flat[f"gaits.passive.{f.name}"] = getattr(config.gaits.passive, f.name)
     return flat
 
 
@@ -494,6 +566,10 @@ def flatten(config: Config) -> dict[str, Any]:
 # still have one source.
 
 LEG_MODEL_IDS = {name: index for index, name in enumerate(LEG_MODELS)}
+CONTROLLER_IDS = {name: index for index, name in enumerate(CONTROLLERS)}
+#: String fields encoded as integers in the kernel views: field -> (kernel name, ids).
+_ENCODED = {"leg_model": ("leg_model_id", LEG_MODEL_IDS),
+            "controller": ("controller_id", CONTROLLER_IDS)}
 _KERNEL_EXTRAS = {
     ActuatorParams: ("piston_area_m2", "rod_area_m2", "annulus_area_m2"),
     ControlParams: ("period_s",),
@@ -505,8 +581,10 @@ def kernel_params(obj: Any) -> tuple:
     """Flat NamedTuple of a parameter dataclass, for the compiled kernels.
 
     Float fields keep their names; ``leg_model`` becomes ``leg_model_id``
-    (index into :data:`LEG_MODELS`); ``Gait.name`` is dropped; booleans
-    become 0.0/1.0; properties listed for the class are added.
+    (index into :data:`LEG_MODELS`) and ``controller`` ``controller_id``
+    (index into :data:`CONTROLLERS`); ``Gait.name`` and derived fields
+    (``Gait.fourier``) are dropped; booleans become 0.0/1.0; properties
+    listed for the class are added.
     """
     import collections
 
@@ -515,10 +593,11 @@ def kernel_params(obj: Any) -> tuple:
     values: list[float] = []
     for f in fields(obj):
         value = getattr(obj, f.name)
-        if f.name == "leg_model":
-            names.append("leg_model_id")
-            values.append(LEG_MODEL_IDS[value])
-        elif isinstance(value, str) or f.name == "named":
+        if f.name in _ENCODED:
+            kernel_name, ids = _ENCODED[f.name]
+            names.append(kernel_name)
+            values.append(ids[value])
+        elif isinstance(value, str) or f.name == "named" or f.metadata.get("derived"):
             continue
         else:
             names.append(f.name)

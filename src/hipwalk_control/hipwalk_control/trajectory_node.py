@@ -9,6 +9,12 @@ converts messages and keeps the gait clock.
 Time: the gait time is the sensor stamp minus the stamp of the first sample
 (sim time from the simulator, the Arduino's clock on the rig), so the node
 works the same with and without ``use_sim_time``.
+
+The law is ``trajectory.controller`` (``paper`` or ``hybrid``), the gait
+``gait.name`` (a sine, or the ``passive`` gait's Fourier shape); both can be
+changed at run time. The first switch to ``passive`` in a process computes
+its limit cycle (about a second, then cached on disk) inside the parameter
+change.
 """
 from __future__ import annotations
 
@@ -17,8 +23,8 @@ import math
 from rclpy.node import Node
 
 from hipwalk_control import topics
-from hipwalk_control.cascade import trajectory_step
-from hipwalk_control.estimator import new_estimator_state
+from hipwalk_control.cascade import new_trajectory_state, trajectory_step
+from hipwalk_control.gaits import gait_kernel_args, gait_range, matching_phase
 from hipwalk_control.geometry import check_working_range, piston_position
 from hipwalk_control.node_util import run_node, samples_elapsed, stamp_ns
 from hipwalk_control.params import Config, kernel_params
@@ -38,35 +44,42 @@ class TrajectoryNode(Node):
         self._params = ConfigParameters(self, SECTIONS, apply=self._configure)
         self._t0_ns: int | None = None
         self._last_ns: int | None = None
-        self._estimator = new_estimator_state()
+        self._estimator = new_trajectory_state()
         self._last_answer: HipTorque | None = None
         self._configure(self._params.config)
         # Compile (or load from numba's cache) before the first sample arrives.
-        trajectory_step(new_estimator_state(), 0.0, piston_position(0.0, self._kernel_args[-1]),
+        trajectory_step(new_trajectory_state(), 0.0, piston_position(0.0, self._kernel_args[-1]),
                         0.0, 3e5, 3e5, self._config.control.period_s, *self._kernel_args)
         self._publisher = self.create_publisher(HipTorque, topics.TORQUE, topics.STATE_QOS)
         self.create_subscription(HipSensors, topics.SENSORS, self._on_sensors, topics.SENSOR_QOS)
         self.get_logger().info(
-            f"gait {self._gait.name} (amplitude {self._gait.amplitude_rad} rad, omega "
+            f"{self._config.trajectory.controller} controller, gait {self._gait.name} "
+            f"(amplitude {self._gait.amplitude_rad:.4g} rad, omega "
             f"{self._gait.omega_radps:.4g} rad/s{', mirrored' if self._mirror else ''}); "
             f"waiting for sensor samples on {self.resolve_topic_name(topics.SENSORS)}")
 
     def _configure(self, config: Config) -> None:
-        """(Re)bind the kernel parameters; a gait change keeps the phase continuous."""
-        check_working_range(config.actuator, -config.gait.amplitude_rad, config.gait.amplitude_rad)
+        """(Re)bind the kernel parameters; a gait change keeps theta1d continuous.
+
+        Every gait is a function of the phase omega t. Between sine gaits of
+        one amplitude the phase at the last sample is kept; to or from a
+        shaped gait (``passive``) the new phase is the one where the new
+        curve continues the old one (:func:`hipwalk_control.gaits.matching_phase`).
+        The gait clock is re-based so that the new gait has that phase now.
+        """
         new_gait = config.gait
+        check_working_range(config.actuator, *gait_range(new_gait, self._mirror))
         old_gait = getattr(self, "_gait", None)
         if old_gait is not None and self._t0_ns is not None and self._last_ns is not None \
-                and new_gait.omega_radps != old_gait.omega_radps:
-            # Same phase at the last sample: theta1d stays continuous.
+                and new_gait != old_gait:
             phase = old_gait.omega_radps * (self._last_ns - self._t0_ns) * 1e-9
-            self._t0_ns = self._last_ns - round(phase / new_gait.omega_radps * 1e9)
+            new_phase = matching_phase(old_gait, phase, new_gait, self._mirror)
+            self._t0_ns = self._last_ns - round(new_phase / new_gait.omega_radps * 1e9)
         self._gait = new_gait
         self._config = config
         self._period_ns = round(1e9 / config.control.rate_hz)
         self._kernel_args = (
-            -new_gait.amplitude_rad if self._mirror else new_gait.amplitude_rad,
-            new_gait.omega_radps, config.limits.hip_torque_nm,
+            *gait_kernel_args(new_gait, self._mirror), config.limits.hip_torque_nm,
             kernel_params(config.trajectory), kernel_params(config.robot),
             kernel_params(config.estimator), kernel_params(config.actuator))
 

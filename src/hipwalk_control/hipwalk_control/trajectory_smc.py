@@ -56,7 +56,10 @@ with sat(x) = x for |x| < 1 and sign(x) otherwise (eq 25).
   row of the plant, not the model), actuator dynamics (the pneumatic force
   loop of force_smc.py), friction, sensor noise.
 
-The kernel :func:`trajectory_smc` is what runs at 1 kHz;
+The kernel :func:`trajectory_smc` (the law itself: :func:`trajectory_smc_law`,
+for any reference) is what runs at 1 kHz, selected by
+``trajectory.controller: paper`` (the default, the reference; ``hybrid`` is
+:mod:`hipwalk_control.hybrid_smc`) in :func:`hipwalk_control.cascade.trajectory_step`;
 :class:`TrajectoryController` wraps it for the nodes, converting the
 parameter dataclasses to kernel tuples once.
 """
@@ -107,6 +110,27 @@ def trajectory_smc(t_s: float, theta1: float, dtheta1: float, theta2: float, dth
         (rad), tracking error theta1 - theta1d (rad), K (N m).
     """
     theta1d, dtheta1d, ddtheta1d = gait_reference(t_s, amplitude_rad, omega_radps)
+    torque, s, error, switching_gain = trajectory_smc_law(
+        theta1d, dtheta1d, ddtheta1d, theta1, dtheta1, theta2, dtheta2, gains, robot)
+    return torque, s, theta1d, error, switching_gain
+
+
+@kernel
+def trajectory_smc_law(theta1d: float, dtheta1d: float, ddtheta1d: float, theta1: float,
+                       dtheta1: float, theta2: float, dtheta2: float, gains, robot) -> tuple:
+    """The law of :func:`trajectory_smc` for a given reference (any gait shape).
+
+    Parameters
+    ----------
+    theta1d, dtheta1d, ddtheta1d : float
+        Desired hip angle (rad), rate (rad/s), acceleration (rad/s^2).
+    theta1, dtheta1, theta2, dtheta2, gains, robot
+        As :func:`trajectory_smc`.
+
+    Returns
+    -------
+    (hip_torque_nm, s_radps, error_rad, switching_gain_nm) : tuple of float
+    """
     lam = gains.lambda_per_s
     error = theta1 - theta1d
     dtheta1r = dtheta1d - lam * error
@@ -119,7 +143,7 @@ def trajectory_smc(t_s: float, theta1: float, dtheta1: float, theta2: float, dth
     switching_gain = gains.model_error_fraction * abs(tau_hat) + gains.eta_nm
     # Minus: the switching term must oppose s (the paper's printed + is a sign slip).
     torque = tau_hat - switching_gain * sat(s / gains.boundary_layer_radps)
-    return torque, s, theta1d, error, switching_gain
+    return torque, s, error, switching_gain
 
 
 class TrajectoryCommand(NamedTuple):

@@ -90,8 +90,10 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from hipwalk_control.cascade import force_step, trajectory_step
-from hipwalk_control.estimator import ESTIMATOR_STATE_SIZE, new_estimator_state
+from hipwalk_control.cascade import (TRAJECTORY_STATE_SIZE, force_step, new_trajectory_state,
+                                     trajectory_step)
+from hipwalk_control.estimator import new_estimator_state
+from hipwalk_control.gaits import gait_kernel_args, shaped_reference
 from hipwalk_control.geometry import piston_position
 from hipwalk_control.kernel import kernel, parallel_kernel, prange
 from hipwalk_control.params import (ActuatorParams, Config, ConfigError, Gait, RobotParams,
@@ -198,7 +200,7 @@ else:
 @kernel
 def _simulate(state, hist, est_traj, est_force, noise, n_periods: int, n_sub: int,
               period_s: float, settle_s: float, amplitude_rad: float, omega_radps: float,
-              ideal: bool, traj_phi: float, force_phi: float, torque_limit_nm: float,
+              shape, ideal: bool, traj_phi: float, force_phi: float, torque_limit_nm: float,
               force_limit_n: float, robot_true, act_true, sim_true, robot_ctrl, act_ctrl, traj_gains, force_gains,
               est, sensors, record, metrics) -> None:
     recording = record.shape[0] > 0
@@ -226,8 +228,14 @@ def _simulate(state, hist, est_traj, est_force, noise, n_periods: int, n_sub: in
         xm, th2m, p1m, p2m = sample_sensors(state, noise[k, 0], noise[k, 1], noise[k, 2],
                                             noise[k, 3], sensors, act_true, ideal)
         torque, s_traj, th1d, err_meas, _, _, dth1_est, _ = trajectory_step(
-            est_traj, t, xm, th2m, p1m, p2m, period_s, amplitude_rad, omega_radps, torque_limit_nm,
-            traj_gains, robot_ctrl, est, act_ctrl)
+            est_traj, t, xm, th2m, p1m, p2m, period_s, amplitude_rad, omega_radps, shape,
+            torque_limit_nm, traj_gains, robot_ctrl, est, act_ctrl)
+        sine = shape.shape[0] == 0
+        # The desired rate: its zero crossings are the peaks of theta1d.
+        if sine:
+            dth1d = -amplitude_rad * omega_radps * math.cos(omega_radps * t)
+        else:
+            dth1d = shaped_reference(t, amplitude_rad, omega_radps, shape)[1]
         spool, current, s_force, f_meas, f_des, _, _, _ = force_step(
             est_force, torque, xm, th2m, p1m, p2m, period_s, force_limit_n, force_gains, est,
             act_ctrl)
@@ -254,7 +262,7 @@ def _simulate(state, hist, est_traj, est_force, noise, n_periods: int, n_sub: in
             record[k, 16] = tau_act
             record[k, 17] = err_meas
             record[k, 18] = state[SPOOL]
-            record[k, 19] = -amplitude_rad * omega_radps * math.cos(omega_radps * t)
+            record[k, 19] = dth1d
         # The PC sends a valve current; the valve's static map turns it into the
         # spool set-point (as the sim node does with the driver's command).
         spool_set = spool_from_current(current, act_true)
@@ -281,7 +289,7 @@ def _simulate(state, hist, est_traj, est_force, noise, n_periods: int, n_sub: in
             if settled:
                 impacts_settled += 1
         prev_contact = contact
-        c = math.cos(omega_radps * t)
+        c = math.cos(omega_radps * t) if sine else dth1d
         if k > 0 and (c > 0.0) != (prev_cos > 0.0):
             # A peak of theta1d lies between the two samples: take the nearer.
             if abs(c) <= abs(prev_cos):
@@ -330,11 +338,11 @@ def _simulate(state, hist, est_traj, est_force, noise, n_periods: int, n_sub: in
 
 @kernel
 def _run_single(state, hist, est_traj, est_force, noise, n_periods, n_sub, period_s, settle_s,
-                amplitude_rad, omega_radps, ideal, traj_phi, force_phi, torque_limit_nm,
+                amplitude_rad, omega_radps, shape, ideal, traj_phi, force_phi, torque_limit_nm,
                 force_limit_n, robot_true, act_true, sim_true, robot_ctrl, act_ctrl, traj_gains,
                 force_gains, est, sensors, record, metrics) -> None:
     _simulate(state, hist, est_traj, est_force, noise, n_periods, n_sub, period_s, settle_s,
-              amplitude_rad, omega_radps, ideal, traj_phi, force_phi, torque_limit_nm,
+              amplitude_rad, omega_radps, shape, ideal, traj_phi, force_phi, torque_limit_nm,
               force_limit_n, robot_true, act_true,
               sim_true, robot_ctrl, act_ctrl, traj_gains, force_gains, est, sensors, record,
               metrics)
@@ -342,7 +350,7 @@ def _run_single(state, hist, est_traj, est_force, noise, n_periods, n_sub, perio
 
 @parallel_kernel
 def _run_many(draws, state0, hist0, est_size, noise, n_periods, n_sub, period_s, settle_s,
-              amplitude_rad, omega_radps, ideal, traj_phi, force_phi, torque_limit_nm,
+              amplitude_rad, omega_radps, shape, ideal, traj_phi, force_phi, torque_limit_nm,
               force_limit_n, robot_true, act_true, sim_true, robot_ctrl, act_ctrl, traj_gains,
               force_gains, est, sensors, out) -> None:
     for i in prange(draws.shape[0]):
@@ -360,7 +368,7 @@ def _run_many(draws, state0, hist0, est_size, noise, n_periods, n_sub, period_s,
         record = np.empty((0, N_CHANNELS))
         metrics = np.empty(N_METRICS)
         _simulate(state, hist, est_traj, est_force, noise, n_periods, n_sub, period_s, settle_s,
-                  amplitude_rad, omega_radps, ideal, traj_phi, force_phi, torque_limit_nm,
+                  amplitude_rad, omega_radps, shape, ideal, traj_phi, force_phi, torque_limit_nm,
                   force_limit_n, robot_i, act_i,
                   sim_true, robot_ctrl, act_ctrl, traj_gains, force_gains, est, sensors, record,
                   metrics)
@@ -380,7 +388,7 @@ def resolve_gait(cfg: Config, name: str | None = None, omega_radps: float | None
     ----------
     cfg : Config
     name : str, optional
-        stroll | average | brisk | custom (default: gait.name of the YAML).
+        stroll | average | brisk | custom | passive (default: gait.name of the YAML).
     omega_radps, amplitude_rad : float, optional
         Overrides (rad/s, rad); any override makes the gait "custom".
 
@@ -396,9 +404,11 @@ def resolve_gait(cfg: Config, name: str | None = None, omega_radps: float | None
     gait = cfg.gaits.get(name)
     if omega_radps is None and amplitude_rad is None:
         return gait
+    # The shape (of the passive gait) is kept; only its scale or speed changes.
     return Gait("custom",
                 gait.amplitude_rad if amplitude_rad is None else float(amplitude_rad),
-                gait.omega_radps if omega_radps is None else float(omega_radps))
+                gait.omega_radps if omega_radps is None else float(omega_radps),
+                fourier=gait.fourier)
 
 
 def controller_gains(cfg: Config, model_error: bool = True):
@@ -548,9 +558,10 @@ def run_closed_loop(cfg: Config, gait: Gait | str | None = None, duration_s: flo
     metrics = np.empty(N_METRICS)
     state = prep.state.copy()
     hist = prep.hist.copy()
-    _run_single(state, hist, new_estimator_state(), new_estimator_state(), prep.noise,
+    amplitude, omega, shape = gait_kernel_args(prep.gait)
+    _run_single(state, hist, new_trajectory_state(), new_estimator_state(), prep.noise,
                 prep.n_periods, prep.n_sub, prep.period_s, prep.settle_s,
-                prep.gait.amplitude_rad, prep.gait.omega_radps, prep.ideal, prep.traj_phi,
+                amplitude, omega, shape, prep.ideal, prep.traj_phi,
                 prep.force_phi, *prep.args, record, metrics)
     n_done = int(round(metrics[METRIC_NAMES.index("t_end_s")] / prep.period_s))
     series = {name: record[:n_done, i].copy() for i, name in enumerate(CHANNELS)}
@@ -637,10 +648,12 @@ def run_draws(cfg: Config, draws: dict[str, np.ndarray], gait: Gait | str | None
     out = np.empty((n, N_METRICS))
     # Hand the draws out one at a time (dynamic scheduling): draws differ in
     # cost and the cores may be shared, so equal static chunks leave a thread idle.
+    amplitude, omega, shape = gait_kernel_args(prep.gait)
     with numba.parallel_chunksize(1):
-        _run_many(values, prep.state, prep.hist, ESTIMATOR_STATE_SIZE,
+        # Every estimator gets the trajectory controller's (longer) state size.
+        _run_many(values, prep.state, prep.hist, TRAJECTORY_STATE_SIZE,
                   prep.noise, prep.n_periods, prep.n_sub, prep.period_s, prep.settle_s,
-                  prep.gait.amplitude_rad, prep.gait.omega_radps, prep.ideal, prep.traj_phi,
+                  amplitude, omega, shape, prep.ideal, prep.traj_phi,
                   prep.force_phi, *prep.args, out)
     return {name: out[:, i].copy() for i, name in enumerate(METRIC_NAMES)}
 

@@ -10,7 +10,12 @@ paper's Figs 3-6), plus ``force.png`` (Figs 13-15) and ``knee.png``.
 (+-20 % uniform) and prints the statistics of each metric.
 ``offline_sim --set sensors.adc_bits=12 --set sensors.position_noise_m=0``
 changes YAML parameters for one run (e.g. to see what sensor resolution
-buys).
+buys). ``offline_sim --gait brisk --controller hybrid`` runs the knee-stop-aware
+controller (the same as ``--set trajectory.controller=hybrid``);
+``--gait passive`` tracks the passive walker's limit cycle.
+``offline_sim --study --draws 1000 --out out/robustness`` runs the
+robustness study (:mod:`hipwalk_sim.robustness`): the same 1000 draws for
+both controllers and the three paper gaits, a PNG and a Markdown/JSON table.
 
 Bad input exits with a one-line message and status 2.
 """
@@ -27,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from hipwalk_control.params import GAIT_NAMES, ConfigError, load_config
+from hipwalk_control.params import CONTROLLERS, GAIT_NAMES, ConfigError, load_config
 
 # The figures are written to files only; never open a window.
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -65,6 +70,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="vectorised mode: N plant-parameter draws (no time series)")
     p.add_argument("--spread", type=float, default=0.2,
                    help="relative half-width of the uniform draws, default 0.2")
+    p.add_argument("--controller", choices=CONTROLLERS, default=None,
+                   help="trajectory controller (default: trajectory.controller of gains.yaml)")
+    p.add_argument("--study", action="store_true",
+                   help="with --draws and --out: robustness study, both controllers x the "
+                        "gaits of --study-gaits, plot and table")
+    p.add_argument("--study-gaits", nargs="+", choices=GAIT_NAMES,
+                   default=["stroll", "average", "brisk"],
+                   help="gaits of --study (default: the paper's three)")
     p.add_argument("--config-dir", default=None, help="folder of the YAML files")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a YAML parameter, e.g. --set sensors.adc_bits=12 "
@@ -215,6 +228,8 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(f"--draws must be >= 0, got {args.draws!r}")
     if not 0 <= args.spread < 1:
         return _fail(f"--spread must be in [0, 1), got {args.spread!r}")
+    if args.study and (args.draws < 1 or args.out is None):
+        return _fail("--study needs --draws N (N >= 1) and --out DIR")
     out = None
     if args.out is not None:
         out = Path(args.out)
@@ -224,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
             return _fail(f"cannot create output folder {out}: {exc.strerror}")
 
     # Imported here: compiling the kernels is not needed for --help or bad input.
+    from hipwalk_control.gaits import gait_range
     from hipwalk_control.geometry import check_working_range
     from hipwalk_sim import closed_loop as cl
 
@@ -236,18 +252,35 @@ def main(argv: list[str] | None = None) -> int:
             overrides[key.strip()] = yaml.safe_load(text)
         except yaml.YAMLError:
             return _fail(f"--set {key.strip()}: cannot parse value {text!r}")
+    if args.controller is not None:
+        overrides["trajectory.controller"] = args.controller
     try:
         cfg = load_config(args.config_dir, overrides=overrides)
         gait = cl.resolve_gait(cfg, args.gait, args.omega, args.amplitude)
-        check_working_range(cfg.actuator, -gait.amplitude_rad, gait.amplitude_rad)
+        check_working_range(cfg.actuator, *gait_range(gait))
     except (ConfigError, ValueError, OSError) as exc:
         return _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+    if args.study:
+        from hipwalk_sim import robustness
+
+        try:
+            study = robustness.run_study(cfg, args.draws, spread=args.spread,
+                                         gaits=args.study_gaits, duration_s=args.duration,
+                                         settle_s=args.settle, seed=args.seed,
+                                         progress=lambda text: print(text, flush=True))
+        except (ConfigError, ValueError) as exc:
+            return _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+        print(robustness.markdown_table(study))
+        for path in robustness.write_study(study, out, figure=not args.no_figures):
+            print(f"wrote {path}")
+        return 0
 
     common = dict(gait=gait, duration_s=args.duration, settle_s=args.settle,
                   knee_stop=False if args.no_knee_stop else None,
                   model_error=not args.no_model_error, ideal_sensors=args.ideal_sensors,
                   seed=args.seed)
-    header = (f"gait {gait.name}: amplitude {gait.amplitude_rad:g} rad, omega "
+    header = (f"{cfg.trajectory.controller} controller; "
+              f"gait {gait.name}: amplitude {gait.amplitude_rad:.4g} rad, omega "
               f"{gait.omega_radps:.6g} rad/s; duration {args.duration:g} s, settle "
               f"{args.settle:g} s; knee stop {'off' if args.no_knee_stop else 'on'}; model "
               f"error {'off' if args.no_model_error else 'on'}; sensors "
