@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import os
+import select
+import time
 
 import pytest
 
@@ -25,25 +27,26 @@ def emulator(tmp_path):
         emu.close_port()
 
 
-def read_frames(emu: ArduinoEmulator) -> list[codec.Frame]:
+def read_frames(emu: ArduinoEmulator, expected: int, timeout_s: float = 5.0) -> list[codec.Frame]:
+    """Read from the pty until ``expected`` frames arrived (a pty may hand them over in parts)."""
     decoder = codec.FrameDecoder(skip_partial=False)
-    data = b""
-    while True:
-        try:
-            chunk = os.read(emu._slave, 4096)
-        except BlockingIOError:
-            break
-        data += chunk
-        if len(chunk) < 4096:
-            break
-    return decoder.feed(data)
+    frames: list[codec.Frame] = []
+    deadline = time.monotonic() + timeout_s
+    while len(frames) < expected and time.monotonic() < deadline:
+        ready, _, _ = select.select([emu._slave], [], [], 0.05)
+        if ready:
+            try:
+                frames += decoder.feed(os.read(emu._slave, 4096))
+            except BlockingIOError:
+                pass
+    return frames
 
 
 def test_frames_carry_sequence_and_the_wrapping_microsecond_clock(emulator):
     os.set_blocking(emulator._slave, False)
     for _ in range(5):
         emulator.tick()
-    frames = read_frames(emulator)
+    frames = read_frames(emulator, expected=5)
     assert [f.seq for f in frames] == [0, 1, 2, 3, 4]
     # start_us = 2^32 - 2000: the third sample is at 0 after the wrap.
     assert [f.t_us for f in frames] == [(1 << 32) - 2000, (1 << 32) - 1000, 0, 1000, 2000]
