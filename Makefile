@@ -15,6 +15,8 @@ test-hil: setup
 clean:
 	rm -rf build install log .venv
 
-# The README's main command: the average walk in the simulator for 10 s, metrics printed.
+# The README's main command: the paper's three gaits (stroll, average, brisk) in the
+# simulator, 10 s each, lockstep, one leg; a bag of each and the report of all three
+# (figures and one table) in out/experiments/<date>/; prints each gait's and the joint table.
 demo: setup
-	@source scripts/env.sh && install/hipwalk_bringup/lib/hipwalk_bringup/bringup --gait average --duration 10
+	@source scripts/env.sh && install/hipwalk_bringup/lib/hipwalk_bringup/experiments

@@ -11,7 +11,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", sorted(glob("config/*.yaml"))),
+        ("share/" + package_name + "/config", sorted(glob("config/*.yaml") + glob("config/*.xml"))),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -23,6 +23,9 @@ setup(
         "console_scripts": [
             "bringup = hipwalk_bringup.bringup:main",
             "echo = hipwalk_bringup.echo:main",
+            "record = hipwalk_bringup.recorder:main",
+            "report = hipwalk_bringup.report:main",
+            "experiments = hipwalk_bringup.experiments:main",
         ],
     },
 )

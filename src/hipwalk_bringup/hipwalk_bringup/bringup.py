@@ -4,6 +4,7 @@
     bringup --gait brisk --duration 10       # stops after 10 s of simulated time, prints metrics
     bringup --legs 2 --timing realtime
     bringup --params-file my.yaml -p trajectory.lambda_per_s:=30
+    bringup --duration 10 --record bags      # also records a bag: bags/<date>_average_1leg
 
 Starts the sim node (standing in for the driver), and per leg a
 trajectory_node and a force_node (under /left and /right for two legs, the
@@ -13,6 +14,9 @@ end (duration reached) it prints the tracking metrics of each leg, computed
 from the messages it received. Ctrl-C (or SIGTERM) stops every child within
 a few seconds; if a child dies, bringup stops the rest and exits non-zero
 naming it. DDS discovery stays on this machine unless ``--network`` is given.
+With ``--record DIR`` the recorder (:mod:`hipwalk_bringup.recorder`) is
+started first and stopped last, so the bag holds every message of the run;
+an existing or unwritable bag folder is refused before anything starts.
 """
 from __future__ import annotations
 
@@ -25,11 +29,14 @@ import threading
 import time
 
 
+from hipwalk_bringup import bag_io
 from hipwalk_bringup.children import ChildGroup, executable
 from hipwalk_control.params import GAIT_NAMES, ConfigError, load_config
 
 ROLES = ("trajectory_node", "force_node")
 STARTUP_TIMEOUT_S = 60.0
+# The recorder writes what it still holds before it exits; give it time.
+RECORDER_STOP_TIMEOUT_S = 60.0
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -48,6 +55,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--network", action="store_true",
                         help="let DDS discover peers on the network (default: this machine only)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--record", metavar="DIR",
+                        help="record a bag of the run in DIR (see the record command)")
+    parser.add_argument("--bag-name", help="with --record: the bag's folder name "
+                        "(default <date>_<gait>_<legs>leg)")
+    parser.add_argument("--record-topic", action="append", default=[], metavar="TOPIC",
+                        help="with --record: record only this topic (repeatable)")
     options = parser.parse_args(argv)
     if not (math.isfinite(options.duration) and options.duration >= 0.0):
         parser.error("--duration must be >= 0")
@@ -57,7 +70,43 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     for item in options.param:
         if ":=" not in item:
             parser.error(f"-p {item}: expected NAME:=VALUE")
+    if (options.bag_name or options.record_topic) and not options.record:
+        parser.error("--bag-name and --record-topic need --record DIR")
     return options
+
+
+def recorded_topics(options: argparse.Namespace) -> list[bag_io.TopicSpec]:
+    """The hipwalk topics the recorder of ``--record`` subscribes."""
+    from hipwalk_bringup.recorder import topic_table
+
+    per_leg, shared = topic_table()
+    all_topics = bag_io.graph_topics(bag_io.leg_names(options.legs), per_leg, shared)
+    return bag_io.select_topics(all_topics, options.record_topic)[0]
+
+
+def build_recorder(options: argparse.Namespace, bag_path: str, gait: str) -> ChildGroup:
+    """The recorder child of ``--record`` (a group of its own: it is stopped last)."""
+    args = [str(executable("hipwalk_bringup", "record")), os.path.dirname(bag_path),
+            "--name", os.path.basename(bag_path), "--legs", str(options.legs), "--gait", gait,
+            "--timing", options.timing]
+    for path in options.params_file:
+        args += ["--params-file", os.path.abspath(path)]
+    for item in options.param:
+        args += ["-p", item]
+    for topic in options.record_topic:
+        args += ["--topic", topic]
+    if options.network:
+        args.append("--network")
+    group = ChildGroup()
+    group.add("recorder", args)
+    return group
+
+
+def _recorder_ready(monitor, topics: list[bag_io.TopicSpec]) -> bool:
+    """The graph shows the recorder's subscription on every topic it records."""
+    return all(any(info.node_name == "recorder"
+                   for info in monitor.get_subscriptions_info_by_topic(spec.name))
+               for spec in topics)
 
 
 def build_children(options: argparse.Namespace) -> tuple[ChildGroup, list[str]]:
@@ -71,10 +120,16 @@ def build_children(options: argparse.Namespace) -> tuple[ChildGroup, list[str]]:
         common += ["-p", f"gait.name:={options.gait}"]
     group = ChildGroup()
     legs_value = "['" + "','".join(legs) + "']"
+    # With a recorder on every hip/sensors, the sim also waits for it (it subscribes those last).
+    sensor_subscribers = 2
+    if options.record:
+        recorded = {spec.leg for spec in recorded_topics(options) if spec.role == "sensors"}
+        if recorded.issuperset(legs):
+            sensor_subscribers = 3
     group.add("sim_node", [str(executable("hipwalk_sim", "sim_node")), "--ros-args", *common,
                            "-p", f"legs:={legs_value}", "-p", f"timing_mode:={options.timing}",
                            "-p", f"duration_s:={options.duration}",
-                           "-p", "min_sensor_subscribers:=2"])
+                           "-p", f"min_sensor_subscribers:={sensor_subscribers}"])
     for leg in legs:
         for role in ROLES:
             args = [str(executable("hipwalk_control", role)), "--ros-args", *common]
@@ -88,18 +143,29 @@ def build_children(options: argparse.Namespace) -> tuple[ChildGroup, list[str]]:
     return group, legs
 
 
-def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, stop: threading.Event
+def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, stop: threading.Event,
+           recorder: ChildGroup | None = None, recorded: list[bag_io.TopicSpec] | None = None
            ) -> None:
     """Start the children in order, watch them, print progress; set ``finished`` to the exit code."""
-    # Controllers first; the sim only once the listener hears them (and the
-    # sim waits for both controllers' sensor subscriptions), so that no
-    # sample of the run is missed.
+    # Recorder and controllers first; the sim only once the listener hears
+    # them and the recorder listens (and the sim waits for the controllers'
+    # and the recorder's sensor subscriptions), so that no sample of the run
+    # is missed.
     sim, *controllers = group.children
+    if recorder is not None:
+        recorder.start_all()
     for child in controllers:
         child.start()
+
+    def first_exited():
+        return group.first_exited() or (recorder.first_exited() if recorder else None)
+
+    def ready() -> bool:
+        return monitor.connected() and (recorder is None or _recorder_ready(monitor, recorded))
+
     deadline = time.monotonic() + STARTUP_TIMEOUT_S
-    while not monitor.connected() and not stop.is_set():
-        if time.monotonic() > deadline or group.first_exited() is not None:
+    while not ready() and not stop.is_set():
+        if time.monotonic() > deadline or first_exited() is not None:
             break
         time.sleep(0.05)
     if stop.is_set():
@@ -108,7 +174,7 @@ def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, st
     last_progress = time.monotonic()
     code = 0
     while not stop.wait(0.05):
-        exited = group.first_exited()
+        exited = first_exited()
         if exited is not None:
             if exited.name == "sim_node" and exited.poll() == 0 and options.duration > 0:
                 time.sleep(0.5)  # duration reached: let what is in flight arrive
@@ -131,7 +197,16 @@ def main(argv: list[str] | None = None) -> int:
         config = load_config(extra_files=options.params_file,
                              overrides={"gait.name": options.gait} if options.gait else None)
         group, legs = build_children(options)
-    except (ConfigError, FileNotFoundError) as exc:
+        recorder, recorded, bag_path = None, None, None
+        if options.record:
+            bag_path = os.path.abspath(os.path.join(
+                options.record, options.bag_name or bag_io.bag_name(config.gait.name, options.legs)))
+            bag_io.check_target(bag_path)  # refused now, not after the run
+            recorder = build_recorder(options, bag_path, config.gait.name)
+            recorded = recorded_topics(options)
+            # Deeper DDS buffers for every node of a recorded run (inherited by the children).
+            bag_io.use_recording_profile(os.environ, recorder=False)
+    except (ConfigError, FileNotFoundError, bag_io.TargetError) as exc:
         print(f"bringup: {exc}", file=sys.stderr)
         return 2
 
@@ -156,14 +231,17 @@ def main(argv: list[str] | None = None) -> int:
           f"{'until Ctrl-C' if options.duration == 0 else f'{options.duration:g} s'}", flush=True)
     finished = Future()
     stop = threading.Event()
-    watcher = threading.Thread(target=_watch, args=(group, monitor, options, finished, stop),
-                               daemon=True)
+    watcher = threading.Thread(target=_watch, args=(group, monitor, options, finished, stop,
+                                                    recorder, recorded), daemon=True)
     code = 0
     try:
         watcher.start()
         # The listener spins here (signals reach this thread); the watcher
         # thread starts and watches the children and completes ``finished``.
-        executor.spin_until_future_complete(finished)
+        # In slices: a signal's KeyboardInterrupt is raised only between them
+        # (rclpy's own SIGINT handling is off), also while no message flows.
+        while not finished.done():
+            executor.spin_until_future_complete(finished, timeout_sec=0.2)
         code = finished.result() if finished.done() else 0
     except KeyboardInterrupt:
         print("bringup: interrupted, stopping", flush=True)
@@ -173,6 +251,12 @@ def main(argv: list[str] | None = None) -> int:
         stop.set()
         watcher.join(timeout=STARTUP_TIMEOUT_S)
         group.stop_all()
+        if recorder is not None:
+            recorder.stop_all(timeout_s=RECORDER_STOP_TIMEOUT_S)  # last: it has heard everything
+            status = recorder.children[0].poll()
+            if status not in (None, 0) and code == 0:
+                print(f"bringup: recorder exited with code {status}", file=sys.stderr, flush=True)
+                code = 1
         if code == 0 and options.duration > 0 and finished.done():
             print(monitor.metrics_table(config, options.settle), flush=True)
         executor.shutdown()

@@ -1,0 +1,211 @@
+"""Bag names, topic selection, target checks, and a bag written by BagWriter read back
+with an independent reader (mcap + mcap-ros2-support), byte for byte."""
+from __future__ import annotations
+
+import datetime as dt
+import json
+import threading
+from pathlib import Path
+
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+import cdr_samples
+from hipwalk_bringup import bag_io
+
+PER_LEG = [("hip/sensors", "hipwalk_msgs/msg/HipSensors", False, 1),
+           ("hip/torque", "hipwalk_msgs/msg/HipTorque", True, 1000),
+           ("joint_states", "sensor_msgs/msg/JointState", False, 1)]
+SHARED = [("/clock", "rosgraph_msgs/msg/Clock", True, 1)]
+
+
+def test_bag_name_carries_date_gait_and_leg_count():
+    when = dt.datetime(2026, 3, 1, 14, 5, 9)
+    assert bag_io.bag_name("brisk", 2, when) == "2026-03-01_14-05-09_brisk_2leg"
+    assert bag_io.bag_name("stroll", 1, when).endswith("_stroll_1leg")
+    with pytest.raises(ValueError, match="1 or 2"):
+        bag_io.bag_name("brisk", 3, when)
+
+
+def test_graph_topics_per_leg_and_selection():
+    one = bag_io.graph_topics(bag_io.leg_names(1), PER_LEG, SHARED)
+    assert [t.name for t in one] == ["/hip/sensors", "/hip/torque", "/joint_states", "/clock"]
+    two = bag_io.graph_topics(bag_io.leg_names(2), PER_LEG, SHARED)
+    assert [t.name for t in two][:3] == ["/left/hip/sensors", "/left/hip/torque",
+                                         "/left/joint_states"]
+    assert {t.leg for t in two} == {"left", "right", None}
+    assert [t.role for t in two if t.leg == "right"] == ["sensors", "torque", "joint_states"]
+    assert bag_io.select_topics(two, None) == (two, [])
+    chosen, unknown = bag_io.select_topics(two, ["/right/hip/torque", "clock", "/tf", "/clock"])
+    assert [t.name for t in chosen] == ["/right/hip/torque", "/clock"]
+    assert unknown == ["/tf"]
+
+
+def test_existing_or_unwritable_targets_are_refused_with_a_reason(tmp_path):
+    existing = tmp_path / "bag"
+    existing.mkdir()
+    with pytest.raises(bag_io.TargetError, match="exists already"):
+        bag_io.check_target(existing)
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    with pytest.raises(bag_io.TargetError, match="Not a directory|not a folder"):
+        bag_io.check_target(a_file / "bag")
+    with pytest.raises(bag_io.TargetError, match="cannot"):
+        bag_io.check_target("/proc/hipwalk-bags/bag")  # not writable, not even for root
+    fine = tmp_path / "new" / "deeper" / "bag"
+    assert bag_io.check_target(fine) == fine
+    assert fine.parent.is_dir() and not fine.exists()
+    assert list(fine.parent.iterdir()) == []  # the write probe is gone
+
+
+def test_hipwalk_type_hashes_equal_what_rosidl_generated():
+    """rosidl writes the RIHS01 hash beside each .msg at build time: an independent source."""
+    store = bag_io.hipwalk_typestore()
+    checked = 0
+    for msgtype in bag_io.HIPWALK_TYPES:
+        description = bag_io.find_msg_file(msgtype).with_suffix(".json")
+        if not description.is_file():
+            continue  # source tree only: the build writes the .json
+        hashes = json.loads(description.read_text())["type_hashes"]
+        expected = next(h["hash_string"] for h in hashes if h["type_name"] == msgtype)
+        assert store.hash_rihs01(msgtype) == expected, msgtype
+        checked += 1
+    if checked == 0:
+        pytest.skip("hipwalk_msgs is not built (no .json type descriptions)")
+
+
+def test_message_definition_is_the_msg_text_with_its_dependencies():
+    store = bag_io.hipwalk_typestore()
+    text = bag_io.message_definition(store, "hipwalk_msgs/msg/HipSensors")
+    own = bag_io.find_msg_file("hipwalk_msgs/msg/HipSensors").read_text()
+    assert text.startswith(own.rstrip("\n"))  # comments kept
+    assert text.count("=" * 80 + "\nMSG: std_msgs/Header\n") == 1
+    assert text.count("=" * 80 + "\nMSG: builtin_interfaces/Time\n") == 1
+
+
+def test_reception_stats_from_publication_numbers():
+    stats = bag_io.ReceptionStats()
+    for n in (1, 2, 3, 4):
+        stats.update(n)
+    assert stats.as_dict()["lost_between"] == 0 and stats.as_dict()["missed_before_first"] == 0
+    stats = bag_io.ReceptionStats()
+    for n in (4, 5, 8, 9):
+        stats.update(n)
+    d = stats.as_dict()
+    assert (d["received"], d["missed_before_first"], d["lost_between"]) == (4, 3, 2)
+    stats.update(6)  # a second publisher: the numbers no longer tell loss
+    assert stats.as_dict()["ordered"] is False and stats.as_dict()["lost_between"] is None
+
+
+def _write_bag(path: Path, n: int) -> dict[str, list[bytes]]:
+    specs = [bag_io.TopicSpec("/hip/sensors", "hipwalk_msgs/msg/HipSensors", False, 1, ""),
+             bag_io.TopicSpec("/hip/torque", "hipwalk_msgs/msg/HipTorque", True, 1000, ""),
+             bag_io.TopicSpec("/clock", "rosgraph_msgs/msg/Clock", True, 1, None)]
+    writer = bag_io.BagWriter(path)
+    index = {spec.name: writer.add_topic(spec) for spec in specs}
+    writer.set_custom_data("hipwalk.gait", "average")
+    writer.start()
+    sent: dict[str, list[bytes]] = {spec.name: [] for spec in specs}
+
+    def produce(name: str, make) -> None:  # each topic from its own thread, as the network does
+        for k in range(n):
+            data = make(k)
+            sent[name].append(data)
+            writer.put(index[name], 1_000_000_000 + k * 1_000_000, data)
+
+    threads = [
+        threading.Thread(target=produce, args=("/hip/sensors", lambda k: cdr_samples.hip_sensors(
+            k * 1_000_000, k, 3e5 + k, 2e5 - k, 0.05 + 1e-6 * k, -0.001 * k))),
+        threading.Thread(target=produce, args=("/hip/torque", lambda k: cdr_samples.hip_torque(
+            k * 1_000_000, k, torque=0.1 * k, theta1d=-0.3, theta1=-0.29, error=0.01,
+            dtheta1=0.5, theta2=-0.2, s=0.05, phi=0.5, gain=1.2, saturated=k % 2 == 0))),
+        threading.Thread(target=produce, args=("/clock", lambda k: cdr_samples.clock(
+            k * 1_000_000)))]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    counts = writer.close()
+    assert counts == [n, n, n]
+    return sent
+
+
+def test_bag_round_trip_through_an_independent_reader(tmp_path):
+    path = tmp_path / "bag"
+    n = 3000
+    sent = _write_bag(path, n)
+    meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
+    assert meta["message_count"] == 3 * n
+    topics = {t["topic_metadata"]["name"]: t for t in meta["topics_with_message_count"]}
+    assert {name: t["message_count"] for name, t in topics.items()} == {name: n for name in sent}
+    sensors_qos = topics["/hip/sensors"]["topic_metadata"]["offered_qos_profiles"][0]
+    assert sensors_qos["reliability"] == "best_effort" and sensors_qos["depth"] == 1
+    assert topics["/hip/torque"]["topic_metadata"]["offered_qos_profiles"][0]["reliability"] \
+        == "reliable"
+    assert topics["/hip/torque"]["topic_metadata"]["type_description_hash"].startswith("RIHS01_")
+    assert meta["custom_data"]["hipwalk.gait"] == "average"
+
+    with open(path / meta["relative_file_paths"][0], "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()  # needs the footer and summary section
+        assert sum(summary.statistics.channel_message_counts.values()) == 3 * n
+        assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
+        received: dict[str, list[bytes]] = {name: [] for name in sent}
+        decoded: dict[str, list] = {name: [] for name in sent}
+        for _, channel, message, value in reader.iter_decoded_messages(log_time_order=False):
+            received[channel.topic].append(message.data)
+            decoded[channel.topic].append(value)
+    for name in sent:
+        assert received[name] == sent[name], name  # the bytes that arrived, unchanged
+    sensors = decoded["/hip/sensors"]
+    assert [m.sequence for m in sensors] == list(range(n))
+    assert sensors[7].chamber_1_pressure_pa == 3e5 + 7 and sensors[7].knee_angle_rad == -0.007
+    assert sensors[7].header.stamp.nanosec == 7_000_000 and sensors[7].header.frame_id == "hip"
+    torque = decoded["/hip/torque"]
+    assert torque[11].hip_torque_nm == pytest.approx(1.1) and torque[11].torque_saturated is False
+    assert torque[12].torque_saturated is True
+    assert decoded["/clock"][5].clock.nanosec == 5_000_000
+
+
+def test_an_empty_recording_is_still_a_complete_bag(tmp_path):
+    writer = bag_io.BagWriter(tmp_path / "empty")
+    writer.add_topic(bag_io.TopicSpec("/hip/force", "hipwalk_msgs/msg/ForceState", True, 1000, ""))
+    writer.start()
+    assert writer.close() == [0]
+    bag = bag_io.read_bag(tmp_path / "empty")
+    assert bag.metadata["message_count"] == 0
+    assert bag.topics["/hip/force"].messages == []
+
+
+def test_unknown_types_and_killed_recordings_are_refused_with_a_reason(tmp_path):
+    writer = bag_io.BagWriter(tmp_path / "bag")
+    with pytest.raises(ValueError, match="unknown to the type store"):
+        writer.add_topic(bag_io.TopicSpec("/x", "nope_msgs/msg/Nope", True, 1))
+    writer.start()
+    # What SIGKILL leaves: the .mcap without metadata.yaml.
+    with pytest.raises(FileNotFoundError, match="no metadata.yaml"):
+        bag_io.read_bag(tmp_path / "bag")
+    writer.close()
+
+
+def test_read_bag_decodes_roles_and_legs(tmp_path):
+    path = tmp_path / "two"
+    writer = bag_io.BagWriter(path)
+    left = writer.add_topic(bag_io.TopicSpec("/left/hip/torque", "hipwalk_msgs/msg/HipTorque",
+                                             True, 1000, "left"))
+    joints = writer.add_topic(bag_io.TopicSpec("/right/joint_states", "sensor_msgs/msg/JointState",
+                                               False, 1, "right"))
+    writer.start()
+    writer.put(left, 5, cdr_samples.hip_torque(0, 0, torque=1.5, theta1d=0, theta1=0, error=0,
+                                               dtheta1=0, theta2=0, s=0, phi=0.5, gain=1))
+    writer.close()
+    bag = bag_io.read_bag(path)
+    assert bag.topics["/left/hip/torque"].leg == "left"
+    assert bag.topics["/left/hip/torque"].role == "torque"
+    assert bag.topics["/right/joint_states"].leg == "right"
+    assert bag.topics["/left/hip/torque"].messages[0].hip_torque_nm == 1.5
+    assert bag.topics["/left/hip/torque"].times_ns == [5]
+    assert joints == 1

@@ -1,0 +1,232 @@
+"""Graph tests of recording: bringup --record, read back with an independent reader.
+
+The bags are read with ``mcap`` + ``mcap-ros2-support`` (not rosbags, which
+wrote them). What was *sent* is known without the recorder: in lockstep the
+sim publishes exactly one message per sample on each of its topics and
+numbers the samples 0, 1, 2, ..., and each controller answers every sample
+once; so a run of N samples has sent N messages on every topic of every leg.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from hipwalk_bringup.monitor import KNEE_RELEASE_RAD
+from hipwalk_control.params import load_config
+from hipwalk_msgs.msg import ForceState, HipTorque
+
+from graph import Processes, executable, wait_until
+from test_graph_lockstep import Recorder
+
+DURATION_S = 1.5
+N = int(DURATION_S * 1000)
+SETTLE_S = 0.5
+LEG_TOPICS = ("hip/sensors", "joint_states", "hip/torque", "hip/force", "hip/valve_command")
+
+
+def read_bag(path: Path) -> tuple[dict, dict[str, list], dict[str, int]]:
+    """metadata.yaml, decoded messages per topic (in file order) and the MCAP summary counts."""
+    meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    messages: dict[str, list] = {}
+    with open(path / meta["relative_file_paths"][0], "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()  # only a closed MCAP has one
+        channels = summary.channels
+        counts = {channels[cid].topic: n
+                  for cid, n in summary.statistics.channel_message_counts.items()}
+        for _, channel, _, value in reader.iter_decoded_messages(log_time_order=False):
+            messages.setdefault(channel.topic, []).append(value)
+    return meta, messages, counts
+
+
+def stamp_ms(message) -> int:
+    stamp = message.clock if hasattr(message, "clock") else message.header.stamp
+    return round((stamp.sec * 1_000_000_000 + stamp.nanosec) / 1e6)
+
+
+def knee_impacts(theta2: np.ndarray, stop: float, release: float) -> int:
+    """Contact onsets: on at theta2 >= stop, off below stop - release (monitor's rule)."""
+    on, onsets = False, 0
+    for value in theta2:
+        if on and value < stop - release:
+            on = False
+        elif not on and value >= stop:
+            on, onsets = True, onsets + 1
+    return onsets
+
+
+@pytest.fixture(scope="module")
+def two_leg_run(ros_node, tmp_path_factory):
+    """bringup --legs 2 --record for 1.5 s of lockstep; the test node listens as well."""
+    folder = tmp_path_factory.mktemp("bags")
+    group = Processes(folder)
+    try:
+        left = Recorder(ros_node, HipTorque, "/left/hip/torque")
+        right = Recorder(ros_node, ForceState, "/right/hip/force")
+        bringup = group.start("hipwalk_bringup", "bringup", "--legs", "2", "--duration",
+                              str(DURATION_S), "--settle", str(SETTLE_S), "--quiet",
+                              "--record", str(folder), "--bag-name", "two")
+        wait_until(lambda: len(left.messages) > 10, 120.0, ros_node.spin_once, "the graph running")
+        hashes = {}
+        for leg in ("left", "right"):
+            for name in LEG_TOPICS:
+                topic = f"/{leg}/{name}"
+                hashes[topic] = {str(info.topic_type_hash)
+                                 for info in ros_node.get_publishers_info_by_topic(topic)}
+        wait_until(lambda: bringup.poll() is not None, 240.0, ros_node.spin_once,
+                   "bringup to finish")
+        log = group.output("bringup")
+        assert bringup.returncode == 0, log
+        ros_node.destroy_subscription(left.subscription)
+        ros_node.destroy_subscription(right.subscription)
+        yield folder / "two", left, right, hashes, log
+    finally:
+        group.stop_all()
+
+
+def test_every_message_sent_is_recorded_once(two_leg_run):
+    bag, _, _, _, log = two_leg_run
+    assert "sending the sample again" not in log  # else the sim sent some samples twice
+    meta, messages, counts = read_bag(bag)
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
+    expected = [f"/{leg}/{name}" for leg in ("left", "right") for name in LEG_TOPICS] + ["/clock"]
+    assert sorted(counts) == sorted(expected)
+    listed = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in meta["topics_with_message_count"]}
+    for topic in expected:
+        assert counts[topic] == N, (topic, counts[topic])   # sent: N per topic
+        assert listed[topic] == N, topic                    # metadata.yaml agrees
+        values = messages[topic]
+        if hasattr(values[0], "sequence"):
+            assert sorted(m.sequence for m in values) == list(range(N)), topic
+        else:  # joint_states, /clock: one per sample, stamped k ms
+            assert sorted(stamp_ms(m) for m in values) == list(range(N)), topic
+    reception = json.loads(meta["custom_data"]["hipwalk.reception"])
+    for topic in expected:
+        r = reception[topic]
+        assert (r["received"], r["first_publication"], r["last_publication"],
+                r["lost_between"]) == (N, 1, N, 0), (topic, r)
+
+
+def test_recorded_values_are_what_was_published(two_leg_run):
+    bag, left, right, hashes, _ = two_leg_run
+    meta, messages, _ = read_bag(bag)
+    recorded = {m.sequence: m for m in messages["/left/hip/torque"]}
+    assert len(left.messages) == N
+    for k, sent in left.messages.items():
+        got = recorded[k]
+        assert (got.hip_torque_nm, got.theta1_error_rad, got.s_radps, got.theta2_rad) == \
+            (sent.hip_torque_nm, sent.theta1_error_rad, sent.s_radps, sent.theta2_rad)
+    forces = {m.sequence: m for m in messages["/right/hip/force"]}
+    for k, sent in right.messages.items():
+        assert (forces[k].force_desired_n, forces[k].s_n, forces[k].in_boundary_layer) == \
+            (sent.force_desired_n, sent.s_n, sent.in_boundary_layer)
+    assert messages["/right/hip/sensors"][0].header.frame_id == "right_hip"
+    # The type hashes in metadata.yaml are those the publishers announce on the graph.
+    listed = {t["topic_metadata"]["name"]: t["topic_metadata"]["type_description_hash"]
+              for t in meta["topics_with_message_count"]}
+    for topic, announced in hashes.items():
+        assert announced == {listed[topic]}, topic
+
+
+def test_report_metrics_agree_with_the_raw_arrays(two_leg_run, tmp_path):
+    bag, _, _, _, log = two_leg_run
+    out = tmp_path / "report"
+    result = subprocess.run([str(executable("hipwalk_bringup", "report")), str(bag), "--out",
+                             str(out), "--settle", str(SETTLE_S)],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    data = json.loads((out / "metrics.json").read_text())["runs"][0]
+    assert data["legs"] == ["left", "right"]
+    for name in ("tracking.png", "torque.png", "s.png", "force.png"):
+        assert (out / name).is_file()
+    config = load_config()
+    _, messages, _ = read_bag(bag)
+    for leg in ("left", "right"):
+        torque = sorted(messages[f"/{leg}/hip/torque"], key=lambda m: m.sequence)
+        force = sorted(messages[f"/{leg}/hip/force"], key=lambda m: m.sequence)
+        t = np.array([m.sequence for m in torque]) * 1e-3
+        settled = t >= SETTLE_S
+        error = np.array([m.theta1_error_rad for m in torque])[settled]
+        force_error = np.array([m.force_measured_n - m.force_desired_n for m in force])[settled]
+        tau = np.array([m.hip_torque_nm for m in torque])[settled]
+        theta2 = np.array([m.theta2_rad for m in torque])
+        metrics = data["metrics"][leg]
+        assert metrics["rms_error_rad"] == pytest.approx(math.sqrt(np.mean(error ** 2)), rel=1e-9)
+        assert metrics["max_error_rad"] == pytest.approx(np.max(np.abs(error)), rel=1e-9)
+        assert metrics["rms_force_error_n"] == pytest.approx(
+            math.sqrt(np.mean(force_error ** 2)), rel=1e-9)
+        assert metrics["peak_torque_nm"] == pytest.approx(np.max(np.abs(tau)), rel=1e-9)
+        assert metrics["knee_impacts"] == knee_impacts(
+            theta2, config.robot.knee_stop_angle_rad, KNEE_RELEASE_RAD)
+        assert metrics["samples"] == N and metrics["lost_by_recorder"] == 0
+        assert metrics["sensor_rate_hz"] == pytest.approx(1000.0, rel=1e-9)
+    # bringup's own table (its listener) says the same for the left leg.
+    row = next(line for line in log.splitlines() if line.startswith("| RMS theta1 error"))
+    printed = float(row.split("|")[2])
+    assert printed == pytest.approx(data["metrics"]["left"]["rms_error_rad"], rel=1e-3)
+
+
+def _contiguous(values: list[int]) -> bool:
+    return sorted(values) == list(range(min(values), max(values) + 1))
+
+
+def test_sigint_and_sigterm_mid_run_leave_complete_bags(processes, ros_node, tmp_path):
+    torque = Recorder(ros_node, HipTorque, "/hip/torque")
+    bringup = processes.start("hipwalk_bringup", "bringup", "--quiet", "--record", str(tmp_path),
+                              "--bag-name", "sigint")  # runs until interrupted
+    wait_until(lambda: len(torque.messages) > 100, 120.0, ros_node.spin_once, "the graph running")
+    # A second recorder, stopped by SIGTERM while the graph runs on.
+    other = processes.start("hipwalk_bringup", "record", str(tmp_path), "--name", "sigterm",
+                            label="record")
+    wait_until(lambda: "record: messages arrive on all" in processes.output("record"), 60.0,
+               ros_node.spin_once, "the second recorder hearing every topic")
+    seen = len(torque.messages)
+    wait_until(lambda: len(torque.messages) > seen + 100, 60.0, ros_node.spin_once, "messages")
+    os.killpg(other.pid, signal.SIGTERM)
+    assert other.wait(timeout=60) == 0, processes.output("record")
+    wait_until(lambda: len(torque.messages) > seen + 200, 60.0, ros_node.spin_once, "messages")
+    os.killpg(bringup.pid, signal.SIGINT)
+    assert bringup.wait(timeout=90) == 0, processes.output("bringup")
+    ros_node.spin_once(0.5)
+    ros_node.destroy_subscription(torque.subscription)
+
+    meta, messages, counts = read_bag(tmp_path / "sigint")
+    assert meta["message_count"] == sum(counts.values()) > 0
+    sensors = [m.sequence for m in messages["/hip/sensors"]]
+    assert min(sensors) == 0 and _contiguous(sensors)  # from the first sample, none missing
+    # Everything the test node heard before the interrupt is in the bag.
+    assert set(torque.messages) <= {m.sequence for m in messages["/hip/torque"]}
+
+    meta, messages, counts = read_bag(tmp_path / "sigterm")
+    assert meta["message_count"] == sum(counts.values()) > 0
+    assert json.loads(meta["custom_data"]["hipwalk.recorder"])["stopped_by"] == "SIGTERM"
+    for topic in ("/hip/sensors", "/hip/torque", "/hip/force"):
+        assert _contiguous([m.sequence for m in messages[topic]]), topic
+    assert re.search(r"record: wrote .*sigterm: \d+ messages", processes.output("record"))
+
+
+def test_an_existing_or_unwritable_bag_folder_is_refused_before_the_run(tmp_path):
+    (tmp_path / "taken").mkdir()
+    for args, reason in ((["--record", str(tmp_path), "--bag-name", "taken"], "exists already"),
+                         (["--record", "/proc/hipwalk-bags"], "cannot create")):
+        result = subprocess.run([str(executable("hipwalk_bringup", "bringup")), "--duration",
+                                 "1", *args], capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2, result.stderr
+        assert reason in result.stderr and "Tracking" not in result.stdout
+        result = subprocess.run([str(executable("hipwalk_bringup", "record")),
+                                 *(args[1:2] if "--bag-name" not in args else
+                                   [str(tmp_path), "--name", "taken"])],
+                                capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2 and reason in result.stderr, result.stderr
