@@ -22,7 +22,7 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from hipwalk_bringup.monitor import KNEE_RELEASE_RAD
+from hipwalk_bringup.leg_metrics import KNEE_RELEASE_RAD
 from hipwalk_control.params import load_config
 from hipwalk_msgs.msg import ForceState, HipTorque
 

@@ -82,3 +82,24 @@ def test_second_setup_run_does_no_work():
     result = run_setup()
     assert result.returncode == 0, result.stderr
     assert "installing" not in result.stdout and "colcon build" not in result.stdout, result.stdout
+
+
+@pytest.mark.parametrize("package", ["hipwalk_msgs", "hipwalk_control", "hipwalk_driver",
+                                     "hipwalk_sim", "hipwalk_bringup"])
+def test_every_manifest_is_valid_format_3_with_its_dependencies(package):
+    # colcon builds a package whose package.xml does not parse (it falls back to
+    # setup.py), silently losing its dependencies: the install order and the
+    # ament index then break at run time. Parse it as colcon and rosdep do.
+    from catkin_pkg.package import parse_package
+
+    manifest = parse_package(ROOT / "src" / package)
+    assert manifest.name == package and manifest.package_format == 3
+    manifest.validate()
+    depends = {d.name for d in manifest.exec_depends + manifest.build_depends
+               + manifest.buildtool_depends}
+    expected = {"hipwalk_msgs": {"rosidl_default_generators"},
+                "hipwalk_control": {"rclpy", "hipwalk_msgs"},
+                "hipwalk_driver": {"hipwalk_control", "python3-serial"},
+                "hipwalk_sim": {"hipwalk_control"},
+                "hipwalk_bringup": {"hipwalk_control", "hipwalk_sim", "hipwalk_driver"}}[package]
+    assert expected <= depends, depends

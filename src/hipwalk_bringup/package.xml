@@ -11,6 +11,7 @@
   <exec_depend>hipwalk_msgs</exec_depend>
   <exec_depend>hipwalk_control</exec_depend>
   <exec_depend>hipwalk_sim</exec_depend>
+  <exec_depend>hipwalk_driver</exec_depend>  <!-- hardware mode: the driver node -->
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -496,8 +496,44 @@ class BagWriter:
             except Exception:
                 self._writer.abort()
             raise OSError(f"writing {self.path} failed: {self.error}") from self.error
-        self._writer.close()
+        self._close_as_jazzy()
         return list(self.counts)
+
+    def _close_as_jazzy(self) -> None:
+        """Close rosbags' writer, with ``ros_distro: jazzy`` where it writes its own name.
+
+        rosbags (0.10) hard-codes ``ros_distro: rosbags`` into both copies of
+        the bag's metadata: the MCAP's ``rosbag2`` metadata record (what
+        ``ros2 bag reindex`` reads back) and ``metadata.yaml``. ``ros2 bag``
+        writes the distro it runs on; the messages of these bags are Jazzy's,
+        so both copies say ``jazzy``. The text is rosbags' YAML, changed in
+        that one line only.
+        """
+        storage = self._writer.storage
+        close_storage = storage.close
+
+        def close_with_distro(version: int, metadata: str) -> None:
+            close_storage(version, _as_jazzy(metadata))
+
+        storage.close = close_with_distro
+        self._writer.close()
+        meta_path = self.path / "metadata.yaml"
+        meta_path.write_text(_as_jazzy(meta_path.read_text(encoding="utf-8")), encoding="utf-8")
+
+
+ROS_DISTRO = "jazzy"
+
+
+def _as_jazzy(metadata_yaml: str) -> str:
+    """rosbags' metadata text with its ``ros_distro`` line set to :data:`ROS_DISTRO`."""
+    lines = metadata_yaml.split("\n")
+    hits = [i for i, line in enumerate(lines) if line.strip() == "ros_distro: rosbags"]
+    if len(hits) != 1:
+        raise RuntimeError("rosbags' metadata has no single 'ros_distro: rosbags' line: "
+                           "the pinned rosbags version changed its format")
+    i = hits[0]
+    lines[i] = lines[i].replace("ros_distro: rosbags", f"ros_distro: {ROS_DISTRO}")
+    return "\n".join(lines)
 
 
 # ----------------------------------------------------------------------------

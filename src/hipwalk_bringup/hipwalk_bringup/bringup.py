@@ -5,13 +5,17 @@
     bringup --legs 2 --timing realtime
     bringup --params-file my.yaml -p trajectory.lambda_per_s:=30
     bringup --duration 10 --record bags      # also records a bag: bags/<date>_average_1leg
+    bringup --hardware --port /dev/ttyACM0   # on the Arduino: the driver instead of the sim
 
-Starts the sim node (standing in for the driver), and per leg a
+Starts the sim node (standing in for the driver; with ``--hardware`` the
+driver node on the Arduino's serial port), and per leg a
 trajectory_node and a force_node (under /left and /right for two legs, the
 right leg tracking -theta1d). Parameters (``--params-file``, ``-p``) are
 forwarded to every child. While the run goes on it prints progress; at the
 end (duration reached) it prints the tracking metrics of each leg, computed
-from the messages it received. Ctrl-C (or SIGTERM) stops every child within
+from the messages it received. On hardware the Arduino's clock is the time
+(no ``use_sim_time``; ``--duration`` counts Arduino time from the first
+sample), and the driver's exit at the end of the duration ends the run. Ctrl-C (or SIGTERM) stops every child within
 a few seconds; if a child dies, bringup stops the rest and exits non-zero
 naming it. DDS discovery stays on this machine unless ``--network`` is given.
 With ``--record DIR`` the recorder (:mod:`hipwalk_bringup.recorder`) is
@@ -23,7 +27,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import signal
 import sys
 import threading
 import time
@@ -31,6 +34,7 @@ import time
 
 from hipwalk_bringup import bag_io
 from hipwalk_bringup.children import ChildGroup, executable
+from hipwalk_driver.bringup_support import driver_command, legs_parameter
 from hipwalk_control.params import GAIT_NAMES, ConfigError, load_config
 
 ROLES = ("trajectory_node", "force_node")
@@ -45,8 +49,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--gait", choices=GAIT_NAMES, help="gait (default: gaits.yaml's gait.name)")
     parser.add_argument("--duration", type=float, default=0.0,
                         help="simulated seconds to run, then stop and print metrics (0: until Ctrl-C)")
-    parser.add_argument("--timing", choices=("lockstep", "realtime"), default="lockstep",
-                        help="sim timing mode (default lockstep)")
+    parser.add_argument("--timing", choices=("lockstep", "realtime"),
+                        help="sim timing mode (default lockstep; not with --hardware)")
+    parser.add_argument("--hardware", action="store_true",
+                        help="run on the Arduino: start the driver node on --port instead of the sim")
+    parser.add_argument("--port", help="with --hardware: the Arduino's serial device "
+                        "(or the arduino_emulator's --link)")
     parser.add_argument("--params-file", action="append", default=[],
                         help="ROS parameter file forwarded to every node (repeatable)")
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
@@ -72,6 +80,18 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             parser.error(f"-p {item}: expected NAME:=VALUE")
     if (options.bag_name or options.record_topic) and not options.record:
         parser.error("--bag-name and --record-topic need --record DIR")
+    if options.hardware:
+        if options.timing:
+            parser.error("--timing is the sim's; on --hardware the Arduino's clock is the time")
+        if not options.port:
+            parser.error("--hardware needs --port DEVICE (the Arduino's serial port)")
+        if not os.path.exists(options.port):
+            parser.error(f"--port {options.port}: no such device (is the Arduino plugged in?)")
+        options.timing = "hardware"  # what the recorder notes and the monitor's time axis follows
+    elif options.port:
+        parser.error("--port needs --hardware")
+    else:
+        options.timing = options.timing or "lockstep"
     return options
 
 
@@ -119,17 +139,22 @@ def build_children(options: argparse.Namespace) -> tuple[ChildGroup, list[str]]:
     if options.gait:
         common += ["-p", f"gait.name:={options.gait}"]
     group = ChildGroup()
-    legs_value = "['" + "','".join(legs) + "']"
-    # With a recorder on every hip/sensors, the sim also waits for it (it subscribes those last).
-    sensor_subscribers = 2
-    if options.record:
-        recorded = {spec.leg for spec in recorded_topics(options) if spec.role == "sensors"}
-        if recorded.issuperset(legs):
-            sensor_subscribers = 3
-    group.add("sim_node", [str(executable("hipwalk_sim", "sim_node")), "--ros-args", *common,
-                           "-p", f"legs:={legs_value}", "-p", f"timing_mode:={options.timing}",
-                           "-p", f"duration_s:={options.duration}",
-                           "-p", f"min_sensor_subscribers:={sensor_subscribers}"])
+    if options.hardware:
+        # The Arduino streams from its reset on; bringup starts the driver
+        # only once the controllers (and the recorder) listen.
+        group.add("driver_node", driver_command(options.port, legs, common, options.duration))
+    else:
+        # With a recorder on every hip/sensors, the sim also waits for it (it subscribes those last).
+        sensor_subscribers = 2
+        if options.record:
+            recorded = {spec.leg for spec in recorded_topics(options) if spec.role == "sensors"}
+            if recorded.issuperset(legs):
+                sensor_subscribers = 3
+        group.add("sim_node", [str(executable("hipwalk_sim", "sim_node")), "--ros-args", *common,
+                               "-p", f"legs:={legs_parameter(legs)}",
+                               "-p", f"timing_mode:={options.timing}",
+                               "-p", f"duration_s:={options.duration}",
+                               "-p", f"min_sensor_subscribers:={sensor_subscribers}"])
     for leg in legs:
         for role in ROLES:
             args = [str(executable("hipwalk_control", role)), "--ros-args", *common]
@@ -147,11 +172,11 @@ def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, st
            recorder: ChildGroup | None = None, recorded: list[bag_io.TopicSpec] | None = None
            ) -> None:
     """Start the children in order, watch them, print progress; set ``finished`` to the exit code."""
-    # Recorder and controllers first; the sim only once the listener hears
-    # them and the recorder listens (and the sim waits for the controllers'
-    # and the recorder's sensor subscriptions), so that no sample of the run
-    # is missed.
-    sim, *controllers = group.children
+    # Recorder and controllers first; the sim (or the driver) only once the
+    # listener hears them and the recorder listens (and the sim waits for the
+    # controllers' and the recorder's sensor subscriptions), so that no sample
+    # of the run is missed.
+    source, *controllers = group.children
     if recorder is not None:
         recorder.start_all()
     for child in controllers:
@@ -170,13 +195,13 @@ def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, st
         time.sleep(0.05)
     if stop.is_set():
         return
-    sim.start()
+    source.start()
     last_progress = time.monotonic()
     code = 0
     while not stop.wait(0.05):
         exited = first_exited()
         if exited is not None:
-            if exited.name == "sim_node" and exited.poll() == 0 and options.duration > 0:
+            if exited is source and exited.poll() == 0 and options.duration > 0:
                 time.sleep(0.5)  # duration reached: let what is in flight arrive
             else:
                 print(f"bringup: {exited.name} exited with code {exited.poll()}; stopping the rest",
@@ -185,7 +210,7 @@ def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, st
             break
         if not options.quiet and time.monotonic() - last_progress >= 1.0:
             last_progress = time.monotonic()
-            print(f"bringup: {monitor.progress(options.duration)}", flush=True)
+            print(f"bringup: {monitor.record.progress(options.duration)}", flush=True)
     finished.set_result(code)
 
 
@@ -210,21 +235,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bringup: {exc}", file=sys.stderr)
         return 2
 
-    # SIGTERM ends the run like Ctrl-C.
-    def interrupt(signum, frame):  # noqa: ARG001
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, interrupt)
-    signal.signal(signal.SIGINT, interrupt)
-
     import rclpy
+    from hipwalk_control.node_util import SPIN_SLICE_S, StopSignals
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.task import Future
 
     from hipwalk_bringup.monitor import Monitor
 
+    stop_signals = StopSignals().install()  # SIGTERM ends the run like Ctrl-C
     rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    monitor = Monitor(legs, config.control.period_s)
+    monitor = Monitor(legs, config.control.period_s,
+                      time_axis="stamp" if options.hardware else "sequence")
     executor = SingleThreadedExecutor()
     executor.add_node(monitor)
     print(f"bringup: {len(legs)} leg(s), gait {config.gait.name}, {options.timing}, "
@@ -238,16 +259,15 @@ def main(argv: list[str] | None = None) -> int:
         watcher.start()
         # The listener spins here (signals reach this thread); the watcher
         # thread starts and watches the children and completes ``finished``.
-        # In slices: a signal's KeyboardInterrupt is raised only between them
-        # (rclpy's own SIGINT handling is off), also while no message flows.
-        while not finished.done():
-            executor.spin_until_future_complete(finished, timeout_sec=0.2)
-        code = finished.result() if finished.done() else 0
-    except KeyboardInterrupt:
-        print("bringup: interrupted, stopping", flush=True)
+        # In slices, so that a signal's flag is seen also while no message flows.
+        while not finished.done() and not stop_signals.is_set():
+            executor.spin_until_future_complete(finished, timeout_sec=SPIN_SLICE_S)
+        if finished.done():
+            code = finished.result()
+        else:
+            print("bringup: interrupted, stopping", flush=True)
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        stop_signals.ignore()
         stop.set()
         watcher.join(timeout=STARTUP_TIMEOUT_S)
         group.stop_all()
@@ -258,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"bringup: recorder exited with code {status}", file=sys.stderr, flush=True)
                 code = 1
         if code == 0 and options.duration > 0 and finished.done():
-            print(monitor.metrics_table(config, options.settle), flush=True)
+            print(monitor.record.metrics_table(config, options.settle), flush=True)
         executor.shutdown()
         monitor.destroy_node()
         rclpy.try_shutdown()

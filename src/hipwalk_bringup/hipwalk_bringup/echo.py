@@ -52,6 +52,7 @@ class EchoNode(Node):
     def __init__(self, topic: str, type_name: str | None, count: int, wait_s: float) -> None:
         super().__init__("hipwalk_echo")
         self.exit_code = 0
+        self.done = False
         self._remaining = count
         self._topic = topic
         if type_name is None:
@@ -77,7 +78,7 @@ class EchoNode(Node):
         if self._remaining > 0:
             self._remaining -= 1
             if self._remaining == 0:
-                raise SystemExit(0)
+                self.done = True  # the spin loop ends the program
 
 
 def main(args: list[str] | None = None) -> int:
@@ -89,14 +90,8 @@ def main(args: list[str] | None = None) -> int:
     ros_args = rclpy.utilities.remove_ros_args(args if args is not None else sys.argv)[1:]
     options = parser.parse_args(ros_args)
 
-    def spin(node: Node) -> None:
-        try:
-            rclpy.spin(node)
-        except SystemExit:
-            pass
-
     return run_node(lambda: EchoNode(options.topic, options.type_name, options.count, options.wait),
-                    "echo", args, spin=spin)
+                    "echo", args)
 
 
 if __name__ == "__main__":

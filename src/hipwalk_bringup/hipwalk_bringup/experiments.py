@@ -9,7 +9,8 @@ prints that gait's tracking metrics), then ``report`` of all the bags into
 OUT: per gait the paper's figures (``<gait>_tracking.png``, ``_torque``,
 ``_s``, ``_force``), side by side ``compare_tracking.png``,
 ``compare_force.png``, ``compare_metrics.png``, and one table
-(``metrics.md``, ``metrics.json``), printed at the end. The finding of the
+(``metrics.md``, ``metrics.json``), printed at the end, with the robustness
+study over ``--robustness`` plant draws (``robustness.png``, ``.md``). The finding of the
 paper is visible in ``compare_tracking.png``: stroll and average follow
 theta1d closely, brisk loses it where the knee hits its stop.
 """
@@ -43,7 +44,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="ROS parameter file forwarded to bringup (repeatable)")
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
                         help="parameter forwarded to bringup (repeatable)")
+    parser.add_argument("--robustness", type=int, default=1000, metavar="N",
+                        help="the report's robustness study: N plant draws, offline "
+                             "(default 1000, about a minute; 0: none)")
     options = parser.parse_args(argv)
+    if options.robustness < 0:
+        parser.error("--robustness must be >= 0")
     if not (math.isfinite(options.duration) and options.duration > 0.0):
         parser.error("--duration must be > 0")
     if len(set(options.gaits)) != len(options.gaits):
@@ -54,7 +60,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     options = parse_args(sys.argv[1:] if argv is None else argv)
     from hipwalk_bringup.children import executable
-    from hipwalk_bringup.report import load_run, metrics_table, write_report
+    from hipwalk_bringup.report import load_run, metrics_table, run_robustness, write_report
 
     started = _dt.datetime.now()
     out = Path(options.out or Path("out") / "experiments" / f"{started:%Y-%m-%d_%H-%M-%S}")
@@ -98,10 +104,19 @@ def main(argv: list[str] | None = None) -> int:
     if not done:
         return code or 1
     runs = [load_run(bags[gait], gait, options.settle) for gait in done]
-    written = write_report(runs, out)
+    study = None
+    if options.robustness and code == 0:
+        print(f"experiments: robustness study, {options.robustness} plant draws x 2 "
+              f"controllers x 3 gaits, {options.duration:g} s each (offline)", flush=True)
+        study = run_robustness(runs, options.robustness, options.settle, options.duration)
+    written = write_report(runs, out, study=study)
     print(f"\nexperiments: {len(done)} gait(s); report, figures and bags in {out} "
           f"({len(written)} files)", flush=True)
     print(metrics_table(runs), flush=True)
+    if study is not None:
+        from hipwalk_sim.robustness import markdown_table
+
+        print(markdown_table(study), flush=True)
     print(f"experiments: see {out / 'compare_tracking.png'} (tracking side by side) and "
           f"{out / 'metrics.md'}", flush=True)
     return code

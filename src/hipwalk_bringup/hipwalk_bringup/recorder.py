@@ -43,14 +43,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
-import threading
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hipwalk_bringup import bag_io
 from hipwalk_control.params import GAIT_NAMES, SECTIONS, ConfigError, flatten, load_config
+
+if TYPE_CHECKING:
+    from hipwalk_control.node_util import StopSignals
 
 #: Seconds to wait for the graph to show the type of a requested topic that is not hipwalk's.
 TYPE_WAIT_S = 10.0
@@ -118,20 +120,7 @@ def run_config(options: argparse.Namespace):
     return load_config(extra_files=options.params_file, overrides=overrides)
 
 
-class Stop:
-    """Set by SIGINT/SIGTERM (the handlers only set a flag: the bag is never cut mid-write)."""
-
-    def __init__(self) -> None:
-        self.event = threading.Event()
-        self.reason = ""
-
-    def __call__(self, signum, frame) -> None:  # noqa: ARG002
-        if not self.event.is_set():
-            self.reason = signal.Signals(signum).name
-        self.event.set()
-
-
-def _resolve_unknown(node, names: list[str], stop: Stop) -> list[bag_io.TopicSpec]:
+def _resolve_unknown(node, names: list[str], stop: StopSignals) -> list[bag_io.TopicSpec]:
     """Types and QoS of requested topics that are not hipwalk's, from the graph."""
     from rclpy.qos import ReliabilityPolicy
 
@@ -214,9 +203,9 @@ def record(options: argparse.Namespace) -> int:
         print(f"record: {exc}", file=sys.stderr, flush=True)
         return 2
 
-    stop = Stop()
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)
+    from hipwalk_control.node_util import StopSignals
+
+    stop = StopSignals().install()  # a flag only: the bag is never cut mid-write
     if not options.network:
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
@@ -269,8 +258,7 @@ def record(options: argparse.Namespace) -> int:
         print(f"record: {exc}", file=sys.stderr, flush=True)
         code = 1
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        stop.ignore()
         if writer is not None:
             code = _close(writer, specs, stats, stop, options) or code
         node.destroy_node()

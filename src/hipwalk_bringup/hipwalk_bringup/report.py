@@ -3,6 +3,7 @@
     report BAG                       # BAG_report/: figures, metrics.md, metrics.json
     report A B --out cmp             # two runs side by side (one column per run and leg)
     report bags/* --label stroll --label average --label brisk --out out
+    report bags/* --robustness 1000  # plus the robustness study over 1000 plant draws
 
 For each run (for two legs, both legs): theta1 desired vs measured and the
 error (paper Figs 5, 6, 16-18), the hip torque (Fig 3), the sliding
@@ -10,10 +11,13 @@ variables s of both controllers with their boundary layers (Figs 4, 11, 12)
 and desired vs measured force (Figs 13-15); for several runs also the same
 side by side and a chart of the errors at the positive and negative peaks.
 Knee-stop contacts are shaded: that is where the brisk walk loses track.
+With ``--robustness N`` the report also holds the robustness study
+(:mod:`hipwalk_sim.robustness`): the RMS error over N plant draws for both
+controllers and the three gaits, as a box plot and a table.
 
-The metrics are bringup's (:mod:`hipwalk_bringup.monitor`: the same message
-handlers and :func:`hipwalk_sim.closed_loop.compute_metrics`, so a bag's
-report and bringup's printed table agree), from the configuration the run
+The metrics are bringup's (:mod:`hipwalk_bringup.leg_metrics`: the same
+record of the messages and :func:`hipwalk_sim.closed_loop.compute_metrics`,
+so a bag's report and bringup's printed table agree), from the configuration the run
 used (stored in the bag by the recorder), plus per topic: messages, rates,
 sequence gaps, reception gaps and what the recorder lost in transport.
 """
@@ -31,9 +35,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from hipwalk_bringup import bag_io
-# bringup's listener: its message handlers, knee-contact rule and table rows are reused as they are.
-from hipwalk_bringup.monitor import (KNEE_RELEASE_RAD, TABLE_ROWS, LegRecord, Monitor,
-                                     knee_contact)
+# bringup's record of the messages, metrics and table rows, reused as they are.
+from hipwalk_bringup.leg_metrics import TABLE_ROWS, RunRecord
 from hipwalk_control import params as P
 
 # The figures are written to files only; never open a window.
@@ -72,22 +75,6 @@ def config_from_bag(bag: bag_io.Bag, gait: str | None = None) -> tuple[P.Config,
     if gait:
         P.apply_override(sections, "gait.name", gait)
     return P.config_from_sections(sections), ignored
-
-
-class _Listener:
-    """What bringup's Monitor keeps of the messages, fed from a bag instead of the graph.
-
-    The monitor's own message handlers and metric method are used unchanged,
-    so the report computes exactly what bringup prints.
-    """
-
-    def __init__(self, legs: Sequence[str], period_s: float) -> None:
-        self.legs = {leg: LegRecord() for leg in legs}
-        self.period_s = period_s
-
-    on_torque = Monitor._on_torque
-    on_force = staticmethod(Monitor._on_force)
-    leg_metrics = Monitor.leg_metrics
 
 
 def _stamp_s(message: Any) -> float | None:
@@ -168,6 +155,11 @@ class Run:
         return name or "leg"
 
 
+def time_axis_of(bag: bag_io.Bag) -> str:
+    """``"stamp"`` for a run on the Arduino (its sequence is its counter), else ``"sequence"``."""
+    return "stamp" if bag.custom_data.get("hipwalk.timing") == "hardware" else "sequence"
+
+
 def load_run(path: str | Path, label: str | None = None, settle_s: float = 2.0,
              gait: str | None = None) -> Run:
     """Read a bag and compute its series, metrics and topic statistics."""
@@ -183,20 +175,18 @@ def load_run(path: str | Path, label: str | None = None, settle_s: float = 2.0,
     if ignored:
         run.notes.append(f"configuration keys of the bag unknown today (ignored): "
                          f"{', '.join(ignored)}")
-    listener = _Listener(legs, config.control.period_s)
+    record = RunRecord(legs, config.control.period_s, time_axis_of(bag))
     for leg in legs:
         topics = by_leg.get(leg, {})
         for message in getattr(topics.get("torque"), "messages", []):
-            listener.on_torque(leg, message)
+            record.on_torque(leg, message)
         for message in getattr(topics.get("force"), "messages", []):
-            listener.on_force(listener.legs[leg], message)
-        series = listener.legs[leg].series()
+            record.on_force(leg, message)
+        series = record.series(leg, config)
         if series["t"].size:
             series["theta1"] = series["theta1d"] + series["error"]
-            series["knee_contact"] = knee_contact(
-                series["theta2"], config.robot.knee_stop_angle_rad, KNEE_RELEASE_RAD)
             run.series[leg] = series
-            run.metrics[leg] = listener.leg_metrics(leg, config, settle_s)
+            run.metrics[leg] = record.leg_metrics(leg, config, settle_s)
         else:
             run.metrics[leg] = {}
             run.notes.append(f"leg {leg or '(single)'}: no hip/torque and hip/force messages")
@@ -492,8 +482,26 @@ def default_out(bags: Sequence[str]) -> Path:
     return first.parent / (f"{first.name}_report" if len(bags) == 1 else "comparison_report")
 
 
-def write_report(runs: Sequence[Run], out: Path, figures: bool = True) -> list[Path]:
-    """Figures, metrics.md and metrics.json of ``runs`` into ``out``; returns the written files."""
+def run_robustness(runs: Sequence[Run], draws: int, settle_s: float,
+                   duration_s: float = 10.0) -> dict:
+    """The robustness study (:mod:`hipwalk_sim.robustness`) with the first run's configuration.
+
+    ``draws`` plant draws (+-20 %) x both controllers x the paper's three gaits,
+    ``duration_s`` simulated each, in the offline vectorised simulator.
+    """
+    from hipwalk_sim import robustness
+
+    return robustness.run_study(runs[0].config, draws, duration_s=duration_s, settle_s=settle_s,
+                                progress=lambda line: print(f"report: {line}", flush=True))
+
+
+def write_report(runs: Sequence[Run], out: Path, figures: bool = True,
+                 study: dict | None = None) -> list[Path]:
+    """Figures, metrics.md and metrics.json of ``runs`` into ``out``; returns the written files.
+
+    With ``study`` (:func:`run_robustness`) also its table and box plot
+    (``robustness.md``, ``.json``, ``.png``), and the table in metrics.md.
+    """
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     if figures:
@@ -512,9 +520,20 @@ def write_report(runs: Sequence[Run], out: Path, figures: bool = True) -> list[P
               "stamps (sample time); missing: sequence numbers (or stamp periods) absent between "
               "the first and the last message; lost by recorder: publication numbers DDS sent "
               "that the recorder never received.", "", topics_table(runs), ""]
+    record = report_json(runs)
+    if study is not None:
+        from hipwalk_sim import robustness
+
+        written += robustness.write_study(study, out, figure=figures)
+        lines += ["## Robustness over plant draws (offline simulator)", "",
+                  "The controllers keep the nominal model; the plant's masses, inertias, "
+                  "piston friction and supply pressure are drawn. Both controllers run the same "
+                  "draws. Figure: `robustness.png`; every draw: `robustness.json`.", "",
+                  robustness.markdown_table(study), ""]
+        record["robustness"] = json.loads((out / "robustness.json").read_text())["summary"]
     (out / "metrics.md").write_text("\n".join(lines), encoding="utf-8")
     written.append(out / "metrics.md")
-    (out / "metrics.json").write_text(json.dumps(report_json(runs), indent=2), encoding="utf-8")
+    (out / "metrics.json").write_text(json.dumps(record, indent=2), encoding="utf-8")
     written.append(out / "metrics.json")
     return written
 
@@ -532,7 +551,18 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--gait", choices=P.GAIT_NAMES,
                         help="gait of the runs, for bags without the recorder's metadata")
     parser.add_argument("--no-figures", action="store_true", help="tables only")
+    parser.add_argument("--robustness", type=int, default=0, metavar="N",
+                        help="also the robustness study: N plant draws (+-20 %%) x both "
+                             "controllers x the paper's three gaits, offline, with the first "
+                             "bag's configuration (1000: about a minute); 0: none (default)")
+    parser.add_argument("--robustness-duration", type=float, default=10.0, metavar="S",
+                        help="simulated seconds per draw of --robustness (default 10)")
     options = parser.parse_args(argv)
+    if options.robustness < 0:
+        parser.error("--robustness must be >= 0")
+    if not (math.isfinite(options.robustness_duration)
+            and options.robustness_duration > options.settle):
+        parser.error("--robustness-duration must be longer than --settle")
     if len(options.label) > len(options.bags):
         parser.error("more --label than bags")
     if not (math.isfinite(options.settle) and options.settle >= 0.0):
@@ -556,12 +586,20 @@ def main(argv: list[str] | None = None) -> int:
             if i >= len(options.label):
                 run.label = run.path.name
     out = Path(options.out) if options.out else default_out(options.bags)
+    study = None
+    if options.robustness:
+        study = run_robustness(runs, options.robustness, options.settle,
+                               options.robustness_duration)
     try:
-        written = write_report(runs, out, figures=not options.no_figures)
+        written = write_report(runs, out, figures=not options.no_figures, study=study)
     except OSError as exc:
         print(f"report: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     print(metrics_table(runs))
+    if study is not None:
+        from hipwalk_sim.robustness import markdown_table
+
+        print(markdown_table(study))
     print(f"report: wrote {len(written)} files to {out}")
     return 0
 

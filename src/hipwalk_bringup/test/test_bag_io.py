@@ -147,10 +147,15 @@ def test_bag_round_trip_through_an_independent_reader(tmp_path):
         == "reliable"
     assert topics["/hip/torque"]["topic_metadata"]["type_description_hash"].startswith("RIHS01_")
     assert meta["custom_data"]["hipwalk.gait"] == "average"
+    assert meta["ros_distro"] == "jazzy"  # as ros2 bag on Jazzy writes it
 
     with open(path / meta["relative_file_paths"][0], "rb") as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()  # needs the footer and summary section
+        # The MCAP's own copy of the metadata (what `ros2 bag reindex` reads) agrees.
+        records = {m.name: m.metadata for m in reader.iter_metadata()}
+        embedded = yaml.safe_load(records["rosbag2"]["serialized_metadata"])
+        assert embedded["ros_distro"] == "jazzy" and embedded["message_count"] == 3 * n
         assert sum(summary.statistics.channel_message_counts.values()) == 3 * n
         assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
         received: dict[str, list[bytes]] = {name: [] for name in sent}

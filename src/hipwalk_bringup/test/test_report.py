@@ -151,6 +151,25 @@ def test_report_command_writes_figures_and_tables(synthetic_bag, tmp_path, capsy
         assert (both / name).is_file(), name
 
 
+def test_report_holds_the_robustness_study(synthetic_bag, tmp_path, capsys):
+    path, _, _ = synthetic_bag
+    out = tmp_path / "robust"
+    with pytest.raises(SystemExit):
+        report.main([str(path), "--robustness", "-1"])
+    assert report.main([str(path), "--out", str(out), "--robustness", "4",
+                        "--robustness-duration", "1.5", "--settle", "0.5"]) == 0
+    printed = capsys.readouterr().out
+    assert "| brisk | hybrid |" in printed and "4 plant draws" in printed
+    assert (out / "robustness.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "## Robustness over plant draws" in (out / "metrics.md").read_text()
+    summary = json.loads((out / "metrics.json").read_text())["robustness"]
+    assert set(summary) == {"stroll", "average", "brisk"}
+    assert set(summary["brisk"]) == {"paper", "hybrid"}
+    assert summary["brisk"]["paper"]["draws"] == 4
+    drawn = json.loads((out / "robustness.json").read_text())["rms_error_rad"]
+    assert len(drawn["average"]["hybrid"]) == 4
+
+
 def test_report_refuses_what_is_not_a_bag(tmp_path, capsys):
     assert report.main([str(tmp_path / "nothing")]) == 2
     assert "no metadata.yaml" in capsys.readouterr().err

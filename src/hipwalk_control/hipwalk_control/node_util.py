@@ -4,7 +4,9 @@ Kept here so that each node file holds only its own wiring.
 """
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 from typing import Callable
 
 import rclpy
@@ -31,14 +33,64 @@ def samples_elapsed(gap_ns: int, period_ns: int) -> int:
     return max(1, round(gap_ns / period_ns))
 
 
-def run_node(factory: Callable[[], Node], program: str, args: list[str] | None = None,
-             spin: Callable[[Node], None] | None = None) -> int:
-    """Create the node, spin it until Ctrl-C or shutdown, and clean up.
+class StopSignals:
+    """SIGINT and SIGTERM set a flag; they never raise.
+
+    A Python signal handler runs between two byte codes of the main thread,
+    which can be inside rclpy's C++ message conversion: an exception raised
+    there (KeyboardInterrupt, as rclpy's own handler chains to) surfaces as
+    ``RuntimeError: Unable to convert call argument`` with a traceback instead
+    of a clean stop. So the handler only sets this flag, and the spin loops
+    poll it in short slices.
+    """
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.reason = ""  # name of the first signal, e.g. "SIGINT"
+
+    def __call__(self, signum: int, frame: object) -> None:  # noqa: ARG002
+        if not self.event.is_set():
+            self.reason = signal.Signals(signum).name
+        self.event.set()
+
+    def install(self) -> "StopSignals":
+        """Route SIGINT and SIGTERM here (main thread only)."""
+        signal.signal(signal.SIGINT, self)
+        signal.signal(signal.SIGTERM, signal.getsignal(signal.SIGINT))
+        return self
+
+    @staticmethod
+    def ignore() -> None:
+        """Ignore further signals while shutting down (a second Ctrl-C is harmless)."""
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+    def is_set(self) -> bool:
+        return self.event.is_set()
+
+
+#: Longest a spin slice blocks before the stop flag is looked at again, s.
+SPIN_SLICE_S = 0.1
+
+
+def spin_until_stopped(node: Node, stop: StopSignals) -> None:
+    """Spin ``node`` until a signal, a shut-down context, or ``node.done``."""
+    while rclpy.ok() and not stop.is_set() and not getattr(node, "done", False):
+        try:
+            rclpy.spin_once(node, timeout_sec=SPIN_SLICE_S)
+        except ExternalShutdownException:
+            return
+
+
+def run_node(factory: Callable[[], Node], program: str, args: list[str] | None = None) -> int:
+    """Create the node, spin it until Ctrl-C, SIGTERM or shutdown, and clean up.
 
     An invalid parameter ends the program with one line on stderr and exit
-    code 2; Ctrl-C ends it quietly with exit code 0.
+    code 2; Ctrl-C or SIGTERM ends it quietly with exit code 0, as does a
+    node that sets its ``done`` attribute.
     """
-    rclpy.init(args=args)
+    stop = StopSignals().install()
+    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = None
     try:
         try:
@@ -49,17 +101,11 @@ def run_node(factory: Callable[[], Node], program: str, args: list[str] | None =
         except ValueError as exc:
             print(f"{program}: {exc}", file=sys.stderr, flush=True)
             return 2
-        except Exception:
-            if not rclpy.ok():  # Ctrl-C while starting: rclpy already shut the context
-                return 0
-            raise
-        if spin is not None:
-            spin(node)
-        else:
-            rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        spin_until_stopped(node, stop)
+    except ExternalShutdownException:
         pass
     finally:
+        stop.ignore()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -394,20 +394,8 @@ class DriverNode(LifecycleNode):
         return None if self._link is None else self._link.state
 
 
-def _spin(node: DriverNode) -> None:
-    import rclpy
-
-    while rclpy.ok() and not node.done:
-        try:
-            rclpy.spin_once(node, timeout_sec=0.1)
-        except Exception:
-            if node.context.ok():
-                raise
-            return  # Ctrl-C shut the context down while spinning: a normal stop
-
-
 def main(args: list[str] | None = None) -> int:
-    return run_node(DriverNode, "driver_node", args, spin=_spin)
+    return run_node(DriverNode, "driver_node", args)
 
 
 if __name__ == "__main__":

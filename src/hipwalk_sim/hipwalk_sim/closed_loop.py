@@ -662,13 +662,18 @@ def run_draws(cfg: Config, draws: dict[str, np.ndarray], gait: Gait | str | None
 # Metrics from a time series (numpy; independent of the kernel's online sums)
 # ----------------------------------------------------------------------------
 
-def _reach_time(s: np.ndarray, phi: float, period_s: float) -> float:
+def _reach_time(s: np.ndarray, phi: float, t: np.ndarray) -> float:
+    """Time of the first sample after the last one with |s| > phi (0: never outside).
+
+    From the sample times, not the sample index, so that a series with
+    missing samples (a recorded graph run) gets the right time.
+    """
     outside = np.flatnonzero(np.abs(s) > phi)
     if outside.size == 0:
         return 0.0
     if outside[-1] == s.size - 1:
         return math.nan
-    return float((outside[-1] + 1) * period_s)
+    return float(t[outside[-1] + 1])
 
 
 def compute_metrics(series: dict, settle_s: float, traj_phi: float, force_phi: float,
@@ -710,8 +715,8 @@ def compute_metrics(series: dict, settle_s: float, traj_phi: float, force_phi: f
     else:
         for name in ("rms_error_rad", "max_error_rad", "rms_force_error_n", "peak_torque_nm"):
             out[name] = nan
-    out["t_reach_traj_s"] = _reach_time(np.asarray(series["s_traj"]), traj_phi, period_s)
-    out["t_reach_force_s"] = _reach_time(np.asarray(series["s_force"]), force_phi, period_s)
+    out["t_reach_traj_s"] = _reach_time(np.asarray(series["s_traj"]), traj_phi, t)
+    out["t_reach_force_s"] = _reach_time(np.asarray(series["s_force"]), force_phi, t)
     # Peaks of theta1d = -A sin(wt): zero crossings of cos(wt), nearest sample.
     c = np.cos(omega_radps * t)
     positive = c > 0.0
@@ -729,5 +734,5 @@ def compute_metrics(series: dict, settle_s: float, traj_phi: float, force_phi: f
     out["knee_impacts"] = float(onsets.size)
     out["knee_impacts_after_settle"] = float(np.count_nonzero(t[onsets] >= settle_s))
     out["failed"] = 0.0
-    out["t_end_s"] = float(t.size * period_s)
+    out["t_end_s"] = float(t[-1] + period_s) if t.size else 0.0
     return out

@@ -233,15 +233,8 @@ class SimNode(Node):
             self._advance()
 
 
-def _spin(node: SimNode) -> None:
-    import rclpy
-
-    while rclpy.ok() and not node.done:
-        rclpy.spin_once(node, timeout_sec=0.1)
-
-
 def main(args: list[str] | None = None) -> int:
-    return run_node(SimNode, "sim_node", args, spin=_spin)
+    return run_node(SimNode, "sim_node", args)
 
 
 if __name__ == "__main__":

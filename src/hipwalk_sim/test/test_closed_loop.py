@@ -112,6 +112,24 @@ def test_compute_metrics_on_a_synthetic_series():
     assert m["max_error_rad"] == pytest.approx(0.04, rel=1e-3)
 
 
+def test_metrics_of_a_series_with_missing_samples_use_its_sample_times():
+    # A recorded graph run may lack samples: times come from t, not from the index.
+    dt = 1e-3
+    t_full = np.arange(0.0, 3.0, dt)
+    keep = np.ones(t_full.size, dtype=bool)
+    keep[100:600] = False                  # half a second lost before s enters its layer
+    t = t_full[keep]
+    s_traj = np.where(t < 1.5, 5.0, 0.0)
+    ones = np.ones_like(t)
+    series = dict(t=t, theta1d=-0.3 * np.sin(math.pi * t), error=0.0 * t, torque=ones,
+                  s_traj=s_traj, s_force=0.0 * t, force_desired=ones, force_measured=ones,
+                  knee_contact=0.0 * t)
+    m = cl.compute_metrics(series, 1.0, 0.5, 0.5, dt, math.pi)
+    assert m["t_reach_traj_s"] == pytest.approx(1.5, abs=1.5 * dt)   # index-based: 1.0
+    assert m["t_reach_force_s"] == 0.0
+    assert m["t_end_s"] == pytest.approx(3.0)
+
+
 def test_vectorised_identical_draws_equal_the_single_run(cfg):
     single = cl.run_closed_loop(cfg, "average", duration_s=2.5, settle_s=1.0)
     many = cl.run_draws(cfg, cl.nominal_draws(cfg, 3), "average", duration_s=2.5, settle_s=1.0)

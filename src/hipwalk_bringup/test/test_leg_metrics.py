@@ -1,0 +1,75 @@
+"""Metrics from the controllers' messages: knee contacts, sample alignment, time axes."""
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from hipwalk_bringup.leg_metrics import RunRecord, knee_contact
+from hipwalk_control.params import load_config
+
+PERIOD_NS = 1_000_000
+
+
+def test_flicker_on_the_stop_is_one_contact_and_a_real_release_ends_it():
+    stop, release = 0.0, 0.02
+    resting = np.array([-0.003, 0.0, -0.003, 0.0, 0.003, -0.003, 0.0])  # ADC flicker on the stop
+    swing = np.linspace(-0.05, -0.5, 5)                                    # knee flexes: released
+    contact = knee_contact(np.concatenate([[-0.2], resting, swing, resting]), stop, release)
+    onsets = np.flatnonzero(np.diff(np.concatenate([[0.0], contact])) > 0)
+    assert onsets.size == 2
+    assert contact[0] == 0.0 and contact[2] == 1.0 and contact[len(resting) + 2] == 0.0
+
+
+def _messages(sequence: int, stamp_ns: int, error: float):
+    header = SimpleNamespace(stamp=SimpleNamespace(sec=stamp_ns // 1_000_000_000,
+                                                   nanosec=stamp_ns % 1_000_000_000))
+    torque = SimpleNamespace(header=header, sequence=sequence, theta1_desired_rad=0.1,
+                             theta1_error_rad=error, hip_torque_nm=1.0, s_radps=0.0,
+                             theta2_rad=-0.3)
+    force = SimpleNamespace(header=header, sequence=sequence, force_desired_n=5.0,
+                            force_measured_n=4.0, s_n=0.0)
+    return torque, force
+
+
+def test_arduino_runs_are_timed_from_the_first_stamp_not_from_its_sequence():
+    # The Arduino's counter was at 70000 when the run started, and it reset (to 0) at
+    # sample 1500; stamps stay one period apart throughout.
+    record = RunRecord([""], PERIOD_NS * 1e-9, time_axis="stamp")
+    t0_ns = 1_800_000_000_123_456
+    for k in range(3000):
+        if k == 700:
+            continue  # one sample lost
+        sequence = 70000 + k if k < 1500 else k - 1500
+        torque, force = _messages(sequence, t0_ns + k * PERIOD_NS, error=0.01 if k >= 1000 else 1.0)
+        record.on_torque("", torque)
+        record.on_force("", force)
+    series = record.series("", load_config())
+    assert series["t"][0] == 0.0 and series["t"][-1] == pytest.approx(2.999)
+    assert series["t"].size == 2999 and np.all(np.diff(series["t"]) > 0)
+    metrics = record.leg_metrics("", load_config(), settle_s=1.0)
+    assert metrics["rms_error_rad"] == pytest.approx(0.01)
+    assert metrics["samples"] == 2999
+
+
+def test_sim_runs_are_timed_by_sequence_so_a_lost_first_message_shifts_nothing():
+    record = RunRecord(["left", "right"], PERIOD_NS * 1e-9)
+    for k in range(5, 2000):  # samples 0..4 never heard
+        torque, force = _messages(k, 999_000_000_000 + 17 + k * PERIOD_NS, error=0.02)
+        record.on_torque("left", torque)
+        if k % 2:
+            record.on_force("left", force)  # only paired samples count
+    series = record.series("left", load_config())
+    assert series["t"][0] == pytest.approx(0.005) and series["sequence"][0] == 5
+    assert series["t"].size == 998  # the odd sequences 5..1999
+    assert record.leg_metrics("right", load_config(), 1.0) == {}
+    table = record.metrics_table(load_config(), 1.0)
+    assert "| left | right |" in table and "n/a" in table
+
+
+def test_an_unknown_time_axis_is_refused():
+    with pytest.raises(ValueError, match="time_axis"):
+        RunRecord([""], 1e-3, time_axis="wall")
+    assert math.isfinite(RunRecord([""], 1e-3).period_s)

@@ -1,0 +1,62 @@
+"""bringup --hardware: the driver on a serial port instead of the sim.
+
+The port is the Arduino emulator's pty (hipwalk_driver's ``arduino_emulator``:
+the firmware's protocol, the plant behind it, on the wall clock). bringup
+must start the driver, run the controllers on the Arduino's clock (no sim
+time), end the run when the driver reaches the duration, and print metrics
+whose time axis starts at the first sample, although the Arduino's sequence
+counts from its own reset.
+"""
+from __future__ import annotations
+
+import re
+import subprocess
+import uuid
+
+from graph import executable, wait_until
+from test_graph_bringup import start_bringup, tagged_processes
+
+
+def _metric(output: str, label: str) -> float:
+    match = re.search(rf"^\| {re.escape(label)}[^|]* \| ([^|]+) \|$", output, re.MULTILINE)
+    assert match, f"no row {label!r} in:\n{output}"
+    return float(match.group(1))
+
+
+def test_bringup_runs_the_gait_on_the_arduino_and_prints_its_metrics(processes, tmp_path):
+    link = tmp_path / "arduino"
+    emulator = processes.start("hipwalk_driver", "arduino_emulator", "--link", str(link))
+    wait_until(link.is_symlink, 60.0, what="the emulator's pty")
+    # The Arduino counts from its reset: let it run a while, so that its sequence
+    # numbers are far from 0 when the driver starts.
+    wait_until(lambda: "Ctrl-C to stop" in processes.output("arduino_emulator"), 60.0,
+               what="the emulator running")
+    tag = uuid.uuid4().hex
+    bringup = start_bringup(processes, "--hardware", "--port", str(link), "--duration", "3",
+                            "--settle", "1", "--quiet", tag=tag)
+    wait_until(lambda: bringup.poll() is not None, 240.0, what="bringup to finish")
+    output = processes.output("bringup")
+    assert bringup.returncode == 0, output
+    assert "Traceback" not in output
+    assert "bringup: 1 leg(s), gait average, hardware, 3 s" in output
+    assert "duration 3 s reached" in output  # the driver ended the run
+    # Samples after settling (1 s) of the 3 s: the axis starts at the first sample heard.
+    samples = _metric(output, "samples received")
+    assert 1000 < samples <= 3001, output
+    # Untracked the RMS error would be the gait's own, 0.3/sqrt(2) = 0.21 rad; the
+    # realtime loop through the serial hop measures 0.01-0.05 rad here, by load.
+    assert _metric(output, "RMS theta1 error after settling") < 0.1, output
+    wait_until(lambda: not tagged_processes(tag), 10.0, what="no process left behind")
+    assert emulator.poll() is None  # the Arduino is not ours to stop
+
+
+def test_hardware_mode_refuses_a_missing_port_or_sim_options_before_starting(tmp_path):
+    bringup = str(executable("hipwalk_bringup", "bringup"))
+    for args, reason in ((["--hardware"], "--hardware needs --port"),
+                         (["--hardware", "--port", str(tmp_path / "none")], "no such device"),
+                         (["--hardware", "--port", "/dev/null", "--timing", "realtime"],
+                          "--timing is the sim's"),
+                         (["--port", "/dev/null"], "--port needs --hardware")):
+        result = subprocess.run([bringup, *args], capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2, (args, result.stderr)
+        assert reason in result.stderr, result.stderr
