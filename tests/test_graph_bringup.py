@@ -67,6 +67,9 @@ def test_ctrl_c_stops_every_process_without_traceback(processes, ros_node):
     output = processes.output("bringup")
     assert bringup.returncode == 0, output
     assert "Traceback" not in output
+    # The valves were put in their safe state before the children were stopped.
+    assert "bringup: /sim/estop: e-stop latched" in output, output
+    assert "[sim]: e-stop: every valve held in its safe state" in output, output
     wait_until(lambda: not tagged_processes(tag), 5.0, what="no process left behind")
 
 

@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>hipwalk_msgs</exec_depend>
   <exec_depend>hipwalk_control</exec_depend>
   <exec_depend>hipwalk_sim</exec_depend>

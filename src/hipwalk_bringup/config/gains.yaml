@@ -35,7 +35,10 @@
       boundary_layer_n: 15.0          # Phi
     control:
       rate_hz: 1000.0                 # control rate, Hz (one sensor sample and one command per period)
+      sensor_timeout_s: 0.1           # controllers: no fresh sensor sample for this long is sensor loss (stop commanding), s
     limits:
-      # Commands saturate here; saturation shows in HipTorque/ForceState.
+      # Commands saturate here; saturation shows in HipTorque/ForceState. The valve
+      # command saturates at +-actuator.spool_max_m (force law, plant) and at
+      # driver.current_min_a .. current_max_a (driver).
       hip_torque_nm: 6.0              # |tau| limit of the trajectory controller, N m
       force_n: 120.0                  # |Fd| limit of the force controller, N (6 bar on 16 mm is ~100 N)

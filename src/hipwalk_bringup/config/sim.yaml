@@ -12,6 +12,7 @@
       seed: 1                         # sensor-noise seed (leg i uses seed + i)
       knee_stop_enabled: true         # false removes the knee stop from the plant
       coulomb_smoothing_mps: 0.001    # Coulomb piston friction Fc tanh(x'/v): v, smooths the sign
+      end_cap_restitution: 0.0        # piston on a cylinder end cap: rebound speed / impact speed (0: stops dead)
     sensors:
       adc_bits: 10                    # ADC resolution of every sensor, bits
       pressure_min_pa: 0.0            # sensor range mapped onto the ADC

@@ -16,8 +16,10 @@ end (duration reached) it prints the tracking metrics of each leg, computed
 from the messages it received. On hardware the Arduino's clock is the time
 (no ``use_sim_time``; ``--duration`` counts Arduino time from the first
 sample), and the driver's exit at the end of the duration ends the run. Ctrl-C (or SIGTERM) stops every child within
-a few seconds; if a child dies, bringup stops the rest and exits non-zero
-naming it. DDS discovery stays on this machine unless ``--network`` is given.
+a few seconds, and first calls the sim's (or the driver's) latching
+``estop`` service, so the valves are in their safe state before anything
+stops; if a child dies, bringup does the same, stops the rest and exits
+non-zero naming it. DDS discovery stays on this machine unless ``--network`` is given.
 With ``--record DIR`` the recorder (:mod:`hipwalk_bringup.recorder`) is
 started first and stopped last, so the bag holds every message of the run;
 an existing or unwritable bag folder is refused before anything starts.
@@ -39,6 +41,8 @@ from hipwalk_control.params import GAIT_NAMES, ConfigError, load_config
 
 ROLES = ("trajectory_node", "force_node")
 STARTUP_TIMEOUT_S = 60.0
+#: How long bringup waits for the e-stop service to answer before stopping the children anyway.
+ESTOP_TIMEOUT_S = 2.0
 # The recorder writes what it still holds before it exits; give it time.
 RECORDER_STOP_TIMEOUT_S = 60.0
 
@@ -214,6 +218,28 @@ def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, st
     finished.set_result(code)
 
 
+def send_estop(monitor, executor, hardware: bool) -> bool:
+    """Call the valve source's ``estop`` (std_srvs/Trigger); True if it answered success."""
+    from std_srvs.srv import Trigger
+
+    from hipwalk_driver.driver_node import NODE_NAME as DRIVER
+    from hipwalk_sim.sim_node import NODE_NAME as SIM
+
+    name = f"/{DRIVER if hardware else SIM}/estop"
+    client = monitor.create_client(Trigger, name)
+    try:
+        if not client.wait_for_service(timeout_sec=ESTOP_TIMEOUT_S):
+            print(f"bringup: {name} not available: stopping without an e-stop", flush=True)
+            return False
+        future = client.call_async(Trigger.Request())
+        executor.spin_until_future_complete(future, timeout_sec=ESTOP_TIMEOUT_S)
+        answer = future.result() if future.done() else None
+        print(f"bringup: {name}: " + (answer.message if answer else "no answer"), flush=True)
+        return bool(answer and answer.success)
+    finally:
+        monitor.destroy_client(client)
+
+
 def main(argv: list[str] | None = None) -> int:
     options = parse_args(sys.argv[1:] if argv is None else argv)
     if not options.network:
@@ -255,6 +281,7 @@ def main(argv: list[str] | None = None) -> int:
     watcher = threading.Thread(target=_watch, args=(group, monitor, options, finished, stop,
                                                     recorder, recorded), daemon=True)
     code = 0
+    interrupted = False
     try:
         watcher.start()
         # The listener spins here (signals reach this thread); the watcher
@@ -265,11 +292,15 @@ def main(argv: list[str] | None = None) -> int:
         if finished.done():
             code = finished.result()
         else:
+            interrupted = True
             print("bringup: interrupted, stopping", flush=True)
     finally:
         stop_signals.ignore()
         stop.set()
         watcher.join(timeout=STARTUP_TIMEOUT_S)
+        source = group.children[0]
+        if (code != 0 or interrupted) and source.process is not None and source.poll() is None:
+            send_estop(monitor, executor, options.hardware)  # valves safe before anything stops
         group.stop_all()
         if recorder is not None:
             recorder.stop_all(timeout_s=RECORDER_STOP_TIMEOUT_S)  # last: it has heard everything

@@ -7,15 +7,26 @@ runs the force SMC (:mod:`hipwalk_control.force_smc`, through
 on ``hip/valve_command`` and the force controller's state on ``hip/force``.
 Sensor sample and torque are paired by their sequence number, so the force
 law always uses the very sample the torque was computed from.
+
+Fail-safe: a sensor sample or a hip torque with a non-finite value, and a
+non-finite output of the force law, are answered with the safe command
+(``enable`` false, spool centred) and a log line naming the source; the
+estimator then starts afresh. When no fresh sample came for
+``control.sensor_timeout_s`` (wall clock; not under ``use_sim_time``, where
+the sim's clock stops with its samples) the node publishes the safe command
+once, says so once, and commands again when samples return (after a gap
+in the stamps longer than the timeout the estimator starts afresh).
 """
 from __future__ import annotations
 
 import collections
 import math
+import time
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from hipwalk_control import topics
+from hipwalk_control import safety, topics
 from hipwalk_control.cascade import force_step
 from hipwalk_control.estimator import new_estimator_state
 from hipwalk_control.geometry import piston_position
@@ -48,6 +59,11 @@ class ForceNode(Node):
         self._state = self.create_publisher(ForceState, topics.FORCE, topics.STATE_QOS)
         self.create_subscription(HipSensors, topics.SENSORS, self._on_sensors, topics.SENSOR_QOS)
         self.create_subscription(HipTorque, topics.TORQUE, self._on_torque, topics.COMMAND_QOS)
+        self._watch = safety.SensorWatch(self._config.control.sensor_timeout_s)
+        self._last_sample: HipSensors | None = None
+        if not self.get_parameter("use_sim_time").value:
+            self.create_timer(self._config.control.sensor_timeout_s / 4.0, self._check_sensors,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"waiting for sensor samples on {self.resolve_topic_name(topics.SENSORS)} and hip "
             f"torque on {self.resolve_topic_name(topics.TORQUE)}")
@@ -55,6 +71,8 @@ class ForceNode(Node):
 
     def _configure(self, config: Config) -> None:
         self._config = config
+        if hasattr(self, "_watch"):
+            self._watch.timeout_s = config.control.sensor_timeout_s
         self._period_ns = round(1e9 / config.control.rate_hz)
         self._kernel_args = (config.limits.force_n, kernel_params(config.force),
                              kernel_params(config.estimator), kernel_params(config.actuator))
@@ -65,11 +83,50 @@ class ForceNode(Node):
         while len(store) > PAIRING_WINDOW:
             store.popitem(last=False)
 
+    def _safe(self, header, sequence: int, answer: bool = True) -> None:
+        """Answer sample ``sequence`` with the valve's safe state (enable false, spool centred)."""
+        command = ValveCommand()
+        command.header = header
+        command.sequence = sequence
+        command.spool_position_m = 0.0
+        command.valve_current_a = self._config.actuator.valve_current_center_a
+        command.enable = False
+        if answer:  # the answer to this sample (sent again if the sample is)
+            self._last_command = command
+        self._valve.publish(command)
+
+    def _check_sensors(self) -> None:
+        if self._watch.check(time.monotonic()):
+            self.get_logger().warning(
+                f"no fresh sensor sample with its hip torque (on "
+                f"{self.resolve_topic_name(topics.SENSORS)}, {self.resolve_topic_name(topics.TORQUE)}) "
+                f"for > {self._watch.timeout_s:g} s: sensor loss, valve commanded to its safe "
+                f"state until samples return")
+            if self._last_sample is not None:
+                self._safe(self._last_sample.header, self._last_sample.sequence, answer=False)
+
     def _on_sensors(self, msg: HipSensors) -> None:
+        bad = safety.non_finite_sample(msg)
+        if bad is not None:
+            self.get_logger().error(
+                f"non-finite sensor sample {msg.sequence} on "
+                f"{self.resolve_topic_name(topics.SENSORS)}: {bad}: valve commanded to its "
+                f"safe state", throttle_duration_sec=1.0)
+            self._torques.pop(msg.sequence, None)
+            self._safe(msg.header, msg.sequence)
+            return
         self._remember(self._samples, msg.sequence, msg)
         self._pair(msg.sequence)
 
     def _on_torque(self, msg: HipTorque) -> None:
+        if not math.isfinite(msg.hip_torque_nm):
+            self.get_logger().error(
+                f"non-finite hip torque {msg.hip_torque_nm!r} for sample {msg.sequence} on "
+                f"{self.resolve_topic_name(topics.TORQUE)}: valve commanded to its safe state",
+                throttle_duration_sec=1.0)
+            sample = self._samples.pop(msg.sequence, None)
+            self._safe(sample.header if sample is not None else msg.header, msg.sequence)
+            return
         self._remember(self._torques, msg.sequence, msg)
         self._pair(msg.sequence)
 
@@ -89,13 +146,23 @@ class ForceNode(Node):
             self._started = True
             self.get_logger().info("first sample and torque paired: commanding the valve")
         self._last_ns = now_ns
+        self._last_sample = sample
+        if gap_ns > self._config.control.sensor_timeout_s * 1e9:
+            self._estimator[:] = 0.0  # samples were lost for longer than a gap to bridge: start afresh
+        if self._watch.fresh(time.monotonic()):
+            self.get_logger().info("sensor samples back: commanding the valve")
         dt_s = samples_elapsed(gap_ns, self._period_ns) * self._config.control.period_s
         spool, current, s, force_measured, force_desired, p1, p2, saturated = force_step(
             self._estimator, torque.hip_torque_nm, sample.piston_position_m,
             sample.knee_angle_rad, sample.chamber_1_pressure_pa, sample.chamber_2_pressure_pa,
             dt_s, *self._kernel_args)
         if not (math.isfinite(spool) and math.isfinite(current)):
-            self.get_logger().error("non-finite valve command: not published")
+            self.get_logger().error(
+                f"non-finite valve command from the force law for sample {sample.sequence} "
+                f"(spool {spool!r} m, current {current!r} A): valve commanded to its safe "
+                f"state, estimator restarted", throttle_duration_sec=1.0)
+            self._estimator[:] = 0.0
+            self._safe(sample.header, sample.sequence)
             return
         command = ValveCommand()
         command.header = sample.header

@@ -223,12 +223,13 @@ class LimitParams:
 
 @dataclass(frozen=True)
 class ControlParams:
-    """Control loop timing."""
+    """Control loop timing; sensor loss after ``sensor_timeout_s`` without a fresh sample."""
 
     rate_hz: float
+    sensor_timeout_s: float
 
     def __post_init__(self) -> None:
-        _positive(self, "rate_hz")
+        _positive(self, "rate_hz", "sensor_timeout_s")
 
     @property
     def period_s(self) -> float:
@@ -318,15 +319,20 @@ class GaitTable:
 
 @dataclass(frozen=True)
 class SimParams:
-    """Plant integration (step s), noise seed, knee stop switch, friction smoothing (m/s)."""
+    """Plant integration (step s), noise seed, knee stop switch, friction smoothing (m/s),
+    restitution of the piston on the cylinder's end caps (0: stops dead, 1: elastic)."""
 
     step_s: float
     seed: int
     knee_stop_enabled: bool
     coulomb_smoothing_mps: float
+    end_cap_restitution: float
 
     def __post_init__(self) -> None:
         _positive(self, "step_s", "coulomb_smoothing_mps")
+        _non_negative(self, "end_cap_restitution")
+        _require(self.end_cap_restitution <= 1.0,
+                 f"SimParams.end_cap_restitution must be in [0, 1], got {self.end_cap_restitution!r}")
 
 
 @dataclass(frozen=True)
@@ -399,6 +405,8 @@ SECTIONS: dict[str, type] = {
 _SECTION_OF = {cls.__name__: name for name, cls in SECTIONS.items()}
 
 CONFIG_FILES = ("robot.yaml", "actuator.yaml", "gains.yaml", "gaits.yaml", "sim.yaml")
+#: The Arduino driver's file (hipwalk_driver.calibration); the sim reads its watchdog too.
+DRIVER_FILE = "driver.yaml"
 
 
 def build_section(cls: type, values: Mapping[str, Any], section: str) -> Any:
@@ -496,6 +504,12 @@ def default_config_dir() -> Path:
         if candidate.is_dir():
             return candidate
     raise ConfigError("cannot find hipwalk_bringup/config; set HIPWALK_CONFIG_DIR")
+
+
+def driver_section(config_dir: str | Path | None = None) -> dict[str, Any]:
+    """The ``driver`` section of :data:`DRIVER_FILE` (e.g. ``watchdog_ms``), unvalidated."""
+    directory = Path(config_dir) if config_dir is not None else default_config_dir()
+    return load_sections([directory / DRIVER_FILE])["driver"]
 
 
 def load_config(config_dir: str | Path | None = None, overrides: Mapping[str, Any] | None = None,

@@ -15,14 +15,25 @@ The law is ``trajectory.controller`` (``paper`` or ``hybrid``), the gait
 changed at run time. The first switch to ``passive`` in a process computes
 its limit cycle (about a second, then cached on disk) inside the parameter
 change.
+
+Fail-safe: a sample with a non-finite value is not used (logged, naming the
+field; the force node answers it with the valve's safe state). A non-finite
+torque from the law (logged) is published as NaN, so the force node answers
+that sample with the safe state too, and the estimator starts afresh. When
+no fresh sample came for ``control.sensor_timeout_s`` (wall clock; not under
+``use_sim_time``, where the sim's clock stops with its samples) the node
+says so once, and says so again when samples return. After a gap in the stamps longer than that
+the estimator starts afresh.
 """
 from __future__ import annotations
 
 import math
+import time
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from hipwalk_control import topics
+from hipwalk_control import safety, topics
 from hipwalk_control.cascade import new_trajectory_state, trajectory_step
 from hipwalk_control.gaits import gait_kernel_args, gait_range, matching_phase
 from hipwalk_control.geometry import check_working_range, piston_position
@@ -52,6 +63,10 @@ class TrajectoryNode(Node):
                         0.0, 3e5, 3e5, self._config.control.period_s, *self._kernel_args)
         self._publisher = self.create_publisher(HipTorque, topics.TORQUE, topics.STATE_QOS)
         self.create_subscription(HipSensors, topics.SENSORS, self._on_sensors, topics.SENSOR_QOS)
+        self._watch = safety.SensorWatch(self._config.control.sensor_timeout_s)
+        if not self.get_parameter("use_sim_time").value:
+            self.create_timer(self._config.control.sensor_timeout_s / 4.0, self._check_sensors,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"{self._config.trajectory.controller} controller, gait {self._gait.name} "
             f"(amplitude {self._gait.amplitude_rad:.4g} rad, omega "
@@ -77,13 +92,28 @@ class TrajectoryNode(Node):
             self._t0_ns = self._last_ns - round(new_phase / new_gait.omega_radps * 1e9)
         self._gait = new_gait
         self._config = config
+        if hasattr(self, "_watch"):
+            self._watch.timeout_s = config.control.sensor_timeout_s
         self._period_ns = round(1e9 / config.control.rate_hz)
         self._kernel_args = (
             *gait_kernel_args(new_gait, self._mirror), config.limits.hip_torque_nm,
             kernel_params(config.trajectory), kernel_params(config.robot),
             kernel_params(config.estimator), kernel_params(config.actuator))
 
+    def _check_sensors(self) -> None:
+        if self._watch.check(time.monotonic()):
+            self.get_logger().warning(
+                f"no fresh sensor sample on {self.resolve_topic_name(topics.SENSORS)} for > "
+                f"{self._watch.timeout_s:g} s: sensor loss, not commanding until samples return")
+
     def _on_sensors(self, msg: HipSensors) -> None:
+        bad = safety.non_finite_sample(msg)
+        if bad is not None:
+            self.get_logger().error(
+                f"non-finite sensor sample {msg.sequence} on "
+                f"{self.resolve_topic_name(topics.SENSORS)}: {bad}: not used (the force "
+                f"controller holds the valve safe)", throttle_duration_sec=1.0)
+            return
         now_ns = stamp_ns(msg.header.stamp)
         if self._t0_ns is None:
             self._t0_ns = now_ns
@@ -96,6 +126,10 @@ class TrajectoryNode(Node):
                 self._publisher.publish(self._last_answer)
             return
         self._last_ns = now_ns
+        if gap_ns > self._config.control.sensor_timeout_s * 1e9:
+            self._estimator[:] = 0.0  # samples were lost for longer than a gap to bridge: start afresh
+        if self._watch.fresh(time.monotonic()):
+            self.get_logger().info("sensor samples back: tracking")
         dt_s = samples_elapsed(gap_ns, self._period_ns) * self._config.control.period_s
         (torque, s, theta1d, error, switching_gain, theta1, dtheta1,
          saturated) = trajectory_step(
@@ -116,8 +150,12 @@ class TrajectoryNode(Node):
         out.switching_gain_nm = switching_gain
         out.torque_saturated = bool(saturated)
         if not math.isfinite(torque):
-            self.get_logger().error("non-finite hip torque: not published")
-            return
+            # Published as NaN: the force controller answers this sample with the safe state.
+            self.get_logger().error(
+                f"non-finite hip torque from the trajectory law for sample {msg.sequence}: sent "
+                f"as NaN (the valve goes safe), estimator restarted", throttle_duration_sec=1.0)
+            out.hip_torque_nm = math.nan
+            self._estimator[:] = 0.0
         self._last_answer = out
         self._publisher.publish(out)
 

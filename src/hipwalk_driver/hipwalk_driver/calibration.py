@@ -27,7 +27,7 @@ from hipwalk_control.params import ConfigError
 
 from hipwalk_driver import codec
 
-DRIVER_FILE = "driver.yaml"
+DRIVER_FILE = P.DRIVER_FILE
 SECTION = "driver"
 #: The sensors of one leg in frame order (SensorFrame leg tuples, HipSensors fields).
 SENSORS = ("chamber_1_pressure", "chamber_2_pressure", "piston_position", "knee_angle")

@@ -19,6 +19,12 @@ Arduino's slot i and ``driver.calibration.leg<i>``). Per leg:
 and publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray: the serial
 link and each valve, OK/WARN/ERROR, with the counters).
 
+E-stop: the services ``~/estop`` and ``~/reset`` (std_srvs/Trigger) latch
+every valve in its safe state (enable bits cleared at once; commands are
+not forwarded, the Arduino's watchdog holds the valves safe should the
+port be lost) and release it; the valves' diagnostics say ERROR while it is
+latched.
+
 Lifecycle (``autostart:=true``, the default, configures and activates at
 start; with ``autostart:=false`` a lifecycle manager drives it through the
 standard ``~/change_state`` service):
@@ -46,6 +52,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from hipwalk_control import params as P
 from hipwalk_control import topics
@@ -168,6 +175,9 @@ class DriverNode(LifecycleNode):
         self._last_report = None
         self._last_report_at = 0.0
         self._last_state = None
+        self._estopped = False
+        self.create_service(Trigger, "~/estop", self._on_estop)
+        self.create_service(Trigger, "~/reset", self._on_reset)
         self.get_logger().info(
             f"{len(legs)} leg(s) on {self._driver.config.port} at {self._driver.config.baud} "
             f"baud, watchdog {self._driver.config.watchdog_ms} ms"
@@ -352,8 +362,28 @@ class DriverNode(LifecycleNode):
                 self.get_logger().info(f"duration {self._duration_s:g} s reached")
                 self.done = True
 
+    def _on_estop(self, request, response):
+        self._estopped = True
+        sent = self._link.disable() if self._link is not None else False
+        self._last_state = None  # report at once
+        self.get_logger().warning("e-stop: every valve held in its safe state until reset"
+                                  + ("" if sent else " (no port open: the Arduino's watchdog "
+                                                     "holds them safe)"))
+        response.success = True
+        response.message = "e-stop latched: valves safe until reset"
+        return response
+
+    def _on_reset(self, request, response):
+        latched, self._estopped = self._estopped, False
+        self._last_state = None
+        if latched:
+            self.get_logger().info("e-stop reset: valve commands are forwarded again")
+        response.success = latched
+        response.message = "reset: valve commands forwarded again" if latched else "not latched"
+        return response
+
     def _on_command(self, leg: int, msg: ValveCommand) -> None:
-        if not self._active or self._link is None:
+        if not self._active or self._link is None or self._estopped:
             return
         problem = self._link.command(leg, msg.valve_current_a, bool(msg.enable), msg.sequence)
         name = self._ports[leg].leg or "hip"
@@ -378,7 +408,7 @@ class DriverNode(LifecycleNode):
             return
         self._last_state = snapshot.state
         reports = diagnose(snapshot, self._last_report, self._driver.config, self._legs,
-                           self._active, NODE_NAME)
+                           self._active, NODE_NAME, estopped=self._estopped)
         self._last_report, self._last_report_at = snapshot, snapshot.monotonic_s
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()

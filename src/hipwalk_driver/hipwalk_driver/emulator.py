@@ -400,34 +400,16 @@ class ArduinoEmulator:
         self.counters.rx_errors = self._rx_errors
 
     def _end_stops(self, leg: int) -> None:
-        """The cylinder's end caps (the plant model has none).
+        """Count a period that ended with the piston on an end cap.
 
-        After each period, a piston beyond 0 or the stroke L is put back on the
-        cap it passed; its motion into the cap stops (an inelastic impact) and
-        the chamber pressures follow the volume change polytropically
-        (P V^alpha_work constant, the plant's own gas law), so the gas state
-        stays consistent. Within one period the overshoot is a millimetre or
-        two, far from where the plant refuses a vanishing chamber volume.
+        The caps themselves are the plant's (:func:`hipwalk_sim.plant.end_caps`).
         """
-        from hipwalk_control.geometry import piston_position, piston_velocity, theta1_from_piston
-        from hipwalk_control.pneumatics import chamber_volumes
-        from hipwalk_sim.plant import DTHETA1, P1, P2, THETA1
+        from hipwalk_control.geometry import piston_position
+        from hipwalk_sim.plant import THETA1
 
-        state = self._plants[leg].state
-        act = self._act
-        x = piston_position(float(state[THETA1]), act)
-        if 0.0 <= x <= act.stroke_m:
-            return
-        x_cap = min(max(x, 0.0), act.stroke_m)
-        v1, v2 = chamber_volumes(x, act)
-        w1, w2 = chamber_volumes(x_cap, act)
-        state[P1] *= (v1 / w1) ** act.alpha_work
-        state[P2] *= (v2 / w2) ** act.alpha_work
-        dx = piston_velocity(float(state[THETA1]), float(state[DTHETA1]), act)
-        state[THETA1] = theta1_from_piston(x_cap, act)
-        if (x > act.stroke_m and dx > 0.0) or (x < 0.0 and dx < 0.0):
-            state[DTHETA1] = 0.0
-        self.counters.end_stops += 1
+        x = piston_position(float(self._plants[leg].state[THETA1]), self._act)
+        if x <= 1e-9 or x >= self._act.stroke_m - 1e-9:  # on a cap (within a nanometre)
+            self.counters.end_stops += 1
 
     def _plant_failure(self, leg: int, exc: ValueError) -> None:
         """The plant refused its state: put the leg back at rest, as an operator would."""

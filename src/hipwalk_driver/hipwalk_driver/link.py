@@ -43,6 +43,7 @@ from typing import Callable
 
 import serial
 
+from hipwalk_control import safety
 from hipwalk_driver import codec
 from hipwalk_driver.calibration import DriverConfig, sanitize_current
 
@@ -626,7 +627,8 @@ class Report:
 
 
 def diagnose(now: LinkSnapshot, before: LinkSnapshot | None, config: DriverConfig,
-             legs: list[str], active: bool, node_name: str = "arduino_driver") -> list[Report]:
+             legs: list[str], active: bool, node_name: str = "arduino_driver",
+             estopped: bool = False) -> list[Report]:
     """Diagnostics of the link (one report) and of each leg's valve (one each).
 
     Levels: ERROR when no sensor data flows (port closed or lost, stream
@@ -635,7 +637,8 @@ def diagnose(now: LinkSnapshot, before: LinkSnapshot | None, config: DriverConfi
     corrupted (CRC or framing), lost (sequence gaps), late (more than
     ``late_warn_fraction``), or the Arduino reported refused frames or missed
     samples; OK otherwise. A valve is WARN when the driver is active but the
-    Arduino holds it safe (watchdog expired, or its commands were NaN/inf).
+    Arduino holds it safe (watchdog expired, or its commands were NaN/inf),
+    ERROR while the e-stop is latched (``estopped``).
     """
     c = now.counters
     w = {f.name: getattr(c, f.name) - (getattr(before.counters, f.name) if before else 0)
@@ -696,7 +699,7 @@ def diagnose(now: LinkSnapshot, before: LinkSnapshot | None, config: DriverConfi
         name = f"{node_name}: {leg or 'hip'} valve"
         current = now.command_current_a[i] if i < len(now.command_current_a) else None
         age = now.command_age_ms[i] if i < len(now.command_age_ms) else None
-        leg_values = [("enabled", str(now.enabled[i])),
+        leg_values = [("estop", str(estopped)), ("enabled", str(now.enabled[i])),
                       ("command_current_a", "none" if current is None else f"{current:.6f}"),
                       ("ms_since_last_command", "none" if age is None else f"{age:.1f}")]
         if frame is None or now.state != LinkState.STREAMING:
@@ -707,19 +710,21 @@ def diagnose(now: LinkSnapshot, before: LinkSnapshot | None, config: DriverConfi
         safe = bool(frame.safe_mask & bit)
         watchdog = bool(frame.watchdog_mask & bit)
         leg_values += [("safe", str(safe)), ("watchdog_expired", str(watchdog))]
-        if not safe:
-            reports.append(Report(name, OK, "commanded", tuple(leg_values)))
+        if estopped:
+            level, reason = ERROR, safety.ESTOP
+        elif not safe:
+            level, reason = OK, safety.COMMANDED
         elif not active:
-            reports.append(Report(name, OK, "safe (spool centred): driver inactive",
-                                  tuple(leg_values)))
+            reports.append(Report(name, OK, f"{safety.SAFE}: driver inactive", tuple(leg_values)))
+            continue
         elif watchdog:
-            reports.append(Report(name, WARN, f"safe (spool centred): no valid command for "
-                                              f"> {config.watchdog_ms} ms (watchdog)",
-                                  tuple(leg_values)))
+            level, reason = WARN, safety.WATCHDOG
         elif w["commands_invalid"]:
-            reports.append(Report(name, WARN, "safe (spool centred): non-finite command refused",
-                                  tuple(leg_values)))
+            level, reason = WARN, safety.NON_FINITE
         else:
-            reports.append(Report(name, OK, "safe (spool centred): not commanded yet or disabled",
+            reports.append(Report(name, OK, f"{safety.SAFE}: not commanded yet or disabled",
                                   tuple(leg_values)))
+            continue
+        reports.append(Report(name, level, safety.valve_message(reason, config.watchdog_ms),
+                              tuple(leg_values)))
     return reports

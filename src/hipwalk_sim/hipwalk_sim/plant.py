@@ -51,6 +51,15 @@ Physics, and why
   delayed pressures) and stored; the integrator stages read the delayed
   flows from the buffer. If Td < h (very short tubes) the delay is dropped
   and the flows are evaluated at every stage (attenuation kept).
+* Cylinder end caps (:func:`end_caps`): after each step a piston beyond
+  0 or the stroke L is put back on the cap it passed. Its motion into the
+  cap reverses with the restitution ``sim.end_cap_restitution`` (0: it stops
+  dead); the cap's impulse acts on the hip coordinate only (the cylinder
+  joins hip and upper leg), so the knee rate changes by -m12/m22 times the
+  hip rate's change (knee row of M dq' = (J, 0)). The chamber pressures
+  follow the volume change polytropically (P V^alpha_work constant, the
+  chambers' own gas law). Within one step the overshoot is far below the
+  millimetres of dead volume, so a chamber never vanishes.
 * Integration: classic RK4 with fixed step ``sim.step_s``; the spool
   command is held over a control period (zero-order hold).
 
@@ -69,9 +78,10 @@ import math
 
 import numpy as np
 
-from hipwalk_control.geometry import moment_arm, piston_position
+from hipwalk_control.geometry import (moment_arm, piston_position, piston_velocity,
+                                      theta1_from_piston)
 from hipwalk_control.kernel import kernel
-from hipwalk_control.leg_dynamics import PHYSICAL_MODEL, forward_dynamics, leg_energy
+from hipwalk_control.leg_dynamics import PHYSICAL_MODEL, forward_dynamics, leg_energy, mass_matrix
 from hipwalk_control.params import ActuatorParams, RobotParams, SimParams, kernel_params
 from hipwalk_control.pneumatics import (actuator_force, chamber_pressure_rates, chamber_volumes,
                                         tube_attenuation, tube_delay_s, valve_areas,
@@ -286,12 +296,53 @@ def _delayed_flows(hist, row0: int, frac: float) -> tuple:
 
 
 # ----------------------------------------------------------------------------
+# End caps
+# ----------------------------------------------------------------------------
+
+@kernel
+def end_caps(state, robot, act, sim) -> float:
+    """Put a piston that passed an end cap back on it (see the module docstring).
+
+    Parameters
+    ----------
+    state : ndarray of float64, shape (PLANT_STATE_SIZE,)
+        Plant state, updated in place.
+    robot, act, sim
+        ``kernel_params`` of RobotParams, ActuatorParams, SimParams.
+
+    Returns
+    -------
+    float
+        1.0 if the piston had passed a cap (and was put back), else 0.0.
+    """
+    theta1 = state[THETA1]
+    x = piston_position(theta1, act)
+    if 0.0 <= x <= act.stroke_m:
+        return 0.0
+    x_cap = min(max(x, 0.0), act.stroke_m)
+    v1, v2 = chamber_volumes(x, act)
+    w1, w2 = chamber_volumes(x_cap, act)
+    state[P1] *= (v1 / w1) ** act.alpha_work
+    state[P2] *= (v2 / w2) ** act.alpha_work
+    dx = piston_velocity(theta1, state[DTHETA1], act)
+    theta1_cap = theta1_from_piston(x_cap, act)
+    state[THETA1] = theta1_cap
+    if (x > act.stroke_m and dx > 0.0) or (x < 0.0 and dx < 0.0):
+        rebound = -sim.end_cap_restitution * state[DTHETA1]
+        _, m12, m22 = mass_matrix(theta1_cap, state[THETA2], robot, PHYSICAL_MODEL)
+        state[DTHETA2] -= m12 / m22 * (rebound - state[DTHETA1])
+        state[DTHETA1] = rebound
+    return 1.0
+
+
+# ----------------------------------------------------------------------------
 # Integrator
 # ----------------------------------------------------------------------------
 
 @kernel
 def plant_step(state, hist, spool_cmd_m: float, robot, act, sim) -> float:
-    """Advance the plant by one RK4 step of ``sim.step_s`` with the spool command held.
+    """Advance the plant by one RK4 step of ``sim.step_s`` with the spool command held,
+    then apply the cylinder's end caps (:func:`end_caps`).
 
     Parameters
     ----------
@@ -391,6 +442,7 @@ def plant_step(state, hist, spool_cmd_m: float, robot, act, sim) -> float:
     state[SPOOL] = u + h6 * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6])
     state[DSPOOL] = du + h6 * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7])
     state[STEP] = k + 1.0
+    end_caps(state, robot, act, sim)
     if sim.knee_stop_enabled != 0.0 and state[THETA2] > robot.knee_stop_angle_rad:
         return 1.0
     return 0.0

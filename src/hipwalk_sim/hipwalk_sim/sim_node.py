@@ -14,22 +14,40 @@ Timing modes (parameter ``timing_mode``):
 * ``realtime``: the plant runs on the wall clock at the control rate and
   uses the newest command of each leg, as the hardware does.
 
+Fail-safe, as the Arduino (:class:`hipwalk_control.safety.ValveGate` per leg):
+a NaN or infinite valve current is refused (that leg's valve goes to its
+safe state, spool centred, logged); without a valid command for more than
+``driver.watchdog_ms`` (driver.yaml: the same number the driver gives the
+Arduino) on the sim clock the valve goes safe, and the next command brings
+it back (realtime; in lockstep the plant waits for the commands instead).
+The services ``~/estop`` and ``~/reset`` (std_srvs/Trigger) latch every
+valve safe and release it. ``/diagnostics`` (diagnostic_msgs/DiagnosticArray)
+reports each valve (``sim: <leg> valve``) every ``driver.diagnostics_period_s``
+and at once on a change; ``events_file`` writes every transition as a JSON
+line (sample, sim time, time since the last valid command, monotonic stamp).
+A plant that fails (a state it cannot integrate) ends the node with an
+error line and exit code 3; bringup then stops the rest.
+
 The plant itself is :class:`hipwalk_sim.simulated_leg.SimulatedLeg`.
 """
 from __future__ import annotations
 
+import json
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from hipwalk_control import topics
 from hipwalk_control.geometry import theta1_from_piston
 from hipwalk_control.node_util import run_node, to_stamp
-from hipwalk_control.params import Config, ConfigError, kernel_params
+from hipwalk_control import safety
+from hipwalk_control.params import Config, ConfigError, driver_section, kernel_params
 from hipwalk_control.ros_params import ConfigParameters
 from hipwalk_msgs.msg import HipSensors, ValveCommand
 from hipwalk_sim.simulated_leg import SimulatedLeg
@@ -37,6 +55,11 @@ from hipwalk_sim.timing import LoopTiming
 
 SECTIONS = ("robot", "actuator", "sim", "sensors", "control")
 TIMING_MODES = ("lockstep", "realtime")
+NODE_NAME = "sim"
+#: How often the diagnostics timer looks for a valve change to report at once (s).
+DIAGNOSTICS_POLL_S = 0.05
+#: Exit code of a plant failure.
+PLANT_FAILURE_EXIT = 3
 
 
 def _descriptor(text: str) -> ParameterDescriptor:
@@ -47,9 +70,11 @@ def _descriptor(text: str) -> ParameterDescriptor:
 class LegPort:
     """The topics of one simulated leg and its newest command."""
 
-    def __init__(self, node: Node, leg: str, plant: SimulatedLeg, on_command) -> None:
+    def __init__(self, node: Node, leg: str, plant: SimulatedLeg, on_command,
+                 gate: safety.ValveGate) -> None:
         self.leg = leg
         self.plant = plant
+        self.gate = gate
         self.frame_id = f"{leg}_hip" if leg else "hip"
         self.joint_names = [f"{leg}_hip" if leg else "hip", f"{leg}_knee" if leg else "knee"]
         self.sensors = node.create_publisher(HipSensors, topics.leg_topic(leg, topics.SENSORS),
@@ -68,7 +93,7 @@ class SimNode(Node):
     """Plant simulator for one or two legs."""
 
     def __init__(self) -> None:
-        super().__init__("sim")
+        super().__init__(NODE_NAME)
         self.exit_code = 0
         self.done = False
         legs = self.declare_parameter(
@@ -88,7 +113,19 @@ class SimNode(Node):
             "stats_file", "", _descriptor("write loop timing statistics (JSON) here at the end")).value)
         self._joint_divider = (self.declare_parameter(
             "joint_state_divider", 1, _descriptor("publish joint_states every N samples")).value)
+        self._events_file = str(self.declare_parameter(
+            "events_file", "", _descriptor("write every valve transition (JSON lines) here")).value)
+        driver = driver_section()
+        self._watchdog_ms = self.declare_parameter(
+            "driver.watchdog_ms", driver["watchdog_ms"],
+            _descriptor("realtime: a valve goes safe after this long without a valid command, ms "
+                        "(driver.yaml, the Arduino's watchdog)")).value
+        self._diagnostics_period_s = self.declare_parameter(
+            "driver.diagnostics_period_s", driver["diagnostics_period_s"],
+            _descriptor("/diagnostics period, s (driver.yaml)")).value
         try:
+            self._watchdog_ms = float(self._watchdog_ms)
+            self._diagnostics_period_s = float(self._diagnostics_period_s)
             self._timeout_s = float(self._timeout_s)
             self._duration_s = float(self._duration_s)
             self._joint_divider = int(self._joint_divider)
@@ -99,6 +136,8 @@ class SimNode(Node):
             raise ConfigError(f"timing_mode must be one of {', '.join(TIMING_MODES)}, got {self._mode!r}")
         if not (self._timeout_s > 0.0 and self._duration_s >= 0.0 and self._joint_divider >= 1):
             raise ConfigError("lockstep_timeout_s must be > 0, duration_s >= 0, joint_state_divider >= 1")
+        if not (self._watchdog_ms > 0.0 and self._diagnostics_period_s > 0.0):
+            raise ConfigError("driver.watchdog_ms and driver.diagnostics_period_s must be > 0")
         if len(set(legs)) != len(legs) or not legs or ("" in legs and len(legs) > 1):
             raise ConfigError(f"legs must be [''] or distinct names, got {list(legs)!r}")
         self._params = ConfigParameters(self, SECTIONS)
@@ -106,8 +145,18 @@ class SimNode(Node):
         self._period_ns = round(1e9 / config.control.rate_hz)
         self._act = kernel_params(config.actuator)
         # Leg i gets seed sim.seed + i: independent noise, the first leg as offline.
-        self._legs = [LegPort(self, leg, SimulatedLeg(config, config.sim.seed + i), self._on_command)
+        self._legs = [LegPort(self, leg, SimulatedLeg(config, config.sim.seed + i), self._on_command,
+                              safety.ValveGate(leg or "hip", self._watchdog_ms * 1e-3,
+                                               config.control.period_s))
                       for i, leg in enumerate(legs)]
+        self._events = open(self._events_file, "a", encoding="utf-8") if self._events_file else None
+        self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                                  topics.STATE_QOS)
+        self._reported_reasons: tuple[str, ...] = ()
+        self._reported_at = 0.0
+        self.create_service(Trigger, "~/estop", self._on_estop)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_timer(DIAGNOSTICS_POLL_S, self._publish_diagnostics)
         self._clock_pub = self.create_publisher(Clock, topics.CLOCK, topics.CLOCK_QOS)
         self._k = 0
         self._lock = threading.Lock()
@@ -156,9 +205,15 @@ class SimNode(Node):
 
     def _advance(self) -> None:
         for port in self._legs:
-            command = port.latest
-            port.plant.advance(command.valve_current_a if command is not None and command.enable
-                               else None)
+            with self._lock:
+                current = port.gate.output(self._k)
+                self._flush_events(port)
+            try:
+                port.plant.advance(current)
+            except (ValueError, ArithmeticError) as exc:
+                self._fail(f"plant failure on leg {port.leg or 'hip'} at sim time "
+                           f"{self._k * self._period_ns * 1e-9:.3f} s: {exc}")
+                return
         self._k += 1
         if self._duration_s > 0.0 and self._k * self._period_ns >= self._duration_s * 1e9:
             self.get_logger().info(f"duration {self._duration_s} s reached after {self._k} samples")
@@ -185,15 +240,93 @@ class SimNode(Node):
             with open(self._stats_file, "w", encoding="utf-8") as stream:
                 json.dump({"timing_mode": self._mode, "legs": stats}, stream, indent=2)
 
+    def _fail(self, message: str) -> None:
+        """End the node: an error line, exit code PLANT_FAILURE_EXIT."""
+        self.get_logger().error(f"{message}; stopping the simulation")
+        self.exit_code = PLANT_FAILURE_EXIT
+        self.done = True
+
+    # --- fail-safe --------------------------------------------------------------
+    def _gate_command(self, port: LegPort, msg: ValveCommand) -> None:
+        with self._lock:
+            valid = port.gate.command(self._k, msg.valve_current_a, bool(msg.enable))
+        if not valid:
+            self.get_logger().error(
+                f"{port.leg or 'hip'}: valve current {msg.valve_current_a!r} A (sample "
+                f"{msg.sequence}) is not finite: refused, the valve goes to its safe state",
+                throttle_duration_sec=1.0)
+
+    def _flush_events(self, port: LegPort) -> None:
+        while port.gate.events:
+            event = port.gate.events.pop(0)
+            if event["reason"] == safety.WATCHDOG:
+                self.get_logger().warning(
+                    f"{event['leg']}: no valid valve command for {event['elapsed_ms']:.0f} ms "
+                    f"(> {self._watchdog_ms:g} ms): valve safe (watchdog)")
+            elif event["event"] == "active" and port.gate.counts["watchdog_trips"]:
+                self.get_logger().info(f"{event['leg']}: valve commands back: valve commanded")
+            if self._events is not None:
+                self._events.write(json.dumps(event) + "\n")
+                self._events.flush()
+
+    def _on_estop(self, request, response):
+        with self._lock:
+            for port in self._legs:
+                port.gate.estop(self._k)
+                self._flush_events(port)
+        self.get_logger().warning("e-stop: every valve held in its safe state until reset")
+        response.success, response.message = True, "e-stop latched: valves safe until reset"
+        return response
+
+    def _on_reset(self, request, response):
+        with self._lock:
+            latched = any(p.gate.estopped for p in self._legs)
+            for port in self._legs:
+                port.gate.reset(self._k)
+                self._flush_events(port)
+        if latched:
+            self.get_logger().info("e-stop reset: valves follow their commands again")
+        response.success = latched
+        response.message = "reset: valves follow the next commands" if latched else "not latched"
+        return response
+
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        reasons = tuple(p.gate.reason for p in self._legs)
+        if reasons == self._reported_reasons and now - self._reported_at < self._diagnostics_period_s:
+            return
+        self._reported_reasons, self._reported_at = reasons, now
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        for port in self._legs:
+            gate = port.gate
+            level = {safety.COMMANDED: 0, safety.IDLE: 0, safety.DISABLED: 0,
+                     safety.WATCHDOG: 1, safety.NON_FINITE: 1, safety.ESTOP: 2}[gate.reason]
+            age = gate.age_ms(self._k)
+            values = [("state", gate.reason), ("enabled", str(gate.reason == safety.COMMANDED)),
+                      ("command_current_a", "none" if gate.current_a is None
+                       else f"{gate.current_a:.6f}"),
+                      ("ms_since_last_command", "none" if age is None else f"{age:.1f}"),
+                      ("estop", str(gate.estopped)), ("timing_mode", self._mode),
+                      ("sample", str(self._k))]
+            values += [(key, str(count)) for key, count in gate.counts.items()]
+            array.status.append(DiagnosticStatus(
+                level=bytes([level]), name=f"{NODE_NAME}: {gate.leg} valve",
+                message=safety.valve_message(gate.reason, self._watchdog_ms),
+                hardware_id="hipwalk_sim", values=[KeyValue(key=k, value=v) for k, v in values]))
+        self._diagnostics.publish(array)
+
     # --- lockstep -------------------------------------------------------------
     def _on_command(self, port: LegPort, msg: ValveCommand) -> None:
         port.timing.answered(msg.sequence, time.monotonic())
         if self._mode == "realtime":
             port.latest = msg
+            self._gate_command(port, msg)
             return
         if self.done or msg.sequence != self._k:
             return  # an answer to an older sample
         port.latest = msg
+        self._gate_command(port, msg)
         if all(p.latest is not None and p.latest.sequence == self._k for p in self._legs):
             self._advance()
 
@@ -220,6 +353,12 @@ class SimNode(Node):
 
     # --- realtime -------------------------------------------------------------
     def _realtime_loop(self) -> None:
+        try:
+            self._run_realtime()
+        except Exception as exc:  # noqa: BLE001 - the node must end, not hang without its loop
+            self._fail(f"realtime loop failed: {type(exc).__name__}: {exc}")
+
+    def _run_realtime(self) -> None:
         period_s = self._period_ns * 1e-9
         next_time = time.monotonic()
         self._publish_samples()
@@ -231,6 +370,15 @@ class SimNode(Node):
             elif delay < -10 * period_s:
                 next_time = time.monotonic()  # fell far behind: do not try to catch up
             self._advance()
+
+
+    def destroy_node(self) -> None:
+        self.done = True
+        if self._events is not None:
+            with self._lock:
+                self._events.close()
+                self._events = None
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -226,3 +226,39 @@ def test_new_plant_rejects_bad_initial_state(cfg):
     force = (state[P.P1] * act.piston_area_m2 - state[P.P2] * act.annulus_area_m2
              - act.ambient_pressure_pa * act.rod_area_m2)
     assert abs(force) < 1e-9
+
+
+@pytest.mark.parametrize("restitution", [0.0, 0.5])
+def test_end_caps_stop_the_piston_with_restitution_and_keep_the_knee_impulse_free(cfg, restitution):
+    """A piston driven into either cap stays on it (no exception); the impact follows e."""
+    from hipwalk_control.geometry import piston_position, piston_velocity
+    from hipwalk_control.leg_dynamics import PHYSICAL_MODEL, mass_matrix
+
+    sim = replace(cfg.sim, end_cap_restitution=restitution)
+    rk, ak, sk = _kp(cfg.robot, cfg.actuator, sim)
+    for spool in (cfg.actuator.spool_max_m, -cfg.actuator.spool_max_m):
+        state, hist = P.new_plant(cfg.robot, cfg.actuator, sim)
+        for _ in range(2000):  # 1 s of full flow one way: far past where the stroke ends
+            P.plant_step(state, hist, spool, rk, ak, sk)
+            x = piston_position(state[P.THETA1], ak)
+            assert -1e-12 <= x <= cfg.actuator.stroke_m + 1e-12
+        assert np.all(np.isfinite(state))
+    # One impact by hand: into the far cap at 0.5 m/s.
+    state, hist = P.new_plant(cfg.robot, cfg.actuator, sim)
+    x_end = cfg.actuator.stroke_m
+    from hipwalk_control.geometry import moment_arm, theta1_from_piston
+    state[P.THETA1] = theta1_from_piston(x_end + 1e-4, ak)
+    state[P.DTHETA1] = -0.5 / moment_arm(state[P.THETA1], ak)  # x' = -r theta1' = +0.5 m/s
+    before = state.copy()
+    assert P.end_caps(state, rk, ak, sk) == 1.0
+    assert piston_position(state[P.THETA1], ak) == pytest.approx(x_end, abs=1e-12)
+    assert state[P.DTHETA1] == pytest.approx(-restitution * before[P.DTHETA1], rel=1e-12)
+    assert piston_velocity(state[P.THETA1], state[P.DTHETA1], ak) == pytest.approx(
+        -restitution * 0.5, rel=1e-2)  # the moment arm at the cap differs a little
+    # Knee row of M dq' = (J, 0): the lower leg's momentum about the knee is unchanged.
+    _, m12, m22 = mass_matrix(state[P.THETA1], state[P.THETA2], rk, PHYSICAL_MODEL)
+    assert m12 * (state[P.DTHETA1] - before[P.DTHETA1]) + m22 * (
+        state[P.DTHETA2] - before[P.DTHETA2]) == pytest.approx(0.0, abs=1e-12)
+    # Compressed chamber 2 (rod side) got the pressure of its smaller volume.
+    assert state[P.P2] < before[P.P2]
+    assert P.end_caps(state, rk, ak, sk) == 0.0  # on the cap: nothing more to do

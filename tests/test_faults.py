@@ -1,0 +1,257 @@
+"""Fault injection: bad commands, e-stop, sensor loss, NaN in each stage, killed controllers.
+
+Lockstep where the property does not need the wall clock (the sim alone,
+this test answering its samples); realtime only where it does (a killed
+controller, a stalled sensor stream). Times to the safe state are measured
+from the sim's own event stamps (``events_file``) and printed; the one bound
+asserted is on the sim's clock (the watchdog: safe more than
+``driver.watchdog_ms`` and at most one period after the last valid command).
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from std_srvs.srv import Trigger
+
+from hipwalk_control import topics
+from hipwalk_control.params import driver_section, load_config
+from hipwalk_msgs.msg import HipSensors, HipTorque, ValveCommand
+
+from graph import wait_until
+from test_graph_lockstep import Recorder
+
+CONFIG = load_config()
+CENTRE_A = CONFIG.actuator.valve_current_center_a
+WATCHDOG_MS = float(driver_section()["watchdog_ms"])
+PERIOD_MS = CONFIG.control.period_s * 1e3
+
+
+def read_events(path) -> list[dict]:
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def call(ros_node, name: str) -> Trigger.Response:
+    client = ros_node.create_client(Trigger, name)
+    try:
+        assert client.wait_for_service(timeout_sec=60.0), name
+        future = client.call_async(Trigger.Request())
+        wait_until(future.done, 30.0, ros_node.spin_once, name)
+        return future.result()
+    finally:
+        ros_node.destroy_client(client)
+
+
+def test_sim_refuses_bad_commands_and_latches_the_estop(processes, ros_node, tmp_path):
+    """Lockstep, this test as the controller: NaN, far out of range, e-stop, reset."""
+    events_path = tmp_path / "events.jsonl"
+    plan = {5: float("nan"), 10: 1.0e3}  # sample -> valve current sent (A)
+    received: list[HipSensors] = []
+    diagnostics: list[dict] = []
+    state = {"answering": True}
+    commands = ros_node.create_publisher(ValveCommand, "/hip/valve_command", topics.COMMAND_QOS)
+
+    def answer(sample: HipSensors) -> None:
+        received.append(sample)
+        if state["answering"]:
+            commands.publish(ValveCommand(header=sample.header, sequence=sample.sequence,
+                                          valve_current_a=plan.get(sample.sequence, CENTRE_A),
+                                          enable=True))
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        diagnostics.extend({"name": s.name, "level": s.level[0], "message": s.message,
+                            **{v.key: v.value for v in s.values}} for s in msg.status)
+
+    subscriptions = [
+        ros_node.create_subscription(HipSensors, "/hip/sensors", answer, topics.SENSOR_QOS),
+        ros_node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics,
+                                     topics.STATE_QOS)]
+    try:
+        sim = processes.start("hipwalk_sim", "sim_node", "--ros-args",
+                              "-p", f"events_file:={events_path}")
+        wait_until(lambda: len(received) > 30, 60.0, ros_node.spin_once, "30 samples")
+        assert call(ros_node, "/sim/estop").success
+        estop_at = max(s.sequence for s in received)
+        wait_until(lambda: max(s.sequence for s in received) > estop_at + 20, 30.0,
+                   ros_node.spin_once, "20 samples under the e-stop")
+        wait_until(lambda: any(d["state"] == "estop" for d in diagnostics), 10.0,
+                   ros_node.spin_once, "the e-stop on /diagnostics")
+        assert call(ros_node, "/sim/reset").success
+        reset_at = max(s.sequence for s in received)
+        wait_until(lambda: max(s.sequence for s in received) > reset_at + 20, 30.0,
+                   ros_node.spin_once, "20 samples after the reset")
+        assert not call(ros_node, "/sim/reset").success  # nothing latched any more
+    finally:
+        for subscription in subscriptions:
+            ros_node.destroy_subscription(subscription)
+        ros_node.destroy_publisher(commands)
+    processes.stop(sim)
+    events = read_events(events_path)
+    by_k = [(e["k"], e["event"], e["reason"]) for e in events]
+    # NaN at sample 5: that period safe, the next command valid again.
+    assert (5, "safe", "non-finite") in by_k and (6, "active", "commanded") in by_k, by_k
+    # 1000 A is a valid number: applied, saturated at the spool travel (no event, no failure).
+    assert not [e for e in events if e["k"] == 10]
+    assert "plant failure" not in processes.output("sim_node")
+    assert "is not finite: refused" in processes.output("sim_node")
+    # The e-stop held the valve safe while commands kept coming, until the reset.
+    estop = [e for e in events if e["reason"] == "estop"]
+    assert len(estop) == 1
+    after = [e for e in events if e["k"] > estop[0]["k"]]
+    assert after[0]["reason"] == "idle" and after[0]["k"] >= estop[0]["k"] + 20, after
+    assert after[1]["event"] == "active", after
+    levels = {d["state"]: d["level"] for d in diagnostics if d["name"] == "sim: hip valve"}
+    assert levels["estop"] == 2 and levels["commanded"] == 0, levels
+
+
+def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_node):
+    """Wall clock (the loss is a time): this test publishes samples and torques."""
+    commands: list[ValveCommand] = []
+    traj_torque = Recorder(ros_node, HipTorque, "/traj/torque")
+    sensors = ros_node.create_publisher(HipSensors, "/hip/sensors", topics.SENSOR_QOS)
+    torques = ros_node.create_publisher(HipTorque, "/hip/torque", topics.COMMAND_QOS)
+    valve = ros_node.create_subscription(ValveCommand, "/hip/valve_command", commands.append,
+                                         topics.COMMAND_QOS)
+    processes.start("hipwalk_control", "force_node")
+    # The trajectory node's output goes elsewhere: this test is the torque source.
+    processes.start("hipwalk_control", "trajectory_node", "--ros-args", "-r",
+                    "hip/torque:=/traj/torque")
+    wait_until(lambda: sensors.get_subscription_count() >= 2
+               and valve.get_publisher_count() > 0
+               and traj_torque.subscription.get_publisher_count() > 0, 60.0,
+               ros_node.spin_once, "both controllers")
+    x_m = CONFIG.actuator.stroke_m / 2
+    sequence = [0]
+    t0_ns = time.time_ns()
+
+    def publish(n: int, nan_sensor: int = -1, nan_torque: int = -1) -> None:
+        for _ in range(n):
+            k = sequence[0]
+            sequence[0] += 1
+            sample = HipSensors(sequence=k, chamber_1_pressure_pa=3.0e5,
+                                chamber_2_pressure_pa=3.0e5, piston_position_m=x_m,
+                                knee_angle_rad=0.0)
+            stamp = t0_ns + k * 1_000_000
+            sample.header.stamp.sec, sample.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            if k == nan_sensor:
+                sample.chamber_1_pressure_pa = float("nan")
+            torque = HipTorque(header=sample.header, sequence=k,
+                               hip_torque_nm=float("nan") if k == nan_torque else 0.1)
+            sensors.publish(sample)
+            torques.publish(torque)
+            ros_node.spin_once(timeout_sec=0.0)
+            time.sleep(0.001)
+            # Samples are best effort (one may be lost): send an injected one until answered.
+            deadline = time.monotonic() + 30.0
+            while k in (nan_sensor, nan_torque) and answered(k) is None:
+                assert time.monotonic() < deadline, f"sample {k} never answered"
+                sensors.publish(sample)
+                ros_node.spin_once(timeout_sec=0.02)
+
+    def answered(k: int) -> ValveCommand | None:
+        return next((c for c in commands if c.sequence == k), None)
+
+    publish(300, nan_sensor=150, nan_torque=200)
+    wait_until(lambda: answered(299) is not None, 30.0, ros_node.spin_once, "sample 299 answered")
+    assert answered(150).enable is False and answered(200).enable is False
+    assert all(c.enable for c in commands if c.sequence not in (150, 200))
+    assert len(commands) > 20  # the force law answered (this probe keeps the newest only)
+    assert all(np.isfinite(c.valve_current_a) for c in commands)
+    # Stall: the force node commands the safe state, once, and says so once.
+    stalled_at = len(commands)
+    wait_until(lambda: any(not c.enable for c in commands[stalled_at:]), 10.0, ros_node.spin_once,
+               "the safe command on sensor loss")
+    time.sleep(0.5)
+    for _ in range(20):
+        ros_node.spin_once(timeout_sec=0.01)
+    assert [c.enable for c in commands[stalled_at:]] == [False]
+    # Restored: commanding again (a stamp gap of the stall: the estimators restart).
+    sequence[0] = 1001
+    publish(200)
+    wait_until(lambda: answered(1200) is not None, 30.0, ros_node.spin_once, "sample 1200 answered")
+    assert answered(1200).enable
+    wait_until(lambda: max(traj_torque.messages, default=0) >= 1200, 30.0, ros_node.spin_once,
+               "the trajectory node tracking again")
+    assert all(np.isfinite(m.hip_torque_nm) for m in traj_torque.messages.values())
+    force_log = processes.output("force_node")
+    traj_log = processes.output("trajectory_node")
+    assert "chamber_1_pressure_pa = nan" in force_log and "chamber_1_pressure_pa = nan" in traj_log
+    assert "non-finite hip torque nan for sample 200" in force_log
+    for log in (force_log, traj_log):
+        assert log.count("sensor loss") == 1 and log.count("sensor samples back") == 1, log
+    # A bad value at run time is refused, the node keeps running.
+    client = AsyncParameterClient(ros_node, "force_controller")
+    assert client.wait_for_services(timeout_sec=30.0)
+    for name, value in (("limits.force_n", float("nan")), ("control.sensor_timeout_s", -1.0)):
+        future = client.set_parameters([Parameter(name, value=value)])
+        wait_until(future.done, 30.0, ros_node.spin_once, f"set {name}")
+        assert not future.result().results[0].successful, name
+    for entity in (sensors, torques):
+        ros_node.destroy_publisher(entity)
+    ros_node.destroy_subscription(valve)
+    ros_node.destroy_subscription(traj_torque.subscription)
+
+
+def _tagged(processes, label: str):
+    return next(p for name, p in processes.running if name == label)
+
+
+def test_killed_controller_makes_the_valve_safe_and_a_restart_tracks_again(processes, ros_node,
+                                                                           tmp_path):
+    """Realtime: kill -9 each controller; the sim's watchdog; restart without the rest."""
+    events_path = tmp_path / "events.jsonl"
+    torque = Recorder(ros_node, HipTorque, "/hip/torque")
+    processes.start("hipwalk_control", "trajectory_node", label="trajectory_node")
+    processes.start("hipwalk_control", "force_node", label="force_node")
+    wait_until(lambda: torque.subscription.get_publisher_count() > 0, 60.0, ros_node.spin_once,
+               "trajectory_node")
+    processes.start("hipwalk_sim", "sim_node", "--ros-args", "-p", "timing_mode:=realtime",
+                    "-p", "min_sensor_subscribers:=2", "-p", f"events_file:={events_path}")
+    figures = []
+    for victim, package in (("force_node", "hipwalk_control"),
+                            ("trajectory_node", "hipwalk_control")):
+        newest = max(torque.messages, default=0)
+        wait_until(lambda: max(torque.messages, default=0) > newest + 1000, 120.0,
+                   ros_node.spin_once, f"a second of tracking before killing {victim}")
+        wait_until(lambda: (read_events(events_path) or [{}])[-1].get("event") == "active", 30.0,
+                   ros_node.spin_once, "the valve commanded")
+        process = _tagged(processes, victim)
+        kill_ns = time.monotonic_ns()
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait(timeout=10.0)
+
+        def safe_event():
+            return next((e for e in read_events(events_path)
+                         if e["event"] == "safe" and e["monotonic_ns"] > kill_ns), None)
+        wait_until(lambda: safe_event() is not None, 10.0, ros_node.spin_once,
+                   f"the valve safe after killing {victim}")
+        event = safe_event()
+        assert event["reason"] in ("watchdog", "disabled"), event
+        if event["reason"] == "watchdog":
+            assert WATCHDOG_MS < event["elapsed_ms"] <= WATCHDOG_MS + PERIOD_MS + 1e-9, event
+        figures.append(f"kill -9 {victim}: safe ({event['reason']}) after "
+                       f"{(event['monotonic_ns'] - kill_ns) * 1e-6:.1f} ms wall, "
+                       f"{event['elapsed_ms']:.1f} ms sim clock since the last valid command")
+        # Restart the one controller: the rest keeps running and the loop tracks again.
+        processes.running.remove((victim, process))
+        restart_ns = time.monotonic_ns()
+        processes.start(package, victim, label=victim)
+        wait_until(lambda: any(e["event"] == "active" and e["monotonic_ns"] > restart_ns
+                               for e in read_events(events_path)), 120.0, ros_node.spin_once,
+                   f"commands again from the restarted {victim}")
+        resumed = max(torque.messages)
+        wait_until(lambda: max(torque.messages) > resumed + 2000, 120.0, ros_node.spin_once,
+                   "2 s of tracking after the restart")
+        late = [m.theta1_error_rad for k, m in torque.messages.items() if k > resumed + 1000]
+        # Untracked the RMS error is ~0.21 rad; realtime under load 0.004-0.044 (test_sim_node).
+        assert np.sqrt(np.mean(np.square(late))) < 0.08
+    ros_node.destroy_subscription(torque.subscription)
+    print("\n" + "\n".join(figures))
