@@ -204,9 +204,13 @@ def _tagged(processes, label: str):
     return next(p for name, p in processes.running if name == label)
 
 
-def test_killed_controller_makes_the_valve_safe_and_a_restart_tracks_again(processes, ros_node,
-                                                                           tmp_path):
-    """Realtime: kill -9 each controller; the sim's watchdog; restart without the rest."""
+def test_killed_controller_makes_the_valve_safe_within_the_watchdog(processes, ros_node,
+                                                                    tmp_path):
+    """Realtime (the watchdog is a time): kill -9 each controller; restart it; commands resume.
+
+    Tracking after a restart is judged in lockstep (next test): realtime
+    tracking depends on the machine's load.
+    """
     events_path = tmp_path / "events.jsonl"
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
     processes.start("hipwalk_control", "trajectory_node", label="trajectory_node")
@@ -216,42 +220,171 @@ def test_killed_controller_makes_the_valve_safe_and_a_restart_tracks_again(proce
     processes.start("hipwalk_sim", "sim_node", "--ros-args", "-p", "timing_mode:=realtime",
                     "-p", "min_sensor_subscribers:=2", "-p", f"events_file:={events_path}")
     figures = []
-    for victim, package in (("force_node", "hipwalk_control"),
-                            ("trajectory_node", "hipwalk_control")):
+    for victim in ("force_node", "trajectory_node"):
         newest = max(torque.messages, default=0)
-        wait_until(lambda: max(torque.messages, default=0) > newest + 1000, 120.0,
-                   ros_node.spin_once, f"a second of tracking before killing {victim}")
+        wait_until(lambda: max(torque.messages, default=0) > newest + 500, 120.0,
+                   ros_node.spin_once, f"the loop running before killing {victim}")
         wait_until(lambda: (read_events(events_path) or [{}])[-1].get("event") == "active", 30.0,
                    ros_node.spin_once, "the valve commanded")
         process = _tagged(processes, victim)
         kill_ns = time.monotonic_ns()
         os.kill(process.pid, signal.SIGKILL)
         process.wait(timeout=10.0)
-
-        def safe_event():
-            return next((e for e in read_events(events_path)
-                         if e["event"] == "safe" and e["monotonic_ns"] > kill_ns), None)
-        wait_until(lambda: safe_event() is not None, 10.0, ros_node.spin_once,
-                   f"the valve safe after killing {victim}")
-        event = safe_event()
-        assert event["reason"] in ("watchdog", "disabled"), event
+        # Safe, and it stays safe: nothing commands it any more.
+        wait_until(lambda: read_events(events_path)[-1]["event"] != "active", 10.0,
+                   ros_node.spin_once, f"the valve safe after killing {victim}")
+        ros_node.spin_once(timeout_sec=0.5)
+        events = read_events(events_path)
+        last_active = max(i for i, e in enumerate(events) if e["event"] == "active")
+        assert last_active < len(events) - 1, events  # it stays safe
+        event = events[last_active + 1]  # what made it safe (later ones only say why it stays)
+        assert event["event"] == "safe" and event["reason"] in ("watchdog", "disabled"), events
         if event["reason"] == "watchdog":
+            # On the sim's clock: more than the watchdog, at most one period more.
             assert WATCHDOG_MS < event["elapsed_ms"] <= WATCHDOG_MS + PERIOD_MS + 1e-9, event
-        figures.append(f"kill -9 {victim}: safe ({event['reason']}) after "
-                       f"{(event['monotonic_ns'] - kill_ns) * 1e-6:.1f} ms wall, "
-                       f"{event['elapsed_ms']:.1f} ms sim clock since the last valid command")
-        # Restart the one controller: the rest keeps running and the loop tracks again.
+        figures.append(f"kill -9 {victim}: safe ({event['reason']}) "
+                       f"{(event['monotonic_ns'] - kill_ns) * 1e-6:.1f} ms (wall) after the kill, "
+                       f"{event['elapsed_ms']:.1f} ms (sim clock) after the last valid command")
+        # Restart that controller only: the sim and the other controller run on.
         processes.running.remove((victim, process))
         restart_ns = time.monotonic_ns()
-        processes.start(package, victim, label=victim)
+        processes.start("hipwalk_control", victim, label=victim)
         wait_until(lambda: any(e["event"] == "active" and e["monotonic_ns"] > restart_ns
                                for e in read_events(events_path)), 120.0, ros_node.spin_once,
                    f"commands again from the restarted {victim}")
-        resumed = max(torque.messages)
-        wait_until(lambda: max(torque.messages) > resumed + 2000, 120.0, ros_node.spin_once,
-                   "2 s of tracking after the restart")
-        late = [m.theta1_error_rad for k, m in torque.messages.items() if k > resumed + 1000]
-        # Untracked the RMS error is ~0.21 rad; realtime under load 0.004-0.044 (test_sim_node).
-        assert np.sqrt(np.mean(np.square(late))) < 0.08
     ros_node.destroy_subscription(torque.subscription)
     print("\n" + "\n".join(figures))
+
+
+def test_restarted_controller_restores_tracking_without_restarting_the_rest(processes,
+                                                                            ros_node):
+    """Lockstep: the sim waits (re-sending) while a controller is dead; a new one takes over."""
+    torque = Recorder(ros_node, HipTorque, "/hip/torque")
+    processes.start("hipwalk_control", "trajectory_node", label="trajectory_node")
+    processes.start("hipwalk_control", "force_node", label="force_node")
+    wait_until(lambda: torque.subscription.get_publisher_count() > 0, 60.0, ros_node.spin_once,
+               "trajectory_node")
+    sim = processes.start("hipwalk_sim", "sim_node", "--ros-args", "-p", "lockstep_timeout_s:=0.2",
+                          "-p", "min_sensor_subscribers:=2", "-p", "duration_s:=4.5")
+    for victim, at in (("force_node", 800), ("trajectory_node", 1500)):
+        wait_until(lambda: max(torque.messages, default=0) >= at, 120.0, ros_node.spin_once,
+                   f"sample {at}")
+        process = _tagged(processes, victim)
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait(timeout=10.0)
+        processes.running.remove((victim, process))
+        processes.start("hipwalk_control", victim, label=victim)
+    wait_until(lambda: sim.poll() is not None, 240.0, ros_node.spin_once, "the sim to finish")
+    assert sim.returncode == 0, processes.output("sim_node")
+    wait_until(lambda: max(torque.messages) >= 4499, 10.0, ros_node.spin_once, "the last torque")
+    ros_node.destroy_subscription(torque.subscription)
+    # The restarted trajectory node starts its gait at its first sample: judge the
+    # last 1.5 s, after it settled (lockstep tracks the average walk to < 0.01 rad RMS).
+    late = np.array([m.theta1_error_rad for k, m in torque.messages.items() if k >= 3000])
+    assert late.size > 1000
+    assert np.sqrt(np.mean(late ** 2)) < 0.02, np.sqrt(np.mean(late ** 2))
+    assert "sending the sample again" in processes.output("sim_node")
+
+
+def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(processes,
+                                                                              ros_node, tmp_path):
+    """kill -9 of bringup, sim, controllers and recorder: every chunk on disk reads back.
+
+    Realtime (the wall clock fills chunks fast). rosbags holds the open chunk
+    in memory and writes it whole when it closes (1 MiB), so what SIGKILL
+    loses is that chunk and the writer's queue: a bounded tail.
+    """
+    import uuid
+
+    from hipwalk_bringup import bag_io
+    from test_graph_bringup import start_bringup, tagged_processes
+
+    tag = uuid.uuid4().hex
+    torque = Recorder(ros_node, HipTorque, "/hip/torque")
+    start_bringup(processes, "--quiet", "--timing", "realtime", "--record", str(tmp_path),
+                  "--bag-name", "killed", tag=tag)
+    mcap_files = lambda: list((tmp_path / "killed").glob("*.mcap"))  # noqa: E731
+    wait_until(lambda: mcap_files() and mcap_files()[0].stat().st_size > 2 * 2 ** 20, 180.0,
+               ros_node.spin_once, "two chunks written")
+    for pid in tagged_processes(tag):
+        os.kill(pid, signal.SIGKILL)
+    wait_until(lambda: not tagged_processes(tag), 10.0, what="every process gone")
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline:  # what was on its way to the probe
+        ros_node.spin_once(timeout_sec=0.01)
+    heard = max(torque.messages)  # the newest torque the graph published (as far as seen)
+    ros_node.destroy_subscription(torque.subscription)
+    assert not (tmp_path / "killed" / "metadata.yaml").exists()  # killed: no metadata, no summary
+
+    recovered = bag_io.read_bag(tmp_path / "killed")
+    report = recovered.metadata["recovered"]
+    assert report["decoded_bytes"] == report["file_bytes"] > 2 * 2 ** 20, report  # all on disk
+    for name in ("/hip/sensors", "/hip/torque", "/hip/force", "/hip/valve_command", "/clock"):
+        topic = recovered.topics[name]
+        assert len(topic.messages) > 1000, name
+        assert topic.times_ns == sorted(topic.times_ns), name
+    torques = [m.sequence for m in recovered.topics["/hip/torque"].messages]
+    assert torques == sorted(set(torques))  # in order, never twice
+    samples_per_mib = len(torques) / (report["decoded_bytes"] / 2 ** 20)
+    lost_samples = heard - torques[-1]
+    # Bounded: the open chunk plus the writer's queue, a few chunks' worth at most.
+    assert lost_samples < 3 * samples_per_mib, (lost_samples, samples_per_mib)
+    print(f"\nSIGKILL of the graph: recovered {report['messages']} messages "
+          f"({report['decoded_bytes']} bytes, every byte on disk), torque samples up to "
+          f"{torques[-1]}; the probe had heard up to {heard}: lost the last {lost_samples} "
+          f"samples ({lost_samples / samples_per_mib:.2f} chunks of 1 MiB); reading stopped: "
+          f"{report['stopped']}")
+
+
+def test_driver_estop_latches_the_arduinos_valves_safe_until_reset(processes, ros_node, tmp_path):
+    """Emulator + real driver: estop clears the enable bit at once and holds it; reset releases."""
+    link, events_path = tmp_path / "arduino", tmp_path / "events.jsonl"
+    processes.start("hipwalk_driver", "arduino_emulator", "--link", str(link),
+                    "--events", str(events_path))
+    wait_until(link.is_symlink, 60.0, what="the emulator's pty")
+    levels: dict[str, int] = {}
+    commands = ros_node.create_publisher(ValveCommand, "/hip/valve_command", topics.COMMAND_QOS)
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name == "arduino_driver: hip valve":
+                levels[status.message] = status.level[0]
+
+    diagnostics = ros_node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics,
+                                               topics.STATE_QOS)
+    processes.start("hipwalk_driver", "driver_node", "--ros-args", "-p", f"driver.port:={link}")
+
+    def stream(seconds: float) -> None:  # a controller's commands, every 5 ms
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            commands.publish(ValveCommand(valve_current_a=CENTRE_A + 0.001, enable=True))
+            ros_node.spin_once(timeout_sec=0.005)
+
+    def events() -> list[dict]:
+        return [e for e in read_events(events_path) if e.get("event") in ("safe", "active")]
+
+    try:
+        wait_until(lambda: commands.get_subscription_count() > 0, 60.0, ros_node.spin_once,
+                   "the driver")
+        deadline = time.monotonic() + 60.0
+        while not (events() and events()[-1]["event"] == "active"):
+            assert time.monotonic() < deadline, "the valve never became active"
+            stream(0.2)
+        estop_ns = time.monotonic_ns()
+        assert call(ros_node, "/arduino_driver/estop").success
+        stream(1.0)  # commands keep coming: not forwarded while latched
+        after = [e for e in events() if e["wall_ns"] > estop_ns]
+        assert [(e["event"], e["reason"]) for e in after] == [("safe", "disabled")], after
+        wait_until(lambda: levels.get("safe (spool centred): e-stop latched (call the reset "
+                                      "service)") == 2, 10.0, ros_node.spin_once, "ERROR e-stop")
+        assert call(ros_node, "/arduino_driver/reset").success
+        reset_ns = time.monotonic_ns()
+        deadline = time.monotonic() + 30.0
+        while not any(e["event"] == "active" and e["wall_ns"] > reset_ns for e in events()):
+            assert time.monotonic() < deadline, "the valve never became active after the reset"
+            stream(0.2)
+    finally:
+        ros_node.destroy_subscription(diagnostics)
+        ros_node.destroy_publisher(commands)
+    print(f"\ndriver e-stop: the Arduino's valve safe {(after[0]['wall_ns'] - estop_ns) * 1e-6:.1f}"
+          f" ms (wall) after the estop call started")

@@ -28,7 +28,10 @@ schemas, channels and every chunk already closed (rosbags closes a chunk
 each 1 MiB of messages, about a second of a two-leg run) are intact and
 readable record by record (``mcap`` non-seeking reader, ``mcap recover``,
 or ``ros2 bag reindex`` to rebuild ``metadata.yaml``); the open chunk and
-the queue are lost.
+the queue are lost. :func:`read_bag` reads such a bag that way
+(:func:`read_unfinished`: the mcap library's non-seeking reader, every
+complete chunk) and says what it recovered and how many bytes of the file's
+tail (the open chunk) it could not (``metadata["recovered"]``).
 """
 from __future__ import annotations
 
@@ -602,15 +605,80 @@ def read_metadata(path: str | Path) -> dict:
     return document["rosbag2_bagfile_information"]
 
 
+def read_unfinished(path: str | Path, topics: Iterable[str] | None = None) -> Bag:
+    """Read a bag whose recording was killed (an ``.mcap`` without summary or metadata.yaml).
+
+    Record by record with the mcap library's non-seeking reader: every
+    complete chunk is read; the first record cut short (the chunk that was
+    open when the recorder died) ends the reading. ``metadata["recovered"]``
+    reports what was read: messages, the file's size, the bytes decoded and
+    the bytes of the tail lost (``lost_bytes``), and why reading stopped.
+
+    Parameters
+    ----------
+    path : str or Path
+        The bag folder (holding one ``.mcap``) or the ``.mcap`` file.
+    topics : iterable of str, optional
+        Topics to decode (default: all).
+    """
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    path = Path(path)
+    files = [path] if path.is_file() else sorted(path.glob("*.mcap"))
+    if len(files) != 1:
+        raise FileNotFoundError(f"{path}: expected one .mcap file, found {len(files)}")
+    folder = files[0].parent
+    store = hipwalk_typestore()
+    wanted = None if topics is None else set(topics)
+    schemas: dict[int, str] = {}
+    channels: dict[int, TopicData] = {}
+    data: dict[str, TopicData] = {}
+    messages = 0
+    decoded_bytes = 0
+    stopped = "end of file"
+    size = files[0].stat().st_size
+    with open(files[0], "rb") as stream:
+        reader = StreamReader(stream, validate_crcs=True)
+        try:
+            for record in reader.records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record.name
+                elif isinstance(record, Channel):
+                    msgtype = schemas.get(record.schema_id, "")
+                    channels[record.id] = data.setdefault(record.topic,
+                                                          TopicData(record.topic, msgtype))
+                elif isinstance(record, Message):
+                    topic = channels.get(record.channel_id)
+                    if topic is None:
+                        continue
+                    messages += 1
+                    if (wanted is None or topic.name in wanted) \
+                            and topic.msgtype in store.fielddefs:
+                        topic.times_ns.append(record.log_time)
+                        topic.messages.append(store.deserialize_cdr(record.data, topic.msgtype))
+                decoded_bytes = stream.tell()
+        except (McapError, EOFError, ValueError) as exc:
+            stopped = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+    recovered = {"messages": messages, "file_bytes": size, "decoded_bytes": decoded_bytes,
+                 "lost_bytes": size - decoded_bytes, "stopped": stopped}
+    return Bag(folder, {"recovered": recovered}, data)
+
+
 def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> Bag:
     """Read a bag: metadata and the decoded messages of ``topics`` (default: all).
 
     Uses rosbags' reader and the type store of :func:`hipwalk_typestore`;
-    topics of types it cannot decode are listed with no messages.
+    topics of types it cannot decode are listed with no messages. A bag
+    without metadata.yaml (its recording was killed) is read by
+    :func:`read_unfinished`.
     """
     from rosbags.rosbag2 import Reader
 
     path = Path(path)
+    if path.is_dir() and not (path / "metadata.yaml").exists() and any(path.glob("*.mcap")):
+        return read_unfinished(path, topics)
     metadata = read_metadata(path)
     store = hipwalk_typestore()
     wanted = None if topics is None else set(topics)
