@@ -16,6 +16,9 @@ set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 VENV=${HIPWALK_VENV:-$ROOT/.venv}
 PYTHON=${PYTHON:-python3}
+# With scripts/env.sh sourced, python3 is this .venv's own, which a rebuild deletes: use its base.
+PYTHON=$("$PYTHON" -c 'import sys; print(getattr(sys, "_base_executable", sys.executable))' \
+  2>/dev/null || echo "$PYTHON")
 REQ=$ROOT/requirements
 
 fail() { echo "setup: $*" >&2; exit 1; }

@@ -115,10 +115,15 @@ def test_sim_refuses_bad_commands_and_latches_the_estop(processes, ros_node, tmp
 def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_node):
     """Wall clock (the loss is a time): this test publishes samples and torques."""
     commands: list[ValveCommand] = []
+    arrived_ns: list[int] = []
     traj_torque = Recorder(ros_node, HipTorque, "/traj/torque")
     sensors = ros_node.create_publisher(HipSensors, "/hip/sensors", topics.SENSOR_QOS)
     torques = ros_node.create_publisher(HipTorque, "/hip/torque", topics.COMMAND_QOS)
-    valve = ros_node.create_subscription(ValveCommand, "/hip/valve_command", commands.append,
+    def on_command(msg: ValveCommand) -> None:
+        commands.append(msg)
+        arrived_ns.append(time.monotonic_ns())
+
+    valve = ros_node.create_subscription(ValveCommand, "/hip/valve_command", on_command,
                                          topics.COMMAND_QOS)
     processes.start("hipwalk_control", "force_node")
     # The trajectory node's output goes elsewhere: this test is the torque source.
@@ -160,6 +165,7 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
         return next((c for c in commands if c.sequence == k), None)
 
     publish(300, nan_sensor=150, nan_torque=200)
+    stall_ns = time.monotonic_ns()  # the last sample was just sent
     wait_until(lambda: answered(299) is not None, 30.0, ros_node.spin_once, "sample 299 answered")
     assert answered(150).enable is False and answered(200).enable is False
     assert all(c.enable for c in commands if c.sequence not in (150, 200))
@@ -173,6 +179,9 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
     for _ in range(20):
         ros_node.spin_once(timeout_sec=0.01)
     assert [c.enable for c in commands[stalled_at:]] == [False]
+    print(f"\nsensor stall: the force node's safe command arrived "
+          f"{(arrived_ns[stalled_at] - stall_ns) * 1e-6:.0f} ms (wall) after the last sample "
+          f"(control.sensor_timeout_s = {CONFIG.control.sensor_timeout_s:g} s)")
     # Restored: commanding again (a stamp gap of the stall: the estimators restart).
     sequence[0] = 1001
     publish(200)

@@ -5,21 +5,33 @@ command answering it arrived (monotonic clock of the sim process, the one
 place both events are seen), so latency needs no cross-process clock.
 A deadline is missed when the answer arrives after the next sample was
 published: on the rig, that command would come too late for its period.
+
+Memory is bounded for runs of any length: the latency and period
+percentiles are over the newest :data:`HISTORY` samples (a minute at 1 kHz);
+the counts, maxima and the missed share are over the whole run.
 """
 from __future__ import annotations
 
+import collections
+
 import numpy as np
+
+#: Latencies and publish times kept for the percentiles (the newest ones).
+HISTORY = 60_000
 
 
 class LoopTiming:
     """Publish times, answer latencies and missed deadlines of one leg."""
 
-    def __init__(self, window: int = 4096) -> None:
+    def __init__(self, window: int = 4096, history: int = HISTORY) -> None:
         self._published: dict[int, float] = {}
         self._window = window
         self._newest = -1
-        self.publish_times: list[float] = []
-        self.latencies_s: list[float] = []
+        self.publish_times: collections.deque[float] = collections.deque(maxlen=history)
+        self.latencies_s: collections.deque[float] = collections.deque(maxlen=history)
+        self.samples = 0
+        self.answered_count = 0
+        self.latency_max_s = float("nan")
         self.missed = 0
         self.unanswered = 0
 
@@ -30,6 +42,7 @@ class LoopTiming:
         self._published[sequence] = now_s
         self._newest = max(self._newest, sequence)
         self.publish_times.append(now_s)
+        self.samples += 1
         stale = sequence - self._window
         if stale in self._published:
             del self._published[stale]
@@ -40,21 +53,26 @@ class LoopTiming:
         sent = self._published.pop(sequence, None)
         if sent is None:
             return  # duplicate or too old
-        self.latencies_s.append(now_s - sent)
+        latency = now_s - sent
+        self.latencies_s.append(latency)
+        self.answered_count += 1
+        if not latency <= self.latency_max_s:
+            self.latency_max_s = latency
         if sequence < self._newest:
             self.missed += 1
 
     def summary(self, period_s: float) -> dict[str, float]:
-        """Latency and period-jitter percentiles (ms) and the missed share (%)."""
+        """Latency and period-jitter percentiles (ms, newest HISTORY) and the missed share (%)."""
         latency = np.array(self.latencies_s) * 1e3
         periods = np.diff(np.array(self.publish_times)) * 1e3
         jitter = np.abs(periods - period_s * 1e3)
-        samples = len(self.publish_times)
-        out = {"samples": float(samples), "answered": float(latency.size)}
+        samples = self.samples
+        out = {"samples": float(samples), "answered": float(self.answered_count)}
         for name, values in (("latency_ms", latency), ("jitter_ms", jitter)):
             for label, q in (("p50", 50), ("p99", 99)):
                 out[f"{name}_{label}"] = float(np.percentile(values, q)) if values.size else float("nan")
             out[f"{name}_max"] = float(values.max()) if values.size else float("nan")
-        unanswered = samples - latency.size
+        out["latency_ms_max"] = self.latency_max_s * 1e3  # over the whole run
+        unanswered = samples - self.answered_count
         out["missed_pct"] = 100.0 * (self.missed + unanswered) / samples if samples else float("nan")
         return out
