@@ -7,5 +7,4 @@ source "$ROOT/scripts/env.sh"
 cd "$ROOT"
 dirs=()
 for d in src/*/test tests; do [ -d "$d" ] && dirs+=("$d"); done
-# tests/realtime (HIL on the wall clock) runs separately: `make test-hil`.
-exec python -m pytest -ra --ignore=tests/realtime "$@" "${dirs[@]}"
+exec python -m pytest -ra "$@" "${dirs[@]}"

@@ -132,15 +132,17 @@ def graph(ros_node, tmp_path_factory):
     processes = Processes(folder)
     g = Graph(processes, ros_node, folder)
     try:
+        # As `bringup --hardware` runs them: rclpy's EventsExecutor on the wall clock.
+        events = {"HIPWALK_EXECUTOR": "events"}
         processes.start("hipwalk_driver", "arduino_emulator", "--link", str(g.link),
                         "--events", str(g.events_path), "--control", str(g.control_path))
-        processes.start("hipwalk_control", "trajectory_node")
-        processes.start("hipwalk_control", "force_node")
+        processes.start("hipwalk_control", "trajectory_node", env=events)
+        processes.start("hipwalk_control", "force_node", env=events)
         wait_until(lambda: g.link.is_symlink() and g.control_path.exists()
                    and g.subscriptions[0].get_publisher_count() > 0, 60.0, g.spin,
                    "the emulator's pty and the controllers")
         processes.start("hipwalk_driver", "driver_node", "--ros-args",
-                        "-p", f"driver.port:={g.link}")
+                        "-p", f"driver.port:={g.link}", env=events)
         # Commands flow once DDS discovery has matched driver and force node.
         wait_until(lambda: any(e["event"] == "active" for e in g.events()), 60.0, g.spin,
                    "the first valve command at the emulator")
@@ -389,11 +391,17 @@ def test_two_legs_publish_what_the_sim_node_publishes_and_bad_commands_never_rea
         assert "is not finite: not sent" in output and "clamped" in output
         # A watchdog change at run time reaches the Arduino; one above 50 ms is refused.
         assert not set_parameter(ros_node, "driver.watchdog_ms", 80).successful
-        configs_before = int(counters()["configs_sent"])
-        assert set_parameter(ros_node, "driver.watchdog_ms", 20).successful
-        wait_until(lambda: int(counters().get("configs_sent", 0)) > configs_before, 10.0,
-                   ros_node.spin_once, "the new configuration sent")
         wait_until(lambda: leg0_events("active") and leg0_events("active")[-1]["wall_ns"]
+                   > leg0_events("safe")[-1]["wall_ns"], 10.0, commanding,
+                   "left valve commanded")
+        changed_ns = time.monotonic_ns()
+        assert set_parameter(ros_node, "driver.watchdog_ms", 20).successful
+        # Applied on the Arduino, not only sent: a (re)configuration starts safe, so the
+        # commanded valve reports "configured" when the new frame arrived there.
+        wait_until(lambda: [e for e in leg0_events("safe")
+                            if e["reason"] == "configured" and e["wall_ns"] > changed_ns],
+                   10.0, commanding, "the new configuration applied on the Arduino")
+        wait_until(lambda: leg0_events("active")[-1]["wall_ns"]
                    > leg0_events("safe")[-1]["wall_ns"], 10.0, commanding,
                    "left valve commanded again")
         stopped_ns = time.monotonic_ns()

@@ -35,6 +35,7 @@ import time
 from hipwalk_bringup import bag_io
 from hipwalk_bringup.children import ChildGroup, executable
 from hipwalk_driver.bringup_support import driver_command, legs_parameter
+from hipwalk_control.node_util import EXECUTOR_ENV
 from hipwalk_control.params import GAIT_NAMES, ConfigError, load_config
 
 ROLES = ("trajectory_node", "force_node")
@@ -218,6 +219,10 @@ def main(argv: list[str] | None = None) -> int:
     options = parse_args(sys.argv[1:] if argv is None else argv)
     if not options.network:
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    # On the wall clock the nodes spin in rclpy's C++ EventsExecutor (less than half
+    # the CPU per period); lockstep keeps the default (see node_util.make_executor).
+    if options.timing in ("realtime", "hardware"):
+        os.environ.setdefault(EXECUTOR_ENV, "events")
     try:
         config = load_config(extra_files=options.params_file,
                              overrides={"gait.name": options.gait} if options.gait else None)

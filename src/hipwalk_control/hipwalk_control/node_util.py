@@ -4,15 +4,16 @@ Kept here so that each node file holds only its own wiring.
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
-from typing import Callable
+from typing import Callable, Sequence
 
 import rclpy
 from builtin_interfaces.msg import Time
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from hipwalk_control.params import ConfigError
@@ -73,40 +74,89 @@ class StopSignals:
 SPIN_SLICE_S = 0.1
 
 
-def spin_until_stopped(node: Node, stop: StopSignals) -> None:
-    """Spin ``node`` until a signal, a shut-down context, or ``node.done``."""
-    while rclpy.ok() and not stop.is_set() and not getattr(node, "done", False):
-        try:
-            rclpy.spin_once(node, timeout_sec=SPIN_SLICE_S)
-        except ExternalShutdownException:
-            return
+#: Environment variable that picks the executor of every hipwalk node:
+#: ``single`` (default) or ``events``.
+EXECUTOR_ENV = "HIPWALK_EXECUTOR"
+EXECUTORS = ("single", "events")
 
 
-def run_node(factory: Callable[[], Node], program: str, args: list[str] | None = None) -> int:
-    """Create the node, spin it until Ctrl-C, SIGTERM or shutdown, and clean up.
+def executor_kind() -> str:
+    """The executor named by ``HIPWALK_EXECUTOR`` (``single`` if unset); ValueError if unknown."""
+    kind = os.environ.get(EXECUTOR_ENV) or "single"
+    if kind not in EXECUTORS:
+        raise ValueError(f"{EXECUTOR_ENV}={kind!r}: expected one of {', '.join(EXECUTORS)}")
+    return kind
+
+
+def make_executor(kind: str) -> Executor:
+    """The executor the nodes spin in: ``single`` or ``events``.
+
+    ``single`` is rclpy's pure-Python ``SingleThreadedExecutor``; ``events``
+    its C++ ``EventsExecutor`` (rclpy >= 7.1.4, experimental), which needs
+    less than half the CPU per control period here (docs/BENCHMARKS.md).
+    bringup picks ``events`` on the wall clock (realtime, hardware), where
+    latency is what counts; lockstep keeps ``single``: there the graph runs as
+    fast as it can, and a faster graph outruns best-effort observers (the
+    recorder, test probes) on a loaded machine.
+    """
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+def spin_until_stopped(nodes: Sequence[Node], stop: StopSignals) -> None:
+    """Spin ``nodes`` until a signal, a shut-down context, or a node's ``done``.
+
+    One executor for the whole run: ``rclpy.spin_once(node)`` adds and removes
+    the node on every call, which makes the executor rebuild its wait-set
+    generator each time.
+    """
+    executor = make_executor(executor_kind())
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        while rclpy.ok() and not stop.is_set() \
+                and not any(getattr(node, "done", False) for node in nodes):
+            executor.spin_once(timeout_sec=SPIN_SLICE_S)
+    except ExternalShutdownException:
+        pass
+    finally:
+        executor.shutdown()
+
+
+def run_node(factory: Callable[[], Node | Sequence[Node]], program: str,
+             args: list[str] | None = None) -> int:
+    """Create the node (or nodes of one process), spin until Ctrl-C, SIGTERM or shutdown.
 
     An invalid parameter ends the program with one line on stderr and exit
     code 2; Ctrl-C or SIGTERM ends it quietly with exit code 0, as does a
-    node that sets its ``done`` attribute.
+    node that sets its ``done`` attribute. The exit code is the largest
+    ``exit_code`` attribute of the nodes (0 without one).
     """
     stop = StopSignals().install()
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = None
+    nodes: list[Node] = []
     try:
         try:
-            node = factory()
+            made = factory()
+            nodes = list(made) if isinstance(made, (list, tuple)) else [made]
         except (ConfigError, ParameterException) as exc:
             print(f"{program}: invalid parameter: {exc}", file=sys.stderr, flush=True)
             return 2
         except ValueError as exc:
             print(f"{program}: {exc}", file=sys.stderr, flush=True)
             return 2
-        spin_until_stopped(node, stop)
-    except ExternalShutdownException:
-        pass
+        try:
+            executor_kind()  # a wrong HIPWALK_EXECUTOR is refused in one line, before spinning
+        except ValueError as exc:
+            print(f"{program}: {exc}", file=sys.stderr, flush=True)
+            return 2
+        spin_until_stopped(nodes, stop)
     finally:
         stop.ignore()
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
-    return getattr(node, "exit_code", 0) if node is not None else 0
+    return max((getattr(node, "exit_code", 0) for node in nodes), default=0)

@@ -151,7 +151,11 @@ class ArduinoEmulator:
                  link: str | Path | None = None, start_us: int = 0, seed: int = 0,
                  on_event: Callable[[ValveEvent], None] | None = None,
                  on_record: Callable[[dict], None] | None = None) -> None:
-        from hipwalk_sim.simulated_leg import SimulatedLeg  # numba compile/cache load: not at import
+        # numba compile/cache load: not at import, and not in the first tick either
+        # (a cold cache would stall the Arduino's first period by seconds).
+        from hipwalk_sim.simulated_leg import SimulatedLeg, warm_up
+
+        warm_up(config)
 
         if not 1 <= n_legs <= len(driver.calibration):
             raise ConfigError(f"n_legs must be in 1..{len(driver.calibration)} (calibration slots "

@@ -32,7 +32,7 @@ from hipwalk_control.node_util import run_node, to_stamp
 from hipwalk_control.params import Config, ConfigError, kernel_params
 from hipwalk_control.ros_params import ConfigParameters
 from hipwalk_msgs.msg import HipSensors, ValveCommand
-from hipwalk_sim.simulated_leg import SimulatedLeg
+from hipwalk_sim.simulated_leg import SimulatedLeg, warm_up
 from hipwalk_sim.timing import LoopTiming
 
 SECTIONS = ("robot", "actuator", "sim", "sensors", "control")
@@ -108,10 +108,12 @@ class SimNode(Node):
         # Leg i gets seed sim.seed + i: independent noise, the first leg as offline.
         self._legs = [LegPort(self, leg, SimulatedLeg(config, config.sim.seed + i), self._on_command)
                       for i, leg in enumerate(legs)]
+        warm_up(config)  # compiled before the clock starts, not in the first period
         self._clock_pub = self.create_publisher(Clock, topics.CLOCK, topics.CLOCK_QOS)
         self._k = 0
         self._lock = threading.Lock()
         self._started = False
+        self._started_at = 0.0
         self._sent_at = 0.0
         self.create_timer(0.1, self._supervise)
         names = ", ".join(self.resolve_topic_name(topics.leg_topic(p.leg, topics.VALVE_COMMAND))
@@ -182,8 +184,13 @@ class SimNode(Node):
         if self._stats_file:
             import json
 
+            wall_s = time.monotonic() - self._started_at
+            simulated_s = self._k * self._period_ns * 1e-9
             with open(self._stats_file, "w", encoding="utf-8") as stream:
-                json.dump({"timing_mode": self._mode, "legs": stats}, stream, indent=2)
+                json.dump({"timing_mode": self._mode, "legs": stats, "wall_s": wall_s,
+                           "simulated_s": simulated_s,
+                           "sim_s_per_wall_s": simulated_s / wall_s if wall_s > 0 else None},
+                          stream, indent=2)
 
     # --- lockstep -------------------------------------------------------------
     def _on_command(self, port: LegPort, msg: ValveCommand) -> None:
@@ -204,6 +211,7 @@ class SimNode(Node):
             if not self._ready():
                 return
             self._started = True
+            self._started_at = time.monotonic()
             self.get_logger().info("controllers found: simulating")
             if self._mode == "lockstep":
                 self._publish_samples()

@@ -76,3 +76,14 @@ class SimulatedLeg:
     def theta2_rad(self) -> float:
         """True knee angle (rad)."""
         return float(self.state[THETA2])
+
+
+def warm_up(config: Config) -> None:
+    """Compile (or load from numba's cache) the plant kernels on a scratch leg.
+
+    Called before a node starts its clock: the first call of a kernel
+    otherwise stalls the first control period by seconds.
+    """
+    leg = SimulatedLeg(config, seed=0)
+    leg.sample()
+    leg.advance(None)
