@@ -50,7 +50,7 @@ from hipwalk_control import safety
 from hipwalk_control.params import Config, ConfigError, driver_section, kernel_params
 from hipwalk_control.ros_params import ConfigParameters
 from hipwalk_msgs.msg import HipSensors, ValveCommand
-from hipwalk_sim.simulated_leg import SimulatedLeg
+from hipwalk_sim.simulated_leg import SimulatedLeg, warm_up
 from hipwalk_sim.timing import LoopTiming
 
 SECTIONS = ("robot", "actuator", "sim", "sensors", "control")
@@ -149,6 +149,7 @@ class SimNode(Node):
                               safety.ValveGate(leg or "hip", self._watchdog_ms * 1e-3,
                                                config.control.period_s))
                       for i, leg in enumerate(legs)]
+        warm_up(config)  # compiled before the clock starts, not in the first period
         self._events = open(self._events_file, "a", encoding="utf-8") if self._events_file else None
         self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                   topics.STATE_QOS)
@@ -161,6 +162,7 @@ class SimNode(Node):
         self._k = 0
         self._lock = threading.Lock()
         self._started = False
+        self._started_at = 0.0
         self._sent_at = 0.0
         self.create_timer(0.1, self._supervise)
         names = ", ".join(self.resolve_topic_name(topics.leg_topic(p.leg, topics.VALVE_COMMAND))
@@ -237,8 +239,13 @@ class SimNode(Node):
         if self._stats_file:
             import json
 
+            wall_s = time.monotonic() - self._started_at
+            simulated_s = self._k * self._period_ns * 1e-9
             with open(self._stats_file, "w", encoding="utf-8") as stream:
-                json.dump({"timing_mode": self._mode, "legs": stats}, stream, indent=2)
+                json.dump({"timing_mode": self._mode, "legs": stats, "wall_s": wall_s,
+                           "simulated_s": simulated_s,
+                           "sim_s_per_wall_s": simulated_s / wall_s if wall_s > 0 else None},
+                          stream, indent=2)
 
     def _fail(self, message: str) -> None:
         """End the node: an error line, exit code PLANT_FAILURE_EXIT."""
@@ -337,6 +344,7 @@ class SimNode(Node):
             if not self._ready():
                 return
             self._started = True
+            self._started_at = time.monotonic()
             self.get_logger().info("controllers found: simulating")
             if self._mode == "lockstep":
                 self._publish_samples()
