@@ -17,8 +17,9 @@ ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 VENV=${HIPWALK_VENV:-$ROOT/.venv}
 PYTHON=${PYTHON:-python3}
 # With scripts/env.sh sourced, python3 is this .venv's own, which a rebuild deletes: use its base.
-PYTHON=$("$PYTHON" -c 'import sys; print(getattr(sys, "_base_executable", sys.executable))' \
-  2>/dev/null || echo "$PYTHON")
+case "$(command -v "$PYTHON" 2>/dev/null)" in
+  "$VENV"/*) PYTHON=$("$PYTHON" -c 'import sys; print(sys._base_executable)') ;;
+esac
 REQ=$ROOT/requirements
 
 fail() { echo "setup: $*" >&2; exit 1; }

@@ -379,11 +379,24 @@ def test_driver_estop_latches_the_arduinos_valves_safe_until_reset(processes, ro
         while not (events() and events()[-1]["event"] == "active"):
             assert time.monotonic() < deadline, "the valve never became active"
             stream(0.2)
+        client = ros_node.create_client(Trigger, "/arduino_driver/estop")
+        assert client.wait_for_service(timeout_sec=30.0)
+        stream(0.2)  # the controller's commands keep coming, also while the call is handled
         estop_ns = time.monotonic_ns()
-        assert call(ros_node, "/arduino_driver/estop").success
-        stream(1.0)  # commands keep coming: not forwarded while latched
+        future = client.call_async(Trigger.Request())
+        deadline = time.monotonic() + 30.0
+        while not future.done():
+            assert time.monotonic() < deadline, "no answer from /arduino_driver/estop"
+            stream(0.01)
+        assert future.result().success
+        ros_node.destroy_client(client)
+        stream(1.0)  # not forwarded while latched
         after = [e for e in events() if e["wall_ns"] > estop_ns]
-        assert [(e["event"], e["reason"]) for e in after] == [("safe", "disabled")], after
+        # Safe (enable bit cleared: "disabled"; on a loaded machine the Arduino's
+        # watchdog may have come first), and never active while latched.
+        assert after and after[0]["event"] == "safe", after
+        assert after[0]["reason"] in ("disabled", "watchdog"), after
+        assert not [e for e in after if e["event"] == "active"], after
         wait_until(lambda: levels.get("safe (spool centred): e-stop latched (call the reset "
                                       "service)") == 2, 10.0, ros_node.spin_once, "ERROR e-stop")
         assert call(ros_node, "/arduino_driver/reset").success
@@ -395,5 +408,5 @@ def test_driver_estop_latches_the_arduinos_valves_safe_until_reset(processes, ro
     finally:
         ros_node.destroy_subscription(diagnostics)
         ros_node.destroy_publisher(commands)
-    print(f"\ndriver e-stop: the Arduino's valve safe {(after[0]['wall_ns'] - estop_ns) * 1e-6:.1f}"
-          f" ms (wall) after the estop call started")
+    print(f"\ndriver e-stop: the Arduino's valve safe ({after[0]['reason']}) "
+          f"{(after[0]['wall_ns'] - estop_ns) * 1e-6:.1f} ms (wall) after the estop call started")

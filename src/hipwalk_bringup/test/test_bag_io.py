@@ -185,14 +185,18 @@ def test_an_empty_recording_is_still_a_complete_bag(tmp_path):
     assert bag.topics["/hip/force"].messages == []
 
 
-def test_unknown_types_and_killed_recordings_are_refused_with_a_reason(tmp_path):
+def test_unknown_types_and_killed_recordings_are_refused_or_recovered(tmp_path):
     writer = bag_io.BagWriter(tmp_path / "bag")
     with pytest.raises(ValueError, match="unknown to the type store"):
         writer.add_topic(bag_io.TopicSpec("/x", "nope_msgs/msg/Nope", True, 1))
     writer.start()
-    # What SIGKILL leaves: the .mcap without metadata.yaml.
+    # What SIGKILL leaves: the .mcap without metadata.yaml. Its metadata is refused
+    # with the reason; read_bag reads what is on disk (nothing yet) and says so.
     with pytest.raises(FileNotFoundError, match="no metadata.yaml"):
-        bag_io.read_bag(tmp_path / "bag")
+        bag_io.read_metadata(tmp_path / "bag")
+    if list((tmp_path / "bag").glob("*.mcap")):
+        recovered = bag_io.read_bag(tmp_path / "bag")
+        assert recovered.metadata["recovered"]["messages"] == 0
     writer.close()
 
 
