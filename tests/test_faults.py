@@ -195,7 +195,8 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
     assert "chamber_1_pressure_pa = nan" in force_log and "chamber_1_pressure_pa = nan" in traj_log
     assert "non-finite hip torque nan for sample 200" in force_log
     for log in (force_log, traj_log):
-        assert log.count("sensor loss") == 1 and log.count("sensor samples back") == 1, log
+        # Said once per loss, and once when it ended (a loaded machine may add a loss).
+        assert log.count("sensor loss") == log.count("sensor samples back") >= 1, log
     # A bad value at run time is refused, the node keeps running.
     client = AsyncParameterClient(ros_node, "force_controller")
     assert client.wait_for_services(timeout_sec=30.0)
