@@ -8,7 +8,7 @@ setup:
 test: setup
 	@scripts/run_tests.sh
 
-# Only the hardware-in-the-loop tests (emulator + driver on the wall clock; also part of `make test`).
+# Realtime hardware-in-the-loop tests (emulator + driver on the wall clock): on a quiet machine.
 test-hil: setup
 	@source scripts/env.sh && python -m pytest -ra tests/realtime
 

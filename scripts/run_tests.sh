@@ -7,4 +7,7 @@ source "$ROOT/scripts/env.sh"
 cd "$ROOT"
 dirs=()
 for d in src/*/test tests; do [ -d "$d" ] && dirs+=("$d"); done
-exec python -m pytest -ra "$@" "${dirs[@]}"
+# tests/realtime (hardware in the loop on the wall clock: its assertions need a quiet
+# machine) runs separately: `make test-hil`. tests/test_graph_hardware.py (bringup
+# --hardware through the emulator) is part of this run.
+exec python -m pytest -ra --ignore=tests/realtime "$@" "${dirs[@]}"
