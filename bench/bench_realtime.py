@@ -136,13 +136,14 @@ class CpuWatch(threading.Thread):
                 for pid, (_, c1) in self.last.items()}
 
 
-def run(legs: int, duration_s: float, lockstep: bool, params: list[str]) -> dict:
+def run(legs: int, duration_s: float, lockstep: bool, params: list[str],
+        extra: list[str] | None = None) -> dict:
     tag = uuid.uuid4().hex
     with tempfile.TemporaryDirectory() as folder:
         stats = Path(folder) / "stats.json"
         command = [str(BRINGUP), "--legs", str(legs), "--duration", str(duration_s),
                    "--timing", "lockstep" if lockstep else "realtime", "--quiet",
-                   "-p", f"stats_file:={stats}"]
+                   "-p", f"stats_file:={stats}", *(extra or [])]
         for item in params:
             command += ["-p", item]
         watch = CpuWatch(tag)
@@ -167,9 +168,12 @@ def run(legs: int, duration_s: float, lockstep: bool, params: list[str]) -> dict
     samples = result["simulated_s"] * 1000.0
     result["cpu_ms_per_sample"] = {name: 1e3 * cpu / samples for name, cpu in watch.cpu_s().items()}
     result["load_before"] = load
-    rms = re.search(r"^\| RMS theta1 error after settling \(rad\) \| (.+) \|$", text,
+    # bringup's metrics table: one column per leg, in the sim's leg order.
+    row = re.search(r"^\| RMS theta1 error after settling \(rad\) \| (.+) \|$", text,
                     re.MULTILINE)
-    result["rms_error_rad"] = rms.group(1) if rms else "n/a"
+    cells = [c.strip() for c in row.group(1).split("|")] if row else []
+    result["rms_error_rad"] = {leg: cells[i] if i < len(cells) else "n/a"
+                               for i, leg in enumerate(result["legs"])}
     return result
 
 
@@ -186,7 +190,7 @@ def print_result(legs: int, duration_s: float, lockstep: bool, result: dict) -> 
         print(f"| {leg} | {int(s['samples'])} | {s['latency_ms_p50']:.3f} / "
               f"{s['latency_ms_p99']:.3f} / {s['latency_ms_max']:.2f} | {s['jitter_ms_p50']:.3f}"
               f" / {s['jitter_ms_p99']:.3f} / {s['jitter_ms_max']:.2f} | {s['missed_pct']:.2f} | "
-              f"{result['rms_error_rad']} |")
+              f"{result['rms_error_rad'][leg]} |")
     print("CPU per process (% of one core): " + ", ".join(
         f"{name} {pct:.0f}" for name, pct in sorted(result["cpu_pct"].items())))
     # In lockstep every process handles every sample exactly once: CPU time per sample
@@ -201,13 +205,16 @@ def main() -> int:
                         help="legs (repeatable; default 1 and 2)")
     parser.add_argument("--duration", type=float, default=30.0, help="simulated seconds (default 30)")
     parser.add_argument("--lockstep", action="store_true", help="lockstep throughput instead")
+    parser.add_argument("--combined", action="store_true",
+                        help="both controllers of a leg in one process (bringup --controllers combined)")
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
                         help="parameter forwarded by bringup to every node")
     options = parser.parse_args()
     print(f"# bench_realtime: {machine()}, {time.strftime('%Y-%m-%d %H:%M %Z')}")
     print(f"command: python bench/bench_realtime.py {' '.join(sys.argv[1:])}")
     for legs in options.legs or [1, 2]:
-        result = run(legs, options.duration, options.lockstep, options.param)
+        result = run(legs, options.duration, options.lockstep, options.param,
+                     ["--controllers", "combined"] if options.combined else None)
         print_result(legs, options.duration, options.lockstep, result)
     return 0
 

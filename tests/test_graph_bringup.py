@@ -98,3 +98,23 @@ def test_bad_parameter_is_refused_at_start_with_its_reason():
         assert result.returncode == 2, (name, param, result.stdout, result.stderr)
         lines = [line for line in result.stderr.splitlines() if line.strip()]
         assert len(lines) == 1 and word in lines[0], (name, param, result.stderr)
+
+
+def _rows(output: str) -> dict[str, str]:
+    return {line.split("|")[1].strip(): line.split("|")[2].strip()
+            for line in output.splitlines() if line.startswith("| ") and line.count("|") == 3}
+
+
+def test_combined_controllers_give_the_same_run_as_separate_processes(processes):
+    # Lockstep is deterministic: one process for both controllers of the leg must
+    # change nothing but the wiring (same nodes, names, topics and laws).
+    tables = {}
+    for mode in ("combined", "separate"):
+        bringup = processes.start("hipwalk_bringup", "bringup", "--duration", "2", "--settle",
+                                  "1", "--quiet", "--controllers", mode, label=mode)
+        wait_until(lambda: bringup.poll() is not None, 240.0, what=f"the {mode} run")
+        output = processes.output(mode)
+        assert bringup.returncode == 0, output
+        tables[mode] = _rows(output.split("Tracking metrics", 1)[1])
+    assert tables["combined"]["samples received"] == "2000"
+    assert tables["combined"] == tables["separate"]

@@ -20,6 +20,7 @@ setup(
         "console_scripts": [
             "trajectory_node = hipwalk_control.trajectory_node:main",
             "force_node = hipwalk_control.force_node:main",
+            "controllers_node = hipwalk_control.controllers_node:main",
         ],
     },
 )

@@ -6,6 +6,7 @@
     bringup --params-file my.yaml -p trajectory.lambda_per_s:=30
     bringup --duration 10 --record bags      # also records a bag: bags/<date>_average_1leg
     bringup --hardware --port /dev/ttyACM0   # on the Arduino: the driver instead of the sim
+    bringup --controllers combined           # both controllers of a leg in one process
 
 Starts the sim node (standing in for the driver; with ``--hardware`` the
 driver node on the Arduino's serial port), and per leg a
@@ -52,6 +53,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="simulated seconds to run, then stop and print metrics (0: until Ctrl-C)")
     parser.add_argument("--timing", choices=("lockstep", "realtime"),
                         help="sim timing mode (default lockstep; not with --hardware)")
+    parser.add_argument("--controllers", choices=("separate", "combined"), default="separate",
+                        help="per leg: trajectory_node and force_node as two processes "
+                             "(default), or both in one controllers_node process")
     parser.add_argument("--hardware", action="store_true",
                         help="run on the Arduino: start the driver node on --port instead of the sim")
     parser.add_argument("--port", help="with --hardware: the Arduino's serial device "
@@ -156,12 +160,13 @@ def build_children(options: argparse.Namespace) -> tuple[ChildGroup, list[str]]:
                                "-p", f"timing_mode:={options.timing}",
                                "-p", f"duration_s:={options.duration}",
                                "-p", f"min_sensor_subscribers:={sensor_subscribers}"])
+    roles = ROLES if options.controllers == "separate" else ("controllers_node",)
     for leg in legs:
-        for role in ROLES:
+        for role in roles:
             args = [str(executable("hipwalk_control", role)), "--ros-args", *common]
             if leg:
                 args += ["-r", f"__ns:=/{leg}"]
-            if leg == "right" and role == "trajectory_node":
+            if leg == "right" and role != "force_node":
                 args += ["-p", "mirror_gait:=true"]
             if options.timing == "lockstep":
                 args += ["-p", "use_sim_time:=true"]  # the sim's /clock is the time
