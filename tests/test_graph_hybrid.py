@@ -49,6 +49,18 @@ def test_live_switch_to_the_passive_gait_and_the_hybrid_controller(processes, ro
     sim = processes.start("hipwalk_sim", "sim_node", "--ros-args", "-p", "duration_s:=3.0",
                           "-p", "min_sensor_subscribers:=2")
     wait_until(lambda: len(torque.messages) > 1200, 120.0, ros_node.spin_once, "1.2 s of walking")
+
+    def heading_to_zero() -> bool:
+        # theta1d continues only if the switch lands inside the passive gait's range
+        # (+-0.238 rad; outside it, matching_phase takes its nearest extreme): switch
+        # while theta1d falls from a peak towards 0, which leaves half a second.
+        newest = max(torque.messages)
+        if newest - 1 not in torque.messages:
+            return False
+        now, before = (torque.messages[k].theta1_desired_rad for k in (newest, newest - 1))
+        return abs(now) < 0.2 and abs(now) < abs(before)
+
+    wait_until(heading_to_zero, 60.0, ros_node.spin_once, "theta1d heading towards 0")
     for name, value in (("trajectory.controller", "hybrid"), ("gait.name", "passive")):
         result = set_parameter(ros_node, client, name, value)
         assert result.successful, result.reason
