@@ -1,16 +1,21 @@
-# Host build of the firmware's protocol code (g++ only; the AVR build of the
-# sketch is a later issue, see /work/shared/AVR_ON_THIS_MACHINE.md).
+# Host build of the firmware's protocol code (g++), the sketch for the real
+# chips (avr-gcc through Debian's arduino-mk, arduino.mk) and the simavr
+# harness that runs the built binary in the loop (simavr/).
 #
 #   make -C firmware test               build and run the host test program
-#   make -C firmware BUILD=/tmp/x test  build into another folder (what the pytest does)
+#   make -C firmware BUILD=/tmp/x test  build into another folder (what the pytests do)
 #   make -C firmware sketch-syntax      compile the sketch against host stubs of the
 #                                       Arduino/AVR API (syntax and type check only)
+#   make -C firmware avr                the sketch for the Uno (1 leg) and the Mega 2560
+#                                       (2 legs): $(BUILD)/uno/hipwalk_arduino.elf, .hex;
+#                                       $(BUILD)/mega/...
+#   make -C firmware harness            $(BUILD)/hipwalk_simavr (firmware/simavr/)
 CXX ?= g++
 BUILD ?= build
 CXXFLAGS ?= -std=c++11 -O2 -Wall -Wextra -Werror -pedantic -Wconversion -Wno-sign-conversion
 HEADER := hipwalk_arduino/hipwalk_protocol.h
 
-.PHONY: all test sketch-syntax clean
+.PHONY: all test sketch-syntax avr avr-uno avr-mega harness clean
 
 all: $(BUILD)/host_test
 
@@ -28,6 +33,23 @@ sketch-syntax: hipwalk_arduino/hipwalk_arduino.ino $(HEADER)
 	@mkdir -p $(BUILD)
 	$(CXX) -std=gnu++11 -fsyntax-only -Wall -Wextra -Werror -Itest/arduino_stub -Ihipwalk_arduino \
 	  -include Arduino.h -x c++ hipwalk_arduino/hipwalk_arduino.ino
+
+# Arduino.mk runs in the sketch's folder; the objects go to $(BUILD), never the source tree.
+ARDUINO_MK = $(MAKE) -C hipwalk_arduino -f $(CURDIR)/arduino.mk
+
+avr: avr-uno avr-mega
+
+avr-uno:
+	$(ARDUINO_MK) BOARD_TAG=uno LEGS=1 OBJDIR=$(abspath $(BUILD))/uno
+
+avr-mega:
+	$(ARDUINO_MK) BOARD_TAG=mega BOARD_SUB=atmega2560 LEGS=2 OBJDIR=$(abspath $(BUILD))/mega
+
+harness: $(BUILD)/hipwalk_simavr
+
+$(BUILD)/hipwalk_simavr: simavr/hipwalk_simavr.c
+	@mkdir -p $(BUILD)
+	$(CC) -std=gnu11 -O2 -Wall -Wextra -Werror -I/usr/include/simavr -o $@ $< -lsimavr -lsimavrparts -lutil -lpthread
 
 clean:
 	rm -rf $(BUILD)

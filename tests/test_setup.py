@@ -70,6 +70,28 @@ def test_missing_compiler_is_named(tmp_path):
     assert "C++ compiler" in line or "C compiler" in line
 
 
+def test_missing_debian_packages_without_apt_are_named(tmp_path):
+    wanted = tmp_path / "debian.txt"
+    wanted.write_text("# a package no machine has\nhipwalk-no-such-package=1.0\n")
+    line = one_line_failure(run_setup("--check", env={
+        "HIPWALK_DEBIAN_REQ": str(wanted), "PATH": path_without(tmp_path, "apt-get")}))
+    assert "hipwalk-no-such-package=1.0" in line and "apt-get is not available" in line
+
+
+def test_the_pinned_debian_packages_are_installed():
+    """setup installed requirements/debian.txt (the AVR toolchain and simavr) at its versions."""
+    wanted = [line.split("=", 1) for line in (ROOT / "requirements" / "debian.txt").read_text().splitlines()
+              if line.strip() and not line.startswith("#")]
+    assert {name for name, _ in wanted} >= {"gcc-avr", "avr-libc", "arduino-core-avr", "arduino-mk",
+                                            "simavr", "libsimavr-dev", "libsimavrparts1"}
+    for name, version in wanted:
+        out = subprocess.run(["dpkg-query", "-W", "-f=${Version}", name], capture_output=True,
+                             text=True, timeout=30)
+        assert out.returncode == 0, f"{name} is not installed"
+        print(f"{name} {out.stdout} (pinned {version})")
+        assert out.stdout == version, f"{name} {out.stdout} installed, {version} pinned"
+
+
 def test_unreachable_registry_shows_the_underlying_error():
     # Port 9 (discard) on loopback: nothing listens, the connection is refused.
     line = one_line_failure(run_setup("--check", env={"PIP_INDEX_URL": "http://127.0.0.1:9/simple"}))
