@@ -140,7 +140,11 @@ void send_sample() {
   overrun = false;
   sample_ready = false;
   interrupts();
-  supervisor.tick(frame.t_us);  // the watchdog, once per sample
+  // The watchdog, once per sample, on the clock now: a command handled while
+  // this sample was being converted carries a later micros() than the sample's
+  // t_us, and (t_us - command time) would wrap to ~2^32 and fail it at once
+  // (found running this binary under simavr, tests/test_firmware_avr.py).
+  supervisor.tick(micros());
   write_outputs();
   frame.seq = seq++;
   frame.n_legs = N_LEGS;

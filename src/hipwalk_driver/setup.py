@@ -20,6 +20,7 @@ setup(
         "console_scripts": [
             "driver_node = hipwalk_driver.driver_node:main",
             "arduino_emulator = hipwalk_driver.emulator:main",
+            "arduino_simavr = hipwalk_driver.simavr:main",
         ],
     },
 )

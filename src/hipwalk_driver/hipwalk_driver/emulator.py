@@ -386,15 +386,9 @@ class ArduinoEmulator:
         self._seq += 1
         self._send(codec.encode(frame), now)
         # 4. The plant over the next period, valve set-points held.
-        for i, plant in enumerate(self._plants):
-            current = (self.driver.calibration[i].valve.to_current(self.supervisor.outputs[i])
-                       if self.supervisor.configured
-                       else None)  # DAC mid-scale before configuration: spool centred
-            try:
-                plant.advance(current)
-                self._end_stops(i)
-            except ValueError as exc:
-                self._plant_failure(i, exc)
+        for i in range(self.n_legs):
+            self.advance_plant(i, self.supervisor.outputs[i] if self.supervisor.configured
+                               else None)  # DAC mid-scale before configuration: spool centred
         self._k += 1
         self.counters.ticks += 1
         self.counters.rx_errors = self._rx_errors
@@ -435,6 +429,28 @@ class ArduinoEmulator:
         self._plants[leg] = self._new_plant(leg)
         self._emit_raw({"event": "plant_failure", "leg": leg, "error": str(exc),
                         "t_us": self.t_us, "wall_ns": time.monotonic_ns()})
+
+    def advance_plant(self, leg: int, dac_counts: int | None) -> None:
+        """Advance leg ``leg``'s plant one period with the valve at ``dac_counts``.
+
+        Parameters
+        ----------
+        leg : int
+            Leg slot (its calibration slot in driver.yaml).
+        dac_counts : int or None
+            The valve DAC's output, turned into a current with the inverse of
+            the valve calibration; None: spool centred (no current set).
+        """
+        current = None if dac_counts is None else self.driver.calibration[leg].valve.to_current(dac_counts)
+        try:
+            self._plants[leg].advance(current)
+            self._end_stops(leg)
+        except ValueError as exc:
+            self._plant_failure(leg, exc)
+
+    def sample_counts(self, leg: int) -> tuple[int, int, int, int]:
+        """Leg ``leg``'s sensors now as raw ADC counts (chamber 1, chamber 2, piston, knee)."""
+        return self._sample(leg)
 
     def _sample(self, leg: int) -> tuple[int, int, int, int]:
         piston_m, theta2_rad, p1_pa, p2_pa = self._plants[leg].sample()
