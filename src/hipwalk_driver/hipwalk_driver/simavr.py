@@ -110,7 +110,10 @@ class SimavrHarness:
                                         f"avr harness")
         self._process = subprocess.Popen([str(harness), mcu, str(elf), cs[0], str(cs[1])],
                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                         stderr=subprocess.DEVNULL)
+                                         stderr=subprocess.DEVNULL,
+                                         # Not in our process group: a Ctrl-C or SIGTERM to the
+                                         # group stops us, and we stop it (QUIT, or EOF on its stdin).
+                                         start_new_session=True)
         line = self._process.stdout.readline().decode(errors="replace").split()
         if len(line) != 2 or line[0] != "PTY":
             self.close()
@@ -161,6 +164,7 @@ class SimavrHarness:
 class SimavrCounters:
     periods: int = 0
     dac_writes: int = 0
+    dropped_bytes: int = 0    # sent before the host's first byte (nobody listening)
     behind_s: float = 0.0     # how far the simulated clock fell behind the wall clock (max)
     wall_s: float = 0.0
 
@@ -240,15 +244,35 @@ class SimavrArduino:
         return writes
 
     def run(self, seconds: float | None = None, realtime: bool = True, stop=None) -> None:
-        """Step until ``seconds`` of simulated time, or ``stop()`` is true; paced to the wall clock."""
+        """Step until ``seconds`` of simulated time, or ``stop()`` is true; paced to the wall clock.
+
+        Until the host's first byte reaches the AVR, what the firmware sends is
+        read and dropped here, as a serial line with nobody listening drops it
+        (otherwise the pty would hand a host that opens it late a backlog of
+        old frames, and then, the buffer having been full, a jump in time).
+        """
+        import tty
+
         start = time.monotonic()
         end_cycle = None if seconds is None else self.harness.state.cycle + int(seconds * F_CPU_HZ)
-        while (end_cycle is None or self.harness.state.cycle < end_cycle) and not (stop and stop()):
-            self.step()
-            ahead = self.t_s - (time.monotonic() - start)
-            if realtime and ahead > 0:
-                time.sleep(ahead)
-            self.counters.behind_s = max(self.counters.behind_s, -ahead)
+        listener = os.open(self.harness.pty, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        tty.setraw(listener)
+        try:
+            while (end_cycle is None or self.harness.state.cycle < end_cycle) and not (stop and stop()):
+                self.step()
+                if listener is not None:
+                    if self.harness.state.rx_bytes:
+                        os.close(listener)
+                        listener = None
+                    else:
+                        self.counters.dropped_bytes += len(read_available(listener))
+                ahead = self.t_s - (time.monotonic() - start)
+                if realtime and ahead > 0:
+                    time.sleep(ahead)
+                self.counters.behind_s = max(self.counters.behind_s, -ahead)
+        finally:
+            if listener is not None:
+                os.close(listener)
         self.counters.wall_s = time.monotonic() - start
 
     def close(self) -> None:
@@ -308,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         arduino.close()
         print(f"arduino_simavr: stopped after {c.periods} periods ({s.cycle / F_CPU_HZ:.3f} s simulated "
               f"in {c.wall_s:.3f} s): {s.tx_frames} frames sent, {s.rx_bytes} bytes received, "
-              f"{c.dac_writes} DAC writes; simulated clock at most {c.behind_s * 1e3:.0f} ms behind "
+              f"{c.dac_writes} DAC writes, {c.dropped_bytes} bytes dropped before the host spoke; simulated clock at most {c.behind_s * 1e3:.0f} ms behind "
               f"the wall clock", flush=True)
     return 0
 

@@ -1,0 +1,49 @@
+"""bringup --hardware on the real firmware binary: the compiled sketch under simavr.
+
+Like test_graph_hardware.py, but the port is the pty of ``arduino_simavr``
+(hipwalk_driver/simavr.py): the Uno build of firmware/ runs on a simulated
+ATmega328P at 16 MHz, its ADC fed from the plant and its valve DAC (read off
+the simulated SPI bus) driving the plant, in lockstep on the simulated clock
+(simavr runs it about 3 times slower than real time here, see
+docs/PROTOCOL.md). The real driver, the real controllers and the real
+firmware close the loop; the gait must track.
+"""
+from __future__ import annotations
+
+import uuid
+
+from graph import wait_until
+from test_firmware_avr import BOARDS, build_board, harness_built  # noqa: F401 (fixture)
+from test_graph_bringup import start_bringup, tagged_processes
+from test_graph_hardware import _metric
+
+
+def test_bringup_drives_the_real_firmware_binary_and_the_gait_tracks(processes, harness_built,  # noqa: F811
+                                                                     tmp_path):
+    build_board("uno")
+    link = tmp_path / "arduino"
+    arduino = processes.start("hipwalk_driver", "arduino_simavr", "--board", "uno",
+                              "--link", str(link))
+    wait_until(lambda: "Ctrl-C to stop" in processes.output("arduino_simavr"), 60.0,
+               what="the simulated Arduino running")
+    assert link.is_symlink()
+    tag = uuid.uuid4().hex
+    bringup = start_bringup(processes, "--hardware", "--port", str(link), "--duration", "3",
+                            "--settle", "1", "--quiet", tag=tag)
+    wait_until(lambda: bringup.poll() is not None, 300.0, what="bringup to finish")
+    output = processes.output("bringup")
+    assert bringup.returncode == 0, output
+    assert "Traceback" not in output
+    assert "bringup: 1 leg(s), gait average, hardware, 3 s" in output
+    assert "duration 3 s reached" in output
+    # 3 s on the Arduino's clock; the firmware skips samples under load (OVERRUN,
+    # docs/PROTOCOL.md), so fewer than 3000 arrive.
+    samples = _metric(output, "samples received")
+    assert 1000 < samples <= 3001, output
+    # Untracked the RMS error would be the gait's own, 0.21 rad.
+    rms = _metric(output, "RMS theta1 error after settling")
+    print(f"\nreal firmware under simavr: {samples:.0f} samples in 3 s, RMS theta1 error "
+          f"{rms:.4f} rad")
+    assert rms < 0.1, output
+    wait_until(lambda: not tagged_processes(tag), 10.0, what="no process left behind")
+    assert arduino.poll() is None
