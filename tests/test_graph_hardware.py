@@ -23,6 +23,20 @@ def _metric(output: str, label: str) -> float:
     return float(match.group(1))
 
 
+def run_hardware_bringup(processes, port, timeout_s: float) -> tuple[str, str]:
+    """``bringup --hardware --port PORT`` for 3 s (1 s settling); its output and test tag."""
+    tag = uuid.uuid4().hex
+    bringup = start_bringup(processes, "--hardware", "--port", str(port), "--duration", "3",
+                            "--settle", "1", "--quiet", tag=tag)
+    wait_until(lambda: bringup.poll() is not None, timeout_s, what="bringup to finish")
+    output = processes.output("bringup")
+    assert bringup.returncode == 0, output
+    assert "Traceback" not in output
+    assert "bringup: 1 leg(s), gait average, hardware, 3 s" in output
+    assert "duration 3 s reached" in output  # the driver ended the run
+    return output, tag
+
+
 def test_bringup_runs_the_gait_on_the_arduino_and_prints_its_metrics(processes, tmp_path):
     link = tmp_path / "arduino"
     emulator = processes.start("hipwalk_driver", "arduino_emulator", "--link", str(link))
@@ -31,15 +45,7 @@ def test_bringup_runs_the_gait_on_the_arduino_and_prints_its_metrics(processes, 
     # numbers are far from 0 when the driver starts.
     wait_until(lambda: "Ctrl-C to stop" in processes.output("arduino_emulator"), 60.0,
                what="the emulator running")
-    tag = uuid.uuid4().hex
-    bringup = start_bringup(processes, "--hardware", "--port", str(link), "--duration", "3",
-                            "--settle", "1", "--quiet", tag=tag)
-    wait_until(lambda: bringup.poll() is not None, 240.0, what="bringup to finish")
-    output = processes.output("bringup")
-    assert bringup.returncode == 0, output
-    assert "Traceback" not in output
-    assert "bringup: 1 leg(s), gait average, hardware, 3 s" in output
-    assert "duration 3 s reached" in output  # the driver ended the run
+    output, tag = run_hardware_bringup(processes, link, 240.0)
     # Samples after settling (1 s) of the 3 s: the axis starts at the first sample heard.
     samples = _metric(output, "samples received")
     assert 1000 < samples <= 3001, output

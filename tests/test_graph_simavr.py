@@ -10,12 +10,10 @@ firmware close the loop; the gait must track.
 """
 from __future__ import annotations
 
-import uuid
-
 from graph import wait_until
-from test_firmware_avr import BOARDS, build_board, harness_built  # noqa: F401 (fixture)
-from test_graph_bringup import start_bringup, tagged_processes
-from test_graph_hardware import _metric
+from test_firmware_avr import build_board, harness_built  # noqa: F401 (fixture)
+from test_graph_bringup import tagged_processes
+from test_graph_hardware import _metric, run_hardware_bringup
 
 
 def test_bringup_drives_the_real_firmware_binary_and_the_gait_tracks(processes, harness_built,  # noqa: F811
@@ -27,15 +25,7 @@ def test_bringup_drives_the_real_firmware_binary_and_the_gait_tracks(processes, 
     wait_until(lambda: "Ctrl-C to stop" in processes.output("arduino_simavr"), 60.0,
                what="the simulated Arduino running")
     assert link.is_symlink()
-    tag = uuid.uuid4().hex
-    bringup = start_bringup(processes, "--hardware", "--port", str(link), "--duration", "3",
-                            "--settle", "1", "--quiet", tag=tag)
-    wait_until(lambda: bringup.poll() is not None, 300.0, what="bringup to finish")
-    output = processes.output("bringup")
-    assert bringup.returncode == 0, output
-    assert "Traceback" not in output
-    assert "bringup: 1 leg(s), gait average, hardware, 3 s" in output
-    assert "duration 3 s reached" in output
+    output, tag = run_hardware_bringup(processes, link, 300.0)
     # 3 s on the Arduino's clock; the firmware skips samples under load (OVERRUN,
     # docs/PROTOCOL.md), so fewer than 3000 arrive.
     samples = _metric(output, "samples received")
