@@ -83,13 +83,18 @@ void set_period(uint16_t period_us) {
   interrupts();
 }
 
+// The DAC's chip select as a port bit (set in setup()): digitalWrite() looks
+// the pin up on every call, twice per DAC word.
+volatile uint8_t *dac_cs_port = nullptr;
+uint8_t dac_cs_mask = 0;
+
 void write_dac(uint8_t channel, uint16_t counts) {
   // MCP4922 word: channel, unbuffered, gain 1x, active, 12 data bits.
   uint16_t word = static_cast<uint16_t>((channel ? 0x8000u : 0u) | 0x3000u | (counts & 0x0FFFu));
-  digitalWrite(DAC_CS_PIN, LOW);
+  *dac_cs_port &= static_cast<uint8_t>(~dac_cs_mask);  // only loop() writes this port
   SPI.transfer(static_cast<uint8_t>(word >> 8));
   SPI.transfer(static_cast<uint8_t>(word));
-  digitalWrite(DAC_CS_PIN, HIGH);
+  *dac_cs_port |= dac_cs_mask;
 }
 
 void write_outputs() {
@@ -189,6 +194,8 @@ void setup() {
   // AVR, so a reset in mid-stride must centre the spool before anything else.
   pinMode(DAC_CS_PIN, OUTPUT);
   digitalWrite(DAC_CS_PIN, HIGH);
+  dac_cs_port = portOutputRegister(digitalPinToPort(DAC_CS_PIN));
+  dac_cs_mask = digitalPinToBitMask(DAC_CS_PIN);
   SPI.begin();
   SPI.beginTransaction(SPISettings(8000000, MSBFIRST, SPI_MODE0));
   write_outputs();
