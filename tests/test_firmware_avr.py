@@ -303,19 +303,12 @@ def test_the_real_binary_keeps_protocol_timing_and_watchdog(built, harness_built
         rig.close()
 
 
-#: Boards whose build is measured not to keep 1 kHz with commands streaming (docs/PROTOCOL.md).
-MISSES_SAMPLES = {"mega": "measured: the two-leg build skips samples (OVERRUN) with commands "
-                          "streaming, Arduino's HardwareSerial costs ~180 cycles a byte sent"}
-
-
-def test_the_real_binary_keeps_1_khz_with_commands_streaming(built, harness_built, request):
+def test_the_real_binary_keeps_1_khz_with_commands_streaming(built, harness_built):
     """Every sample sent (no OVERRUN, 1000 frames/s) while a command arrives every period."""
     from hipwalk_driver import codec
     from hipwalk_driver.simavr import F_CPU_HZ
 
     board, _, _ = built
-    if board.name in MISSES_SAMPLES:  # strict: passing makes it fail, so the marker goes
-        request.applymarker(pytest.mark.xfail(strict=True, reason=MISSES_SAMPLES[board.name]))
     n = board.legs
     rig = FirmwareOnSimavr(board, [512] * 16)
     try:

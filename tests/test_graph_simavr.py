@@ -3,9 +3,9 @@
 Like test_graph_hardware.py, but the port is the pty of ``arduino_simavr``
 (hipwalk_driver/simavr.py): the Uno build of firmware/ runs on a simulated
 ATmega328P at 16 MHz, its ADC fed from the plant and its valve DAC (read off
-the simulated SPI bus) driving the plant, in lockstep on the simulated clock
-(simavr runs it about 3 times slower than real time here, see
-docs/PROTOCOL.md). The real driver, the real controllers and the real
+the simulated SPI bus) driving the plant, in lockstep on the simulated clock,
+each period held until the driver's command is on the pty (--host-lockstep;
+see docs/PROTOCOL.md). The real driver, the real controllers and the real
 firmware close the loop; the gait must track.
 """
 from __future__ import annotations
@@ -20,16 +20,19 @@ def test_bringup_drives_the_real_firmware_binary_and_the_gait_tracks(processes, 
                                                                      tmp_path):
     build_board("uno")
     link = tmp_path / "arduino"
+    # Host lockstep: each period waits for the driver's command (at most 0.2 s), so the loop
+    # closes within one simulated period however loaded this shared machine is.
     arduino = processes.start("hipwalk_driver", "arduino_simavr", "--board", "uno",
-                              "--link", str(link))
+                              "--link", str(link), "--host-lockstep", "0.2")
     wait_until(lambda: "Ctrl-C to stop" in processes.output("arduino_simavr"), 60.0,
                what="the simulated Arduino running")
     assert link.is_symlink()
     output, tag = run_hardware_bringup(processes, link, 300.0)
-    # 3 s on the Arduino's clock; the firmware skips samples under load (OVERRUN,
-    # docs/PROTOCOL.md), so fewer than 3000 arrive.
+    # 3 s on the Arduino's clock: the firmware sends all 3000 (tests/test_firmware_avr.py) and,
+    # held in lockstep with the host, each is answered before the next is sampled (bringup
+    # counts the samples both controllers answered; they take only the newest, SENSOR_QOS).
     samples = _metric(output, "samples received")
-    assert 1000 < samples <= 3001, output
+    assert 2500 < samples <= 3001, output
     # Untracked the RMS error would be the gait's own, 0.21 rad.
     rms = _metric(output, "RMS theta1 error after settling")
     print(f"\nreal firmware under simavr: {samples:.0f} samples in 3 s, RMS theta1 error "

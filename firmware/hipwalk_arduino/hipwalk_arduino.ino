@@ -25,11 +25,14 @@
 // host may reconfigure it); its ISR records micros() and starts the ADC,
 // whose own ISR converts the channels one after the other (prescaler 64:
 // 250 kHz ADC clock, 52 us per conversion, 8 channels in 0.42 ms). The main
-// loop, never an ISR, sends the frame (40 bytes = 0.4 ms at 1 Mbaud, fits
-// the 64-byte TX buffer), drains the receive buffer (a command frame is 18
+// loop, never an ISR, encodes the frame (40 bytes = 0.4 ms at 1 Mbaud) into
+// the UART's frame buffer, drains the receive ring (a command frame is 18
 // bytes, one per leg per period) and runs the watchdog once per sample.
-// Nothing blocks with interrupts off for longer than an ADC ISR, so no
-// received byte is lost at 1 Mbaud (10 us per byte, 2-byte UART FIFO).
+// UART0 is driven here, not through Arduino's Serial: its per-byte cost
+// (~180 cycles a byte sent, measured under simavr, docs/PROTOCOL.md) made a
+// two-leg build miss samples. Nothing blocks with interrupts off for longer
+// than an ADC ISR, so no received byte is lost at 1 Mbaud (10 us per byte,
+// 2-byte UART FIFO).
 #include <Arduino.h>
 #include <SPI.h>
 #include <avr/wdt.h>
@@ -45,6 +48,8 @@ static_assert(HIPWALK_LEGS >= 1 && HIPWALK_LEGS <= 2,
 namespace {
 
 const uint32_t BAUD = 1000000;  // exact at 16 MHz with U2X (UBRR = 1); see docs/PROTOCOL.md
+const uint16_t UBRR_VALUE = static_cast<uint16_t>(F_CPU / (8 * BAUD) - 1);
+static_assert(F_CPU % (8 * BAUD) == 0, "the baud rate must be exact with U2X");
 const uint8_t N_LEGS = HIPWALK_LEGS;
 const uint8_t N_CHANNELS = 4 * N_LEGS;
 // ADC input of (leg, sensor): chamber 1, chamber 2, piston, knee.
@@ -65,6 +70,36 @@ volatile uint32_t sample_us = 0;
 uint32_t seq = 0;
 uint16_t rx_errors = 0;
 bool rx_overflow = false;
+
+// UART0: a receive ring filled by the RX ISR, and one frame buffer emptied by
+// the UDRE ISR (a sample's frame goes out before the next is encoded).
+const uint8_t RX_RING_SIZE = 128;  // a power of two: 7 command frames
+volatile uint8_t rx_ring[RX_RING_SIZE];
+volatile uint8_t rx_head = 0;  // written by the RX ISR only
+volatile uint8_t rx_tail = 0;  // written by loop() only
+uint8_t tx_frame[hipwalk::MAX_WIRE_SIZE];
+volatile uint8_t tx_length = 0;
+volatile uint8_t tx_next = 0;
+
+void uart_begin() {
+  UCSR0A = _BV(U2X0);  // before UBRR0, as Arduino's Serial.begin() does (simavr takes U2X0 then)
+  UBRR0H = static_cast<uint8_t>(UBRR_VALUE >> 8);
+  UBRR0L = static_cast<uint8_t>(UBRR_VALUE);
+  UCSR0C = static_cast<uint8_t>(_BV(UCSZ01) | _BV(UCSZ00));  // 8N1
+  UCSR0B = static_cast<uint8_t>(_BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0));
+}
+
+void uart_send(const uint8_t *wire, uint8_t n) {
+  while (tx_next < tx_length) {
+    // The previous frame is still going out (at most its 0.4 ms on the wire).
+  }
+  memcpy(tx_frame, wire, n);
+  noInterrupts();
+  tx_length = n;
+  tx_next = 0;
+  UCSR0B |= _BV(UDRIE0);
+  interrupts();
+}
 
 void start_conversion(uint8_t channel) {
   uint8_t input = ADC_INPUT[channel / 4][channel % 4];
@@ -163,10 +198,34 @@ void send_sample() {
   frame.cmd_seq = supervisor.cmd_seq();
   uint8_t wire[hipwalk::MAX_WIRE_SIZE];
   size_t n = hipwalk::encode_sensor(frame, wire);
-  Serial.write(wire, n);
+  uart_send(wire, static_cast<uint8_t>(n));
 }
 
 }  // namespace
+
+#if defined(USART0_RX_vect)  // ATmega2560
+#define HIPWALK_UART_RX_VECT USART0_RX_vect
+#define HIPWALK_UART_UDRE_VECT USART0_UDRE_vect
+#else  // ATmega328P
+#define HIPWALK_UART_RX_VECT USART_RX_vect
+#define HIPWALK_UART_UDRE_VECT USART_UDRE_vect
+#endif
+
+ISR(HIPWALK_UART_RX_VECT) {
+  uint8_t byte = UDR0;
+  uint8_t next = static_cast<uint8_t>((rx_head + 1) & (RX_RING_SIZE - 1));
+  if (next != rx_tail) {  // else the ring is full: the byte is lost, its frame fails its CRC
+    rx_ring[rx_head] = byte;
+    rx_head = next;
+  }
+}
+
+ISR(HIPWALK_UART_UDRE_VECT) {
+  UDR0 = tx_frame[tx_next];
+  if (++tx_next >= tx_length) {
+    UCSR0B &= static_cast<uint8_t>(~_BV(UDRIE0));
+  }
+}
 
 ISR(TIMER1_COMPA_vect) {
   if (converting || sample_ready) {
@@ -204,15 +263,17 @@ void setup() {
   // resets (Optiboot starts the sketch at once after a watchdog reset) and
   // setup() centres the spool.
   wdt_enable(WDTO_30MS);
-  Serial.begin(BAUD);
+  uart_begin();
   ADCSRA = static_cast<uint8_t>(_BV(ADEN) | _BV(ADIE) | _BV(ADPS2) | _BV(ADPS1));  // prescaler 64
   set_period(supervisor.period_us());
 }
 
 void loop() {
   wdt_reset();
-  while (Serial.available() > 0) {
-    if (reader.push(static_cast<uint8_t>(Serial.read()))) {
+  while (rx_tail != rx_head) {
+    uint8_t byte = rx_ring[rx_tail];
+    rx_tail = static_cast<uint8_t>((rx_tail + 1) & (RX_RING_SIZE - 1));
+    if (reader.push(byte)) {
       handle_piece();
     }
   }

@@ -8,7 +8,8 @@
 //   hipwalk_simavr MCU ELF CS_PORT CS_PIN      e.g. atmega328p build/uno/hipwalk_arduino.elf B 2
 //
 // It runs only when told, for a given number of cycles (lockstep with the
-// controller's clock). Protocol on stdin/stdout, little-endian:
+// controller's clock; RUN with 0 cycles only reports, e.g. whether the host's
+// bytes have arrived on the pty). Protocol on stdin/stdout, little-endian:
 //   first line out:  "PTY <slave device>\n"
 //   request in:      struct request (RUN: set the ADC inputs, run `cycles`; QUIT)
 //   reply out:       struct reply, then n_events x struct dac_event
@@ -72,6 +73,7 @@ struct __attribute__((packed)) reply {
   uint8_t spi_fixes;         // SPI completions moved (saturates at 255)
   uint64_t tx_gap_cycles;    // summed time between consecutive bytes of one frame (cycles)
   uint64_t tx_gaps;          // how many such gaps (bytes sent less than 0.1 ms apart, not after a 0x00)
+  uint32_t rx_pending;       // bytes the host wrote to the pty that the AVR has not received yet
 };
 
 struct __attribute__((packed)) dac_event {
@@ -289,6 +291,9 @@ int main(int argc, char **argv) {
     r.spi_fixes = (uint8_t)spi_fixes;
     r.tx_gap_cycles = tx_gap_cycles;
     r.tx_gaps = tx_gaps;
+    // uart_pty's FIFO of host bytes (its accessors are defined in uart_pty.c only).
+    const uint32_t fifo_size = sizeof(uart.pty.out.buffer);
+    r.rx_pending = (uint32_t)((uart.pty.out.write + fifo_size - uart.pty.out.read) & (fifo_size - 1));
     fwrite(&r, sizeof(r), 1, out);
     fwrite(events, sizeof(events[0]), n_events, out);
     fflush(out);

@@ -10,6 +10,11 @@
 #define ISR(vector) extern "C" void vector(void)
 extern volatile uint8_t ADMUX, ADCSRA, TCCR1A, TCCR1B, TIMSK1;
 extern volatile uint16_t ADC, OCR1A, TCNT1;
+extern volatile uint8_t UBRR0H, UBRR0L, UCSR0A, UCSR0B, UCSR0C, UDR0;
+enum { U2X0 = 1, UCSZ01 = 2, UCSZ00 = 1, RXEN0 = 4, TXEN0 = 3, RXCIE0 = 7, UDRIE0 = 5 };
+#ifndef F_CPU
+#define F_CPU 16000000UL
+#endif
 enum { REFS0 = 6, ADSC = 6, ADEN = 7, ADIE = 3, ADPS2 = 2, ADPS1 = 1, WGM12 = 3, CS11 = 1,
        OCIE1A = 1 };
 enum { LOW = 0, HIGH = 1, OUTPUT = 1 };
@@ -22,12 +27,4 @@ uint8_t digitalPinToPort(uint8_t pin);
 uint8_t digitalPinToBitMask(uint8_t pin);
 volatile uint8_t *portOutputRegister(uint8_t port);
 
-class HardwareSerial {
- public:
-  void begin(unsigned long baud);
-  int available();
-  int read();
-  size_t write(const uint8_t *data, size_t n);
-};
-extern HardwareSerial Serial;
 #endif

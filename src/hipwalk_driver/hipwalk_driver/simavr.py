@@ -34,11 +34,13 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hipwalk_driver import codec
+
 F_CPU_HZ = 16_000_000
 CMD_RUN = 1
 CMD_QUIT = 2
 _REQUEST = struct.Struct("<II16H")
-_REPLY = struct.Struct("<QIIQQIIQQQQHBBQQ")
+_REPLY = struct.Struct("<QIIQQIIQQQQHBBQQI")
 _EVENT = struct.Struct("<QH")
 #: simavr's cpu states (sim_avr.h) that end a run.
 CPU_DONE, CPU_CRASHED = 6, 7
@@ -83,6 +85,7 @@ class HarnessState:
     spi_fixes: int = 0
     tx_gap_cycles: int = 0
     tx_gaps: int = 0
+    rx_pending: int = 0
 
     @property
     def wire_baud(self) -> float:
@@ -165,6 +168,8 @@ class SimavrCounters:
     periods: int = 0
     dac_writes: int = 0
     dropped_bytes: int = 0    # sent before the host's first byte (nobody listening)
+    host_waits: int = 0       # periods held until the host's command was on the pty (host lockstep)
+    host_missed: int = 0      # periods whose answer did not come within host_lockstep_s
     behind_s: float = 0.0     # how far the simulated clock fell behind the wall clock (max)
     wall_s: float = 0.0
 
@@ -243,14 +248,35 @@ class SimavrArduino:
         self.counters.periods += 1
         return writes
 
-    def run(self, seconds: float | None = None, realtime: bool = True, stop=None) -> None:
+    def wait_for_host(self, n_bytes: int, timeout_s: float) -> bool:
+        """Hold the simulated clock until the host has written ``n_bytes`` to the pty."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.harness.run(0, self.adc_inputs())  # no cycle: only the state
+            if self.harness.state.rx_pending >= n_bytes:
+                return True
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.0002)
+
+    def run(self, seconds: float | None = None, realtime: bool = True, stop=None,
+            host_lockstep_s: float = 0.0) -> None:
         """Step until ``seconds`` of simulated time, or ``stop()`` is true; paced to the wall clock.
 
         Until the host's first byte reaches the AVR, what the firmware sends is
         read and dropped here, as a serial line with nobody listening drops it
         (otherwise the pty would hand a host that opens it late a backlog of
         old frames, and then, the buffer having been full, a jump in time).
+
+        ``host_lockstep_s`` > 0: once the host speaks, every period that sent
+        a sensor frame waits (at most this long on the wall clock) for the
+        host's answer, a command frame, before the simulated clock goes on,
+        so the loop closes within one simulated period whatever the host's
+        load. After five answers missed in a row it stops waiting until the
+        host speaks again.
         """
+        command_bytes = codec.wire_size(codec.COMMAND_TYPE, self.n_legs)
+        missed = 0
         import tty
 
         start = time.monotonic()
@@ -259,7 +285,18 @@ class SimavrArduino:
         tty.setraw(listener)
         try:
             while (end_cycle is None or self.harness.state.cycle < end_cycle) and not (stop and stop()):
+                frames, received = self.harness.state.tx_frames, self.harness.state.rx_bytes
                 self.step()
+                state = self.harness.state
+                if state.rx_bytes > received:
+                    missed = 0
+                if (host_lockstep_s > 0 and listener is None and missed < 5
+                        and state.tx_frames > frames):
+                    if self.wait_for_host(command_bytes, host_lockstep_s):
+                        self.counters.host_waits += 1
+                    else:
+                        missed += 1
+                        self.counters.host_missed += 1
                 if listener is not None:
                     if self.harness.state.rx_bytes:
                         os.close(listener)
@@ -311,6 +348,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, help="stop after this much simulated time")
     parser.add_argument("--driver-config", help="driver.yaml (default: the installed one)")
     parser.add_argument("--no-realtime", action="store_true", help="run as fast as simavr can")
+    parser.add_argument("--host-lockstep", type=float, default=0.0, metavar="S",
+                        help="hold each period until the host's command frame is on the pty, at most S "
+                             "seconds of wall clock (e.g. 0.05): the loop closes within one simulated "
+                             "period however loaded the host is (default 0: off)")
     options = parser.parse_args(sys.argv[1:] if argv is None else argv)
     try:
         arduino = SimavrArduino(load_config(), load_driver_config(options.driver_config),
@@ -326,13 +367,16 @@ def main(argv: list[str] | None = None) -> int:
           f"{arduino.harness.pty}{f' (link {arduino.link})' if arduino.link else ''}; Ctrl-C to stop",
           flush=True)
     try:
-        arduino.run(options.seconds, realtime=not options.no_realtime, stop=lambda: bool(stopping))
+        arduino.run(options.seconds, realtime=not options.no_realtime, stop=lambda: bool(stopping),
+                    host_lockstep_s=options.host_lockstep)
     finally:
         s, c = arduino.harness.state, arduino.counters
         arduino.close()
         print(f"arduino_simavr: stopped after {c.periods} periods ({s.cycle / F_CPU_HZ:.3f} s simulated "
               f"in {c.wall_s:.3f} s): {s.tx_frames} frames sent, {s.rx_bytes} bytes received, "
-              f"{c.dac_writes} DAC writes, {c.dropped_bytes} bytes dropped before the host spoke; simulated clock at most {c.behind_s * 1e3:.0f} ms behind "
+              f"{c.dac_writes} DAC writes, {c.dropped_bytes} bytes dropped before the host spoke, "
+              f"{c.host_waits} periods held for the host's answer ({c.host_missed} not answered in "
+              f"time); simulated clock at most {c.behind_s * 1e3:.0f} ms behind "
               f"the wall clock", flush=True)
     return 0
 
