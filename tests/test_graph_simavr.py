@@ -20,10 +20,11 @@ def test_bringup_drives_the_real_firmware_binary_and_the_gait_tracks(processes, 
                                                                      tmp_path):
     build_board("uno")
     link = tmp_path / "arduino"
-    # Host lockstep: each period waits for the driver's command (at most 0.2 s), so the loop
-    # closes within one simulated period however loaded this shared machine is.
+    # Host lockstep: each period waits for the driver's command (at most 0.05 s, below the
+    # driver's stall timeout), so the loop closes within one simulated period however loaded
+    # this shared machine is, and controllers still starting cost simulated milliseconds.
     arduino = processes.start("hipwalk_driver", "arduino_simavr", "--board", "uno",
-                              "--link", str(link), "--host-lockstep", "0.2")
+                              "--link", str(link), "--host-lockstep", "0.05")
     wait_until(lambda: "Ctrl-C to stop" in processes.output("arduino_simavr"), 60.0,
                what="the simulated Arduino running")
     assert link.is_symlink()

@@ -31,7 +31,8 @@ import struct
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+import tty
+from dataclasses import dataclass
 from pathlib import Path
 
 from hipwalk_driver import codec
@@ -42,6 +43,8 @@ CMD_QUIT = 2
 _REQUEST = struct.Struct("<II16H")
 _REPLY = struct.Struct("<QIIQQIIQQQQHBBQQI")
 _EVENT = struct.Struct("<QH")
+#: Host lockstep: a host that has not answered for this long (s of waiting) has gone.
+HOST_GONE_S = 10.0
 #: simavr's cpu states (sim_avr.h) that end a run.
 CPU_DONE, CPU_CRASHED = 6, 7
 
@@ -204,6 +207,7 @@ class SimavrArduino:
         # The emulator's plant (never its pty, its supervisor or its clock).
         self.rig = ArduinoEmulator(config, driver, n_legs=n_legs)
         self._adc_source = adc_source
+        self._adc: list[int] = []
         self.harness = SimavrHarness(build / "hipwalk_simavr", build / board / "hipwalk_arduino.elf",
                                      mcu, cs)
         self.dac = [None] * 4             # newest word per DAC channel (counts)
@@ -236,7 +240,8 @@ class SimavrArduino:
 
     def step(self, cycles: int | None = None) -> list[DacWrite]:
         """One control period (or ``cycles``) of the AVR, then the plant over it."""
-        writes = self.harness.run(cycles or self.cycles_per_period, self.adc_inputs())
+        self._adc = self.adc_inputs()
+        writes = self.harness.run(cycles or self.cycles_per_period, self._adc)
         for write in writes:
             self.dac[write.channel] = write.counts
         if self.keep_writes:
@@ -252,7 +257,7 @@ class SimavrArduino:
         """Hold the simulated clock until the host has written ``n_bytes`` to the pty."""
         deadline = time.monotonic() + timeout_s
         while True:
-            self.harness.run(0, self.adc_inputs())  # no cycle: only the state
+            self.harness.run(0, self._adc)  # no cycle: only the state (the ADC inputs unchanged)
             if self.harness.state.rx_pending >= n_bytes:
                 return True
             if time.monotonic() > deadline:
@@ -272,13 +277,12 @@ class SimavrArduino:
         a sensor frame waits (at most this long on the wall clock) for the
         host's answer, a command frame, before the simulated clock goes on,
         so the loop closes within one simulated period whatever the host's
-        load. After five answers missed in a row it stops waiting until the
-        host speaks again.
+        load, and a host whose controllers are still starting costs only
+        simulated milliseconds. A host silent for HOST_GONE_S of waiting has
+        gone: no more waiting until it speaks again.
         """
         command_bytes = codec.wire_size(codec.COMMAND_TYPE, self.n_legs)
-        missed = 0
-        import tty
-
+        silent_s = 0.0
         start = time.monotonic()
         end_cycle = None if seconds is None else self.harness.state.cycle + int(seconds * F_CPU_HZ)
         listener = os.open(self.harness.pty, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
@@ -289,13 +293,13 @@ class SimavrArduino:
                 self.step()
                 state = self.harness.state
                 if state.rx_bytes > received:
-                    missed = 0
-                if (host_lockstep_s > 0 and listener is None and missed < 5
+                    silent_s = 0.0
+                if (host_lockstep_s > 0 and listener is None and silent_s < HOST_GONE_S
                         and state.tx_frames > frames):
                     if self.wait_for_host(command_bytes, host_lockstep_s):
                         self.counters.host_waits += 1
                     else:
-                        missed += 1
+                        silent_s += host_lockstep_s
                         self.counters.host_missed += 1
                 if listener is not None:
                     if self.harness.state.rx_bytes:
@@ -350,8 +354,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-realtime", action="store_true", help="run as fast as simavr can")
     parser.add_argument("--host-lockstep", type=float, default=0.0, metavar="S",
                         help="hold each period until the host's command frame is on the pty, at most S "
-                             "seconds of wall clock (e.g. 0.05): the loop closes within one simulated "
-                             "period however loaded the host is (default 0: off)")
+                             "seconds of wall clock (e.g. 0.05, below the driver's stall timeout): the "
+                             "loop closes within one simulated period however loaded the host is "
+                             "(default 0: off)")
     options = parser.parse_args(sys.argv[1:] if argv is None else argv)
     try:
         arduino = SimavrArduino(load_config(), load_driver_config(options.driver_config),
