@@ -151,8 +151,17 @@ class FirmwareOnSimavr:
                 self.pieces.extend(piece + b"\x00" for piece in whole)
 
     def send(self, wire: bytes) -> None:
+        """Write ``wire`` to the pty and wait until simavr's pty thread has taken all of it.
+
+        The thread polls the pty on the wall clock while the AVR runs on its own:
+        without the wait, the next periods could run before the bytes are there.
+        """
         import os
+
+        before = self.arduino.pending_host_bytes()
         assert os.write(self.fd, wire) == len(wire)
+        assert self.arduino.wait_for_host(before + len(wire), 5.0), \
+            "simavr's pty thread did not take the bytes"
 
     def frames(self, start: int = 0) -> list:
         from hipwalk_driver import codec

@@ -253,12 +253,16 @@ class SimavrArduino:
         self.counters.periods += 1
         return writes
 
+    def pending_host_bytes(self) -> int:
+        """Bytes the host wrote that simavr's pty thread holds and the AVR has not received."""
+        self.harness.run(0, self._adc)  # no cycle: only the state (the ADC inputs unchanged)
+        return self.harness.state.rx_pending
+
     def wait_for_host(self, n_bytes: int, timeout_s: float) -> bool:
-        """Hold the simulated clock until the host has written ``n_bytes`` to the pty."""
+        """Hold the simulated clock until ``n_bytes`` from the host are pending (see above)."""
         deadline = time.monotonic() + timeout_s
         while True:
-            self.harness.run(0, self._adc)  # no cycle: only the state (the ADC inputs unchanged)
-            if self.harness.state.rx_pending >= n_bytes:
+            if self.pending_host_bytes() >= n_bytes:
                 return True
             if time.monotonic() > deadline:
                 return False
