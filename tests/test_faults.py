@@ -89,6 +89,11 @@ def test_sim_refuses_bad_commands_and_latches_the_estop(processes, ros_node, tmp
         wait_until(lambda: max(s.sequence for s in received) > reset_at + 20, 30.0,
                    ros_node.spin_once, "20 samples after the reset")
         assert not call(ros_node, "/sim/reset").success  # nothing latched any more
+        # Diagnostics come at their own rate (not per sample): wait for the one after
+        # the reset, while this test keeps answering.
+        wait_until(lambda: any(d["name"] == "sim: hip valve" and d["state"] == "commanded"
+                               for d in diagnostics), 10.0, ros_node.spin_once,
+                   "the valve commanded again on /diagnostics")
     finally:
         for subscription in subscriptions:
             ros_node.destroy_subscription(subscription)
