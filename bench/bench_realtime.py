@@ -40,6 +40,8 @@ import time
 import uuid
 from pathlib import Path
 
+from graph_processes import TAG_ENV, tagged
+
 ROOT = Path(__file__).resolve().parents[1]
 BRINGUP = ROOT / "install" / "hipwalk_bringup" / "lib" / "hipwalk_bringup" / "bringup"
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
@@ -55,25 +57,6 @@ def machine() -> str:
     except OSError:
         pass
     return f"{os.cpu_count()} cores, {model or platform.processor()}, Python {platform.python_version()}"
-
-
-def _tagged(tag: str) -> dict[int, str]:
-    """PID -> program name of the live processes carrying HIPWALK_BENCH_TAG=tag."""
-    needle = f"HIPWALK_BENCH_TAG={tag}".encode()
-    found = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            if needle not in (entry / "environ").read_bytes().split(b"\0"):
-                continue
-            cmd = (entry / "cmdline").read_bytes().decode(errors="replace").split("\0")
-        except OSError:
-            continue
-        program = cmd[1] if len(cmd) > 1 and "python" in Path(cmd[0]).name else cmd[0]
-        ns = next((part.split("__ns:=")[1] for part in cmd if "__ns:=" in part), "").strip("/")
-        found[int(entry.name)] = f"{ns + '/' if ns else ''}{Path(program).name}"
-    return found
 
 
 def _cpu_s(pid: int) -> float | None:
@@ -102,7 +85,7 @@ class CpuWatch(threading.Thread):
         self._marked = False
 
     def _sample(self) -> None:
-        for pid, name in _tagged(self.tag).items():
+        for pid, name in tagged(self.tag).items():
             cpu = _cpu_s(pid)
             if cpu is None or name == "bringup":
                 continue
@@ -150,7 +133,7 @@ def run(legs: int, duration_s: float, lockstep: bool, params: list[str],
         watch.start()
         load = os.getloadavg()[0]
         process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                   text=True, env={**os.environ, "HIPWALK_BENCH_TAG": tag})
+                                   text=True, env={**os.environ, TAG_ENV: tag})
         output = []
         for line in process.stdout:  # bringup forwards its children's log lines
             output.append(line)

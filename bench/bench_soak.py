@@ -31,31 +31,13 @@ import time
 import uuid
 from pathlib import Path
 
+from graph_processes import TAG_ENV, tagged
+
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 BRINGUP = ROOT / "install" / "hipwalk_bringup" / "lib" / "hipwalk_bringup" / "bringup"
 LEGS = ("left", "right")
-
-
-def tagged(tag: str) -> dict[int, str]:
-    """pid -> short name of the live processes started with HIPWALK_SOAK_TAG=tag."""
-    needle = f"HIPWALK_SOAK_TAG={tag}".encode()
-    found = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            if needle not in (entry / "environ").read_bytes().split(b"\0"):
-                continue
-            parts = [p.decode(errors="replace") for p in (entry / "cmdline").read_bytes().split(b"\0") if p]
-        except OSError:
-            continue
-        program = next((Path(p).name for p in parts if "/lib/hipwalk_" in p or p.endswith("bringup")),
-                       Path(parts[0]).name if parts else "?")
-        namespace = next((p.split(":=/", 1)[1] for p in parts if p.startswith("__ns:=/")), "")
-        found[int(entry.name)] = f"{namespace}/{program}" if namespace else program
-    return found
 
 
 def rss_mib(pid: int) -> float | None:
@@ -128,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         [str(BRINGUP), "--legs", "2", "--timing", "realtime", "--duration", f"{duration_s:g}",
          "--quiet", "--record", str(folder), "--bag-name", bag.name],
         stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-        env={**os.environ, "HIPWALK_SOAK_TAG": tag}, start_new_session=True)
+        env={**os.environ, TAG_ENV: tag}, start_new_session=True)
     samples: dict[str, list[tuple[float, float]]] = {}
     started = time.monotonic()
     try:

@@ -57,7 +57,7 @@ class StopSignals:
     def install(self) -> "StopSignals":
         """Route SIGINT and SIGTERM here (main thread only)."""
         signal.signal(signal.SIGINT, self)
-        signal.signal(signal.SIGTERM, signal.getsignal(signal.SIGINT))
+        signal.signal(signal.SIGTERM, self)
         return self
 
     @staticmethod
