@@ -22,7 +22,7 @@ from std_srvs.srv import Trigger
 
 from hipwalk_control import topics
 from hipwalk_control.params import driver_section, load_config
-from hipwalk_msgs.msg import HipSensors, HipTorque, ValveCommand
+from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand
 
 from graph import wait_until
 from test_graph_lockstep import Recorder
@@ -31,6 +31,9 @@ CONFIG = load_config()
 CENTRE_A = CONFIG.actuator.valve_current_center_a
 WATCHDOG_MS = float(driver_section()["watchdog_ms"])
 PERIOD_MS = CONFIG.control.period_s * 1e3
+# A hip torque the force controller is asked for that its F_d limit (limits.force_n)
+# clips and the valve cannot follow (the force node itself does not clip torque).
+STEP_TORQUE_NM = 2.0 * CONFIG.limits.hip_torque_nm
 
 
 def read_events(path) -> list[dict]:
@@ -122,6 +125,7 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
     commands: list[ValveCommand] = []
     arrived_ns: list[int] = []
     traj_torque = Recorder(ros_node, HipTorque, "/traj/torque")
+    force_state = Recorder(ros_node, ForceState, "/hip/force")
     sensors = ros_node.create_publisher(HipSensors, "/hip/sensors", topics.SENSOR_QOS)
     torques = ros_node.create_publisher(HipTorque, "/hip/torque", topics.COMMAND_QOS)
     def on_command(msg: ValveCommand) -> None:
@@ -142,7 +146,7 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
     sequence = [0]
     t0_ns = time.time_ns()
 
-    def publish(n: int, nan_sensor: int = -1, nan_torque: int = -1) -> None:
+    def publish(n: int, nan_sensor: int = -1, nan_torque: int = -1, step_at: int = -1) -> None:
         for _ in range(n):
             k = sequence[0]
             sequence[0] += 1
@@ -153,8 +157,9 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
             sample.header.stamp.sec, sample.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
             if k == nan_sensor:
                 sample.chamber_1_pressure_pa = float("nan")
+            torque_nm = STEP_TORQUE_NM if 0 <= step_at <= k else 0.1
             torque = HipTorque(header=sample.header, sequence=k,
-                               hip_torque_nm=float("nan") if k == nan_torque else 0.1)
+                               hip_torque_nm=float("nan") if k == nan_torque else torque_nm)
             sensors.publish(sample)
             torques.publish(torque)
             ros_node.spin_once(timeout_sec=0.0)
@@ -188,10 +193,23 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
           f"{(arrived_ns[stalled_at] - stall_ns) * 1e-6:.0f} ms (wall) after the last sample "
           f"(control.sensor_timeout_s = {CONFIG.control.sensor_timeout_s:g} s)")
     # Restored: commanding again (a stamp gap of the stall: the estimators restart).
+    # From sample 1150 on, a torque step the valve cannot follow: it opens fully,
+    # and the force state says so.
     sequence[0] = 1001
-    publish(200)
+    publish(200, step_at=1150)
     wait_until(lambda: answered(1200) is not None, 30.0, ros_node.spin_once, "sample 1200 answered")
     assert answered(1200).enable
+    wait_until(lambda: max(force_state.messages, default=0) >= 1200, 30.0, ros_node.spin_once,
+               "the force state of sample 1200")
+    spool_max_m = CONFIG.actuator.spool_max_m
+    for k, state in force_state.messages.items():
+        command = answered(k)
+        if command is not None and command.enable:
+            assert state.valve_saturated == (abs(command.spool_position_m) == spool_max_m), k
+    before = [m.valve_saturated for k, m in force_state.messages.items() if 1100 <= k < 1150]
+    after = [m.valve_saturated for k, m in force_state.messages.items() if 1150 <= k <= 1200]
+    assert before and not any(before) and any(after)
+    assert all(m.force_saturated for k, m in force_state.messages.items() if k >= 1150)
     wait_until(lambda: max(traj_torque.messages, default=0) >= 1200, 30.0, ros_node.spin_once,
                "the trajectory node tracking again")
     assert all(np.isfinite(m.hip_torque_nm) for m in traj_torque.messages.values())
@@ -213,6 +231,7 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
         ros_node.destroy_publisher(entity)
     ros_node.destroy_subscription(valve)
     ros_node.destroy_subscription(traj_torque.subscription)
+    ros_node.destroy_subscription(force_state.subscription)
 
 
 def _tagged(processes, label: str):
@@ -416,3 +435,17 @@ def test_driver_estop_latches_the_arduinos_valves_safe_until_reset(processes, ro
         ros_node.destroy_publisher(commands)
     print(f"\ndriver e-stop: the Arduino's valve safe ({after[0]['reason']}) "
           f"{(after[0]['wall_ns'] - estop_ns) * 1e-6:.1f} ms (wall) after the estop call started")
+
+
+def test_a_diverging_plant_ends_the_sim_with_exit_3_and_bringup_names_it(processes, ros_node):
+    # A spool bandwidth of 3 kHz is beyond what the plant's 0.5 ms RK4 step integrates
+    # (2 pi f h = 9.4 > 2.8): the plant state diverges within ~0.1 s of simulated time.
+    # The parameter is the plant's only (the controllers do not model the spool).
+    bringup = processes.start("hipwalk_bringup", "bringup", "--duration", "2", "--quiet",
+                              "-p", "actuator.spool_natural_freq_hz:=3000.0")
+    wait_until(lambda: bringup.poll() is not None, 240.0, ros_node.spin_once, "bringup to finish")
+    output = processes.output("bringup")
+    assert bringup.returncode == 1, output
+    assert "sim_node exited with code 3; stopping the rest" in output, output
+    assert "plant failure on leg hip at sim time" in output and "diverged" in output, output
+    assert "Tracking metrics" not in output   # no table for a run that failed

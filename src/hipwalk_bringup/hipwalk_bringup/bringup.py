@@ -280,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
 
     stop_signals = StopSignals().install()  # SIGTERM ends the run like Ctrl-C
     rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    monitor = Monitor(legs, config.control.period_s,
+    monitor = Monitor(legs, config, options.settle,
                       time_axis="stamp" if options.hardware else "sequence")
     executor = SingleThreadedExecutor()
     executor.add_node(monitor)
@@ -319,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"bringup: recorder exited with code {status}", file=sys.stderr, flush=True)
                 code = 1
         if code == 0 and options.duration > 0 and finished.done():
-            print(monitor.record.metrics_table(config, options.settle), flush=True)
+            print(monitor.record.metrics_table(), flush=True)
         executor.shutdown()
         monitor.destroy_node()
         rclpy.try_shutdown()

@@ -58,11 +58,12 @@ def hip_torque(stamp_ns: int, sequence: int, *, torque: float, theta1d: float, t
 
 
 def force_state(stamp_ns: int, sequence: int, *, desired: float, measured: float, s: float,
-                phi: float, p1: float = 3e5, p2: float = 3e5, frame_id: str = "hip") -> bytes:
+                phi: float, p1: float = 3e5, p2: float = 3e5, valve_saturated: bool = False,
+                frame_id: str = "hip") -> bytes:
     cdr = _Cdr().header(stamp_ns, frame_id).put("uint32", sequence)
     for value in (desired, measured, measured - desired, s, phi):
         cdr.put("float64", value)
-    cdr.put("bool", abs(s) <= phi).put("bool", False)
+    cdr.put("bool", abs(s) <= phi).put("bool", False).put("bool", valve_saturated)
     return cdr.put("float64", p1).put("float64", p2).bytes()
 
 

@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from hipwalk_bringup.leg_metrics import RunRecord, knee_contact
+from hipwalk_bringup.leg_metrics import RunningRecord, RunRecord, knee_contact
 from hipwalk_control.params import load_config
 
 PERIOD_NS = 1_000_000
@@ -73,3 +73,66 @@ def test_an_unknown_time_axis_is_refused():
     with pytest.raises(ValueError, match="time_axis"):
         RunRecord([""], 1e-3, time_axis="wall")
     assert math.isfinite(RunRecord([""], 1e-3).period_s)
+
+
+def _gait_messages(n: int, seed: int):
+    """(torque, force) of n samples of a synthetic average-gait run, knee contacts included."""
+    rng = np.random.default_rng(seed)
+    config = load_config()
+    for k in range(n):
+        t = k * PERIOD_NS * 1e-9
+        torque, force = _messages(k, k * PERIOD_NS, error=float(rng.normal(0.0, 0.01)))
+        torque.theta1_desired_rad = -0.3 * math.sin(config.gait.omega_radps * t)
+        torque.s_radps = 5.0 if k < 700 else float(rng.normal(0.0, 0.1))
+        # The knee rests on its stop for a while every 0.4 s (with ADC flicker).
+        on_stop = (k % 400) < 120
+        torque.theta2_rad = (config.robot.knee_stop_angle_rad - (0.003 if k % 3 else 0.0)
+                             if on_stop else -0.4)
+        force.force_measured_n = 5.0 + float(rng.normal(0.0, 1.0))
+        yield torque, force
+
+
+def test_the_running_record_gives_the_record_of_every_sample_in_bounded_memory():
+    config = load_config()
+    full = RunRecord([""], config.control.period_s)
+    running = RunningRecord([""], config, 1.0, block_s=0.5)
+    rng = np.random.default_rng(7)
+    held = []
+    for k, (torque, force) in enumerate(_gait_messages(6000, 7)):
+        full.on_torque("", torque)
+        full.on_force("", force)
+        if k % 97 == 0:
+            continue                      # a sample the listener never heard
+        running.on_torque("", torque)
+        held.append(force)
+        if rng.random() < 0.5 or len(held) > 20:  # force messages come late and out of order
+            rng.shuffle(held)
+            for message in held:
+                running.on_force("", message)
+            held.clear()
+        assert running.pending_samples("") <= 2 * 500 + 21
+    for message in held:
+        running.on_force("", message)
+    for k in range(0, 6000, 97):           # what the listener missed never enters the full one
+        del full.legs[""].torque[k]
+    expected = full.leg_metrics("", config, settle_s=1.0)
+    got = running.leg_metrics("")
+    assert expected["knee_impacts"] == 15 and got["samples"] == expected["samples"]
+    assert running.late("") == 0
+    for name, value in expected.items():
+        assert (math.isnan(value) and math.isnan(got[name])) or got[name] == pytest.approx(
+            value, rel=1e-12), name
+    assert "Tracking metrics" in running.metrics_table()
+
+
+def test_a_message_over_a_block_late_is_counted_and_left_out():
+    config = load_config()
+    running = RunningRecord([""], config, 0.0, block_s=0.1)
+    messages = list(_gait_messages(1000, 3))
+    for torque, force in messages[1:]:
+        running.on_torque("", torque)
+        running.on_force("", force)
+    running.on_force("", messages[0][1])   # sample 0, 999 samples late
+    assert running.late("") == 1
+    assert running.leg_metrics("")["samples"] == 999
+    assert "t = 1.0 s" in running.progress(0.0)

@@ -118,7 +118,10 @@ def force_step(state, hip_torque_nm: float, piston_m: float, theta2_rad: float, 
     Returns
     -------
     (spool_m, valve_current_a, s_n, force_measured_n, force_desired_n, p1_pa, p2_pa,
-     saturated) : tuple
+     force_saturated, valve_saturated) : tuple
+        ``force_saturated``: F_d was clipped at ``force_limit_n``;
+        ``valve_saturated``: the spool command is at +-spool_max_m (the valve
+        fully open: the law's area was clipped at valve_max_area_m2).
     """
     theta1, dtheta1, theta2, dtheta2, x, dx, ddx, p1, p2 = estimator_update(
         state, piston_m, theta2_rad, p1_pa, p2_pa, dt_s, est, act)
@@ -126,7 +129,8 @@ def force_step(state, hip_torque_nm: float, piston_m: float, theta2_rad: float, 
     dforce_desired = force_rate_update(state, force_desired, dt_s, est)
     spool, current, s, force_measured = force_smc(p1, p2, x, dx, ddx, force_desired,
                                                   dforce_desired, gains, act)
-    return spool, current, s, force_measured, force_desired, p1, p2, saturated
+    valve_saturated = abs(spool) >= act.spool_max_m
+    return spool, current, s, force_measured, force_desired, p1, p2, saturated, valve_saturated
 
 
 NO_LIMIT = math.inf

@@ -152,7 +152,8 @@ class ForceNode(Node):
         if self._watch.fresh(time.monotonic()):
             self.get_logger().info("sensor samples back: commanding the valve")
         dt_s = samples_elapsed(gap_ns, self._period_ns) * self._config.control.period_s
-        spool, current, s, force_measured, force_desired, p1, p2, saturated = force_step(
+        (spool, current, s, force_measured, force_desired, p1, p2, saturated,
+         valve_saturated) = force_step(
             self._estimator, torque.hip_torque_nm, sample.piston_position_m,
             sample.knee_angle_rad, sample.chamber_1_pressure_pa, sample.chamber_2_pressure_pa,
             dt_s, *self._kernel_args)
@@ -183,6 +184,7 @@ class ForceNode(Node):
         state.boundary_layer_n = phi
         state.in_boundary_layer = abs(s) <= phi
         state.force_saturated = bool(saturated)
+        state.valve_saturated = bool(valve_saturated)
         state.chamber_1_pressure_pa = p1
         state.chamber_2_pressure_pa = p2
         self._state.publish(state)

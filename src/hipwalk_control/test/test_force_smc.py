@@ -260,3 +260,25 @@ def test_force_error_grows_with_frequency_on_realistic_plant(act, gains):
     # from the spool and tube dynamics the controller neglects.
     ideal = _rms_last_period(_simulate_realistic(25.0, 6, 20.0, 20.0, h, 0, False, gains, act), 6)
     assert ideal < 0.25 * err[25.0]
+
+
+def test_force_step_flags_the_valve_saturated_exactly_when_the_area_was_clipped(cfg, act, gains):
+    # The node's force step (cascade.force_step) reports valve_saturated: the spool at
+    # +-spool_max_m, i.e. force_smc_area clipped the area at valve_max_area_m2.
+    from hipwalk_control.cascade import force_step
+    from hipwalk_control.estimator import new_estimator_state
+    from hipwalk_control.geometry import piston_position
+
+    ek = kernel_params(cfg.estimator)
+    x = piston_position(0.0, act)
+    seen = {True: 0, False: 0}
+    for torque_nm in np.linspace(-12.0, 12.0, 49):
+        state = new_estimator_state()
+        for step_torque_nm in (0.0, float(torque_nm), float(torque_nm)):  # a step: F_d' large
+            out = force_step(state, step_torque_nm, x, -0.1, 3.0e5, 3.0e5, 1e-3, math.inf,
+                             gains, ek, act)
+            spool, valve_saturated = out[0], out[8]
+            assert valve_saturated == (abs(spool) == act.spool_max_m)
+            assert abs(spool) <= act.spool_max_m
+            seen[bool(valve_saturated)] += 1
+    assert seen[True] > 5 and seen[False] > 5   # large demands open fully, small ones do not

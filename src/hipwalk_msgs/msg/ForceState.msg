@@ -9,5 +9,6 @@ float64 s_n                     # sliding variable s = P1A1 - P2A2 - PaAr - beta
 float64 boundary_layer_n        # boundary-layer thickness Phi, N
 bool in_boundary_layer          # |s| <= Phi
 bool force_saturated            # true when force_desired_n was clipped to its limit
+bool valve_saturated            # true when the spool command is at its stroke limit (+-actuator.spool_max_m): the law asks for more flow than the valve gives
 float64 chamber_1_pressure_pa   # P1 used for this step, Pa
 float64 chamber_2_pressure_pa   # P2 used for this step, Pa

@@ -100,7 +100,7 @@ from hipwalk_control.params import (ActuatorParams, Config, ConfigError, Gait, R
                                     kernel_params, replace)
 from hipwalk_control.pneumatics import spool_from_current
 from hipwalk_sim.plant import (DSPOOL, DTHETA1, P1, P2, SPOOL, THETA1, THETA2, cylinder_force,
-                               new_plant, plant_advance, sample_sensors)
+                               new_plant, plant_advance, plant_in_range, sample_sensors)
 
 #: Recorded channels, one column each of the recording array (SI units).
 CHANNELS = (
@@ -236,7 +236,7 @@ def _simulate(state, hist, est_traj, est_force, noise, n_periods: int, n_sub: in
             dth1d = -amplitude_rad * omega_radps * math.cos(omega_radps * t)
         else:
             dth1d = shaped_reference(t, amplitude_rad, omega_radps, shape)[1]
-        spool, current, s_force, f_meas, f_des, _, _, _ = force_step(
+        spool, current, s_force, f_meas, f_des, _, _, _, _ = force_step(
             est_force, torque, xm, th2m, p1m, p2m, period_s, force_limit_n, force_gains, est,
             act_ctrl)
         th1 = state[THETA1]
@@ -308,13 +308,7 @@ def _simulate(state, hist, est_traj, est_force, noise, n_periods: int, n_sub: in
         prev_th1d = th1d
         k_done = k + 1
         # Leave the run when the plant left its physical range.
-        x = piston_position(state[THETA1], act_true)
-        ok = (0.0 <= x <= act_true.stroke_m
-              and state[P1] > 0.1 * act_true.ambient_pressure_pa
-              and state[P2] > 0.1 * act_true.ambient_pressure_pa
-              and math.isfinite(state[DTHETA1]) and math.isfinite(state[THETA2])
-              and math.isfinite(state[DSPOOL]))
-        if not ok:
+        if not plant_in_range(state, act_true):
             failed = 1.0
             break
     nan = math.nan
@@ -662,18 +656,130 @@ def run_draws(cfg: Config, draws: dict[str, np.ndarray], gait: Gait | str | None
 # Metrics from a time series (numpy; independent of the kernel's online sums)
 # ----------------------------------------------------------------------------
 
-def _reach_time(s: np.ndarray, phi: float, t: np.ndarray) -> float:
-    """Time of the first sample after the last one with |s| > phi (0: never outside).
+class TrackingMetrics:
+    """The metrics of :data:`METRIC_NAMES`, accumulated over a series fed in chunks.
 
-    From the sample times, not the sample index, so that a series with
-    missing samples (a recorded graph run) gets the right time.
+    Memory does not grow with the run: each :meth:`add` folds a chunk of
+    consecutive samples (in time order) into running sums, maxima and
+    counts, and carries only the last sample over, so that a zero crossing
+    of theta1d' or a knee-stop onset across two chunks is counted once.
+    One chunk holding the whole series gives :func:`compute_metrics`
+    exactly; other chunkings agree to rounding.
+
+    Parameters
+    ----------
+    settle_s : float
+        Settling time, s.
+    traj_phi, force_phi : float
+        Boundary layers of the trajectory (rad/s) and force (N) SMC.
+    period_s : float
+        Control period, s.
+    omega_radps : float
+        Gait frequency, rad/s (the peaks of theta1d).
     """
-    outside = np.flatnonzero(np.abs(s) > phi)
-    if outside.size == 0:
-        return 0.0
-    if outside[-1] == s.size - 1:
-        return math.nan
-    return float(t[outside[-1] + 1])
+
+    def __init__(self, settle_s: float, traj_phi: float, force_phi: float, period_s: float,
+                 omega_radps: float) -> None:
+        self._settle_s, self._period_s, self._omega = settle_s, period_s, omega_radps
+        self._phi = {"s_traj": traj_phi, "s_force": force_phi}
+        # Reach time per sliding variable: 0.0 never outside; NaN outside at the last sample.
+        self._reach = {"s_traj": 0.0, "s_force": 0.0}
+        self._settled = 0
+        self._sum_e2 = self._sum_df2 = 0.0
+        self._max_e = self._max_torque = -math.inf
+        self._peaks = {True: [0.0, 0], False: [0.0, 0]}   # theta1d > 0: [sum |e|, count]
+        self._impacts = self._impacts_after = 0
+        self._last: dict[str, float] | None = None        # the previous chunk's last sample
+        self._t_end = 0.0
+
+    def add(self, series: dict) -> "TrackingMetrics":
+        """Fold the next chunk of samples in.
+
+        Parameters
+        ----------
+        series : dict of str -> ndarray, shape (n,)
+            t (s), theta1d (rad), error (rad), torque (N m), s_traj (rad/s),
+            s_force (N), force_desired (N), force_measured (N), knee_contact
+            (1 in contact), for samples after every sample of earlier chunks.
+
+        Returns
+        -------
+        TrackingMetrics
+            ``self``.
+        """
+        t = np.asarray(series["t"], dtype=float)
+        if t.size == 0:
+            return self
+        err = np.asarray(series["error"], dtype=float)
+        th1d = np.asarray(series["theta1d"], dtype=float)
+        contact = np.asarray(series["knee_contact"]) != 0.0
+        settled = t >= self._settle_s
+        if np.any(settled):
+            e = err[settled]
+            df = (np.asarray(series["force_desired"])
+                  - np.asarray(series["force_measured"]))[settled]
+            self._settled += int(e.size)
+            self._sum_e2 += float(np.sum(e ** 2))
+            self._sum_df2 += float(np.sum(df ** 2))
+            self._max_e = max(self._max_e, float(np.max(np.abs(e))))
+            self._max_torque = max(self._max_torque,
+                                   float(np.max(np.abs(np.asarray(series["torque"])[settled]))))
+        for key, phi in self._phi.items():
+            outside = np.flatnonzero(np.abs(np.asarray(series[key])) > phi)
+            if outside.size:
+                last = outside[-1]
+                self._reach[key] = math.nan if last == t.size - 1 else float(t[last + 1])
+            elif math.isnan(self._reach[key]):
+                self._reach[key] = float(t[0])  # the previous chunk ended outside
+        # Peaks of theta1d = -A sin(wt): zero crossings of cos(wt), nearest sample.
+        # The previous chunk's last sample goes first, for a crossing between chunks.
+        if self._last is not None:
+            t_x = np.concatenate(([self._last["t"]], t))
+            err_x = np.concatenate(([self._last["error"]], err))
+            th1d_x = np.concatenate(([self._last["theta1d"]], th1d))
+        else:
+            t_x, err_x, th1d_x = t, err, th1d
+        c = np.cos(self._omega * t_x)
+        positive = c > 0.0
+        crossings = np.flatnonzero(positive[1:] != positive[:-1]) + 1
+        nearest = np.where(np.abs(c[crossings]) <= np.abs(c[crossings - 1]), crossings,
+                           crossings - 1)
+        nearest = nearest[t_x[nearest] >= self._settle_s]
+        for sign, index in ((True, nearest[th1d_x[nearest] > 0.0]),
+                            (False, nearest[th1d_x[nearest] <= 0.0])):
+            self._peaks[sign][0] += float(np.sum(np.abs(err_x[index])))
+            self._peaks[sign][1] += int(index.size)
+        before = np.concatenate(([bool(self._last and self._last["contact"])], contact[:-1]))
+        onsets = np.flatnonzero(contact & ~before)
+        self._impacts += int(onsets.size)
+        self._impacts_after += int(np.count_nonzero(t[onsets] >= self._settle_s))
+        self._last = {"t": float(t[-1]), "error": float(err[-1]), "theta1d": float(th1d[-1]),
+                      "contact": bool(contact[-1])}
+        self._t_end = float(t[-1] + self._period_s)
+        return self
+
+    def result(self) -> dict[str, float]:
+        """The metrics so far (as :func:`compute_metrics`)."""
+        nan = math.nan
+        out: dict[str, float] = {}
+        if self._settled:
+            out["rms_error_rad"] = math.sqrt(self._sum_e2 / self._settled)
+            out["max_error_rad"] = self._max_e
+            out["rms_force_error_n"] = math.sqrt(self._sum_df2 / self._settled)
+            out["peak_torque_nm"] = self._max_torque
+        else:
+            for name in ("rms_error_rad", "max_error_rad", "rms_force_error_n", "peak_torque_nm"):
+                out[name] = nan
+        out["t_reach_traj_s"] = self._reach["s_traj"]
+        out["t_reach_force_s"] = self._reach["s_force"]
+        for name, sign in (("error_pos_peak_rad", True), ("error_neg_peak_rad", False)):
+            total, count = self._peaks[sign]
+            out[name] = total / count if count else nan
+        out["knee_impacts"] = float(self._impacts)
+        out["knee_impacts_after_settle"] = float(self._impacts_after)
+        out["failed"] = 0.0
+        out["t_end_s"] = self._t_end
+        return out
 
 
 def compute_metrics(series: dict, settle_s: float, traj_phi: float, force_phi: float,
@@ -698,41 +804,9 @@ def compute_metrics(series: dict, settle_s: float, traj_phi: float, force_phi: f
     -------
     dict of str -> float
         As the module docstring; ``failed`` and ``t_end_s`` describe the
-        series only (0 and its length).
+        series only (0 and its length). Reach times come from the sample
+        times, not the index, so a series with missing samples (a recorded
+        graph run) gets the right time.
     """
-    t = np.asarray(series["t"])
-    err = np.asarray(series["error"])
-    settled = t >= settle_s
-    nan = math.nan
-    out: dict[str, float] = {}
-    if np.any(settled):
-        e = err[settled]
-        df = (np.asarray(series["force_desired"]) - np.asarray(series["force_measured"]))[settled]
-        out["rms_error_rad"] = float(np.sqrt(np.mean(e ** 2)))
-        out["max_error_rad"] = float(np.max(np.abs(e)))
-        out["rms_force_error_n"] = float(np.sqrt(np.mean(df ** 2)))
-        out["peak_torque_nm"] = float(np.max(np.abs(np.asarray(series["torque"])[settled])))
-    else:
-        for name in ("rms_error_rad", "max_error_rad", "rms_force_error_n", "peak_torque_nm"):
-            out[name] = nan
-    out["t_reach_traj_s"] = _reach_time(np.asarray(series["s_traj"]), traj_phi, t)
-    out["t_reach_force_s"] = _reach_time(np.asarray(series["s_force"]), force_phi, t)
-    # Peaks of theta1d = -A sin(wt): zero crossings of cos(wt), nearest sample.
-    c = np.cos(omega_radps * t)
-    positive = c > 0.0
-    crossings = np.flatnonzero(positive[1:] != positive[:-1]) + 1
-    nearest = np.where(np.abs(c[crossings]) <= np.abs(c[crossings - 1]), crossings,
-                       crossings - 1)
-    nearest = nearest[t[nearest] >= settle_s]
-    th1d = np.asarray(series["theta1d"])
-    pos = nearest[th1d[nearest] > 0.0]
-    neg = nearest[th1d[nearest] <= 0.0]
-    out["error_pos_peak_rad"] = float(np.mean(np.abs(err[pos]))) if pos.size else nan
-    out["error_neg_peak_rad"] = float(np.mean(np.abs(err[neg]))) if neg.size else nan
-    contact = np.asarray(series["knee_contact"]) != 0.0
-    onsets = np.flatnonzero(contact & ~np.concatenate(([False], contact[:-1])))
-    out["knee_impacts"] = float(onsets.size)
-    out["knee_impacts_after_settle"] = float(np.count_nonzero(t[onsets] >= settle_s))
-    out["failed"] = 0.0
-    out["t_end_s"] = float(t[-1] + period_s) if t.size else 0.0
-    return out
+    return TrackingMetrics(settle_s, traj_phi, force_phi, period_s, omega_radps).add(
+        series).result()

@@ -449,6 +449,29 @@ def plant_step(state, hist, spool_cmd_m: float, robot, act, sim) -> float:
 
 
 @kernel
+def plant_in_range(state, act) -> bool:
+    """True while the plant is physical: piston within its stroke, both chamber
+    pressures above 10 % of ambient, and the rates finite.
+
+    Outside this the integration has diverged (for example a step too long
+    for the spool's bandwidth), and nothing after it means anything.
+
+    Parameters
+    ----------
+    state : ndarray
+        Plant state.
+    act : ActuatorParamsK
+        ``kernel_params`` of the plant's true ActuatorParams.
+    """
+    x = piston_position(state[THETA1], act)
+    return (0.0 <= x <= act.stroke_m
+            and state[P1] > 0.1 * act.ambient_pressure_pa
+            and state[P2] > 0.1 * act.ambient_pressure_pa
+            and math.isfinite(state[DTHETA1]) and math.isfinite(state[THETA2])
+            and math.isfinite(state[DSPOOL]))
+
+
+@kernel
 def plant_advance(state, hist, spool_cmd_m: float, n_steps: int, robot, act, sim) -> float:
     """``n_steps`` RK4 steps with the spool command held (one control period).
 

@@ -25,7 +25,8 @@ valve safe and release it. ``/diagnostics`` (diagnostic_msgs/DiagnosticArray)
 reports each valve (``sim: <leg> valve``) every ``driver.diagnostics_period_s``
 and at once on a change; ``events_file`` writes every transition as a JSON
 line (sample, sim time, time since the last valid command, monotonic stamp).
-A plant that fails (a state it cannot integrate) ends the node with an
+A plant that fails (a state it cannot integrate, or one outside its physical
+range: :class:`hipwalk_sim.simulated_leg.PlantFailure`) ends the node with an
 error line and exit code 3; bringup then stops the rest.
 
 The plant itself is :class:`hipwalk_sim.simulated_leg.SimulatedLeg`.

@@ -15,7 +15,13 @@ import numpy as np
 
 from hipwalk_control.params import Config, ConfigError, kernel_params
 from hipwalk_control.pneumatics import spool_from_current
-from hipwalk_sim.plant import THETA1, THETA2, new_plant, plant_advance, sample_sensors
+from hipwalk_control.geometry import piston_position
+from hipwalk_sim.plant import (DSPOOL, DTHETA1, P1, P2, THETA1, THETA2, new_plant, plant_advance,
+                               plant_in_range, sample_sensors)
+
+
+class PlantFailure(ValueError):
+    """The plant left its physical range (:func:`hipwalk_sim.plant.plant_in_range`)."""
 
 
 def steps_per_period(period_s: float, step_s: float) -> int:
@@ -66,6 +72,24 @@ class SimulatedLeg:
         contact = plant_advance(self.state, self.hist, spool_m, self._n_sub, self._robot,
                                 self._act, self._sim)
         self.knee_contact = contact != 0.0
+        if not plant_in_range(self.state, self._act):
+            raise PlantFailure(f"plant outside its physical range ({self._out_of_range()}): "
+                               f"the integration diverged")
+
+    def _out_of_range(self) -> str:
+        """What :func:`~hipwalk_sim.plant.plant_in_range` found wrong, in words."""
+        state, act = self.state, self._act
+        x = piston_position(state[THETA1], act)
+        found = []
+        if not 0.0 <= x <= act.stroke_m:
+            found.append(f"piston x = {x:.4g} m outside 0 .. {act.stroke_m:g} m")
+        for name, index in (("P1", P1), ("P2", P2)):
+            if not state[index] > 0.1 * act.ambient_pressure_pa:
+                found.append(f"{name} = {state[index]:.4g} Pa below 10 % of ambient")
+        for name, index in (("theta1'", DTHETA1), ("theta2", THETA2), ("spool rate", DSPOOL)):
+            if not math.isfinite(state[index]):
+                found.append(f"{name} = {float(state[index])!r}")
+        return ", ".join(found)
 
     @property
     def theta1_rad(self) -> float:

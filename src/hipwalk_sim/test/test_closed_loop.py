@@ -200,3 +200,46 @@ def test_force_controller_survives_a_supply_pressure_it_does_not_know(supply_fac
         "supply_pressure_pa": supply_factor * cfg.actuator.supply_pressure_pa})
     assert result.metrics["failed"] == 0.0
     assert result.metrics["rms_error_rad"] < 0.01
+
+
+def _synthetic_series(n: int, dt: float, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * dt
+    th1d = -0.3 * np.sin(math.pi * t)
+    contact = (rng.random(n) < 0.01).astype(float)   # short contacts, some on chunk edges
+    s_traj = np.where(rng.random(n) < 0.002, 5.0, 0.0)
+    return dict(t=t, theta1d=th1d, error=rng.normal(0.0, 0.01, n),
+                torque=rng.normal(0.0, 1.0, n), s_traj=s_traj, s_force=rng.normal(0.0, 0.3, n),
+                force_desired=rng.normal(0.0, 2.0, n), force_measured=rng.normal(0.0, 2.0, n),
+                knee_contact=contact)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_metrics_fed_in_chunks_equal_the_metrics_of_the_whole_series(seed):
+    dt, w = 1e-3, math.pi
+    series = _synthetic_series(5003, dt, seed)
+    series["knee_contact"][3495:3510] = 1.0
+    whole = cl.compute_metrics(series, 1.0, 0.5, 0.5, dt, w)
+    rng = np.random.default_rng(seed)
+    # Chunk edges at random, and where a crossing of cos(wt) (between samples 1500 and
+    # 1501, 2500 and 2501, ...) or that knee contact (3495 to 3509) spans two chunks.
+    edges = sorted(set(rng.integers(1, 5003, 40).tolist()) | {1000, 1501, 2501, 3500})
+    metrics = cl.TrackingMetrics(1.0, 0.5, 0.5, dt, w)
+    for lo, hi in zip([0] + edges, edges + [5003]):
+        metrics.add({key: value[lo:hi] for key, value in series.items()})
+    chunked = metrics.result()
+    assert whole["knee_impacts"] > 10 and whole["error_pos_peak_rad"] > 0
+    for name in cl.METRIC_NAMES:
+        a, b = whole[name], chunked[name]
+        assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-12), name
+
+
+def test_a_chunk_ending_outside_the_layer_gets_its_reach_time_from_the_next_chunk():
+    dt = 1e-3
+    series = _synthetic_series(2000, dt, 4)
+    series["s_traj"] = np.where(series["t"] < 0.9995, 5.0, 0.0)   # outside to sample 999
+    metrics = cl.TrackingMetrics(0.5, 0.5, 0.5, dt, math.pi)
+    metrics.add({key: value[:1000] for key, value in series.items()})
+    assert math.isnan(metrics.result()["t_reach_traj_s"])          # outside at the last sample
+    metrics.add({key: value[1000:] for key, value in series.items()})
+    assert metrics.result()["t_reach_traj_s"] == pytest.approx(1.0)

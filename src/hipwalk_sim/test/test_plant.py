@@ -262,3 +262,17 @@ def test_end_caps_stop_the_piston_with_restitution_and_keep_the_knee_impulse_fre
     # Compressed chamber 2 (rod side) got the pressure of its smaller volume.
     assert state[P.P2] < before[P.P2]
     assert P.end_caps(state, rk, ak, sk) == 0.0  # on the cap: nothing more to do
+
+
+def test_a_diverging_plant_raises_plant_failure_naming_what_left_its_range():
+    from hipwalk_sim.simulated_leg import PlantFailure, SimulatedLeg
+
+    config = load_config(overrides={"actuator.spool_natural_freq_hz": 3000.0})
+    leg = SimulatedLeg(config, seed=0)
+    # 2 pi f h = 9.4 for the 0.5 ms RK4 step: the spool's own dynamics blow up first.
+    with pytest.raises(PlantFailure, match=r"spool rate = nan\).*diverged"):
+        for _ in range(1000):  # within ~0.1 s
+            leg.advance(config.actuator.valve_current_center_a + 0.004)
+    nominal = SimulatedLeg(load_config(), seed=0)
+    for _ in range(1000):
+        nominal.advance(load_config().actuator.valve_current_center_a + 0.004)  # no failure
