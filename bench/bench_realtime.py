@@ -1,13 +1,14 @@
 """Bench: the graph on the wall clock (realtime) and in lockstep; latency, jitter, CPU.
 
     python bench/bench_realtime.py                        # realtime, 1 and 2 legs, 30 s each
-    python bench/bench_realtime.py --legs 1 --duration 10
+    python bench/bench_realtime.py --legs 1 --duration 10 --controllers combined
     python bench/bench_realtime.py --lockstep --duration 20   # lockstep throughput instead
-    python bench/bench_realtime.py -p control.controllers:=combined   # any bringup parameter
+    python bench/bench_realtime.py -p joint_state_divider:=1  # any parameter, to every node
 
 Runs ``bringup --timing realtime`` (the sim node on the wall clock at the
-control rate, the controllers as separate processes, as on the rig) and
-prints, per leg, from the sim node's own timing record
+control rate) with the controllers of each leg as two processes
+(``--controllers separate``) and as bringup's default, one process
+(``combined``), unless ``--controllers`` picks one, and prints, per leg, from the sim node's own timing record
 (:class:`hipwalk_sim.timing.LoopTiming`, one process's monotonic clock, so
 no cross-process clock is involved):
 
@@ -188,17 +189,19 @@ def main() -> int:
                         help="legs (repeatable; default 1 and 2)")
     parser.add_argument("--duration", type=float, default=30.0, help="simulated seconds (default 30)")
     parser.add_argument("--lockstep", action="store_true", help="lockstep throughput instead")
-    parser.add_argument("--combined", action="store_true",
-                        help="both controllers of a leg in one process (bringup --controllers combined)")
+    parser.add_argument("--controllers", choices=("separate", "combined"), action="append",
+                        help="bringup --controllers (repeatable; default separate and combined)")
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
                         help="parameter forwarded by bringup to every node")
     options = parser.parse_args()
     print(f"# bench_realtime: {machine()}, {time.strftime('%Y-%m-%d %H:%M %Z')}")
     print(f"command: python bench/bench_realtime.py {' '.join(sys.argv[1:])}")
     for legs in options.legs or [1, 2]:
-        result = run(legs, options.duration, options.lockstep, options.param,
-                     ["--controllers", "combined"] if options.combined else None)
-        print_result(legs, options.duration, options.lockstep, result)
+        for controllers in options.controllers or ["separate", "combined"]:
+            print(f"--- controllers: {controllers}")
+            result = run(legs, options.duration, options.lockstep, options.param,
+                         ["--controllers", controllers])
+            print_result(legs, options.duration, options.lockstep, result)
     return 0
 
 

@@ -9,6 +9,7 @@ import uuid
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from hipwalk_msgs.msg import HipTorque
 
@@ -61,7 +62,7 @@ def test_ctrl_c_stops_every_process_without_traceback(processes, ros_node):
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
     bringup = start_bringup(processes, tag=tag)  # runs until interrupted
     wait_until(lambda: len(torque.messages) > 200, 120.0, ros_node.spin_once, "the graph running")
-    assert len(tagged_processes(tag)) >= 4  # bringup, sim, two controllers
+    assert len(tagged_processes(tag)) >= 3  # bringup, sim, controllers_node
     os.killpg(bringup.pid, signal.SIGINT)
     bringup.wait(timeout=15.0)
     output = processes.output("bringup")
@@ -73,18 +74,20 @@ def test_ctrl_c_stops_every_process_without_traceback(processes, ros_node):
     wait_until(lambda: not tagged_processes(tag), 5.0, what="no process left behind")
 
 
-def test_a_dying_child_stops_the_rest_and_names_it(processes, ros_node):
+@pytest.mark.parametrize("controllers, victim", [("combined", "controllers_node"),
+                                                 ("separate", "force_node")])
+def test_a_dying_child_stops_the_rest_and_names_it(processes, ros_node, controllers, victim):
     tag = uuid.uuid4().hex
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
-    bringup = start_bringup(processes, "--quiet", tag=tag)
+    bringup = start_bringup(processes, "--quiet", "--controllers", controllers, tag=tag)
     wait_until(lambda: len(torque.messages) > 200, 120.0, ros_node.spin_once, "the graph running")
-    force_nodes = [pid for pid in tagged_processes(tag)
-                   if b"force_node" in Path(f"/proc/{pid}/cmdline").read_bytes()]
-    assert len(force_nodes) == 1
-    os.kill(force_nodes[0], signal.SIGKILL)
+    victims = [pid for pid in tagged_processes(tag)
+               if victim.encode() in Path(f"/proc/{pid}/cmdline").read_bytes()]
+    assert len(victims) == 1
+    os.kill(victims[0], signal.SIGKILL)
     bringup.wait(timeout=20.0)
     assert bringup.returncode != 0
-    assert "force_node exited with code" in processes.output("bringup")
+    assert f"{victim} exited with code" in processes.output("bringup")
     wait_until(lambda: not tagged_processes(tag), 5.0, what="no process left behind")
 
 

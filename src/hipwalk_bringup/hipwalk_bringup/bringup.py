@@ -6,12 +6,15 @@
     bringup --params-file my.yaml -p trajectory.lambda_per_s:=30
     bringup --duration 10 --record bags      # also records a bag: bags/<date>_average_1leg
     bringup --hardware --port /dev/ttyACM0   # on the Arduino: the driver instead of the sim
-    bringup --controllers combined           # both controllers of a leg in one process
+    bringup --controllers separate           # a trajectory_node and a force_node process per leg
 
 Starts the sim node (standing in for the driver; with ``--hardware`` the
-driver node on the Arduino's serial port), and per leg a
-trajectory_node and a force_node (under /left and /right for two legs, the
-right leg tracking -theta1d). Parameters (``--params-file``, ``-p``) are
+driver node on the Arduino's serial port), and per leg the trajectory and
+the force controller (under /left and /right for two legs, the right leg
+tracking -theta1d): by default both in one ``controllers_node`` process,
+which hands the sample and the torque from one to the other by a call
+(docs/BENCHMARKS.md: less latency and CPU), or with ``--controllers
+separate`` as two processes talking over DDS. Parameters (``--params-file``, ``-p``) are
 forwarded to every child. While the run goes on it prints progress; at the
 end (duration reached) it prints the tracking metrics of each leg, computed
 from the messages it received. On hardware the Arduino's clock is the time
@@ -57,9 +60,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="simulated seconds to run, then stop and print metrics (0: until Ctrl-C)")
     parser.add_argument("--timing", choices=("lockstep", "realtime"),
                         help="sim timing mode (default lockstep; not with --hardware)")
-    parser.add_argument("--controllers", choices=("separate", "combined"), default="separate",
-                        help="per leg: trajectory_node and force_node as two processes "
-                             "(default), or both in one controllers_node process")
+    parser.add_argument("--controllers", choices=("separate", "combined"), default="combined",
+                        help="per leg: both controllers in one controllers_node process "
+                             "(default), or trajectory_node and force_node as two processes")
     parser.add_argument("--hardware", action="store_true",
                         help="run on the Arduino: start the driver node on --port instead of the sim")
     parser.add_argument("--port", help="with --hardware: the Arduino's serial device "
@@ -154,11 +157,13 @@ def build_children(options: argparse.Namespace) -> tuple[ChildGroup, list[str]]:
         group.add("driver_node", driver_command(options.port, legs, common, options.duration))
     else:
         # With a recorder on every hip/sensors, the sim also waits for it (it subscribes those last).
-        sensor_subscribers = 2
+        # hip/sensors subscribers per leg: trajectory_node and force_node, or the
+        # one subscription of controllers_node.
+        sensor_subscribers = 2 if options.controllers == "separate" else 1
         if options.record:
             recorded = {spec.leg for spec in recorded_topics(options) if spec.role == "sensors"}
             if recorded.issuperset(legs):
-                sensor_subscribers = 3
+                sensor_subscribers += 1
         group.add("sim_node", [str(executable("hipwalk_sim", "sim_node")), "--ros-args", *common,
                                "-p", f"legs:={legs_parameter(legs)}",
                                "-p", f"timing_mode:={options.timing}",

@@ -1,11 +1,14 @@
 """controllers_node: the trajectory and the force controller of one leg in one process.
 
 The same two nodes as ``trajectory_node`` and ``force_node`` (same names,
-topics, parameters and laws), spun by one executor in one process: the hip
-torque goes from one to the other inside the process (Fast DDS delivers
-between endpoints of one participant without a transport), and one process
-wakes per sample instead of two. ``bringup --controllers combined`` starts
-this instead of the two processes; docs/BENCHMARKS.md compares them.
+topics, parameters and laws), spun by one executor in one process. Only the
+trajectory node subscribes ``hip/sensors``; it hands each sample, and then
+the hip torque it computed from it, to the force node by a call
+(``ForceNode(direct_inputs=True)``), so a sample costs one DDS delivery
+instead of three and one process wakes per sample instead of two.
+``hip/torque`` is still published for every listener (bringup's monitor,
+the recorder). This is bringup's default (``--controllers combined``);
+docs/BENCHMARKS.md compares it with two processes (``--controllers separate``).
 
     controllers_node --ros-args -r __ns:=/left -p mirror_gait:=false
 """
@@ -17,10 +20,9 @@ from hipwalk_control.trajectory_node import TrajectoryNode
 
 
 def _both() -> list:
-    # The force node first: it subscribes hip/torque before the first torque exists.
-    force = ForceNode()
+    force = ForceNode(direct_inputs=True)
     try:
-        return [force, TrajectoryNode()]
+        return [force, TrajectoryNode(downstream=force)]
     except Exception:
         force.destroy_node()
         raise

@@ -41,9 +41,18 @@ PAIRING_WINDOW = 32
 
 
 class ForceNode(Node):
-    """Valve command from the desired hip torque and the sensor samples of one leg."""
+    """Valve command from the desired hip torque and the sensor samples of one leg.
 
-    def __init__(self) -> None:
+    Parameters
+    ----------
+    direct_inputs : bool
+        False: subscribe ``hip/sensors`` and ``hip/torque``. True: subscribe
+        neither; the trajectory controller of the same process hands every
+        sample and torque to :meth:`on_sensors` and :meth:`on_torque`
+        (``controllers_node``).
+    """
+
+    def __init__(self, direct_inputs: bool = False) -> None:
         super().__init__("force_controller")
         self._params = ConfigParameters(self, SECTIONS, apply=self._configure)
         self._configure(self._params.config)
@@ -57,8 +66,10 @@ class ForceNode(Node):
         self._last_command: ValveCommand | None = None
         self._valve = self.create_publisher(ValveCommand, topics.VALVE_COMMAND, topics.COMMAND_QOS)
         self._state = self.create_publisher(ForceState, topics.FORCE, topics.STATE_QOS)
-        self.create_subscription(HipSensors, topics.SENSORS, self._on_sensors, topics.SENSOR_QOS)
-        self.create_subscription(HipTorque, topics.TORQUE, self._on_torque, topics.COMMAND_QOS)
+        if not direct_inputs:
+            self.create_subscription(HipSensors, topics.SENSORS, self.on_sensors,
+                                     topics.SENSOR_QOS)
+            self.create_subscription(HipTorque, topics.TORQUE, self.on_torque, topics.COMMAND_QOS)
         self._watch = safety.SensorWatch(self._config.control.sensor_timeout_s)
         self._last_sample: HipSensors | None = None
         if not self.get_parameter("use_sim_time").value:
@@ -66,7 +77,9 @@ class ForceNode(Node):
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"waiting for sensor samples on {self.resolve_topic_name(topics.SENSORS)} and hip "
-            f"torque on {self.resolve_topic_name(topics.TORQUE)}")
+            f"torque on {self.resolve_topic_name(topics.TORQUE)}"
+            + (" (both handed over by the trajectory controller in this process)"
+               if direct_inputs else ""))
         self._started = False
 
     def _configure(self, config: Config) -> None:
@@ -105,7 +118,8 @@ class ForceNode(Node):
             if self._last_sample is not None:
                 self._safe(self._last_sample.header, self._last_sample.sequence, answer=False)
 
-    def _on_sensors(self, msg: HipSensors) -> None:
+    def on_sensors(self, msg: HipSensors) -> None:
+        """Take a sensor sample (the ``hip/sensors`` callback)."""
         bad = safety.non_finite_sample(msg)
         if bad is not None:
             self.get_logger().error(
@@ -118,7 +132,8 @@ class ForceNode(Node):
         self._remember(self._samples, msg.sequence, msg)
         self._pair(msg.sequence)
 
-    def _on_torque(self, msg: HipTorque) -> None:
+    def on_torque(self, msg: HipTorque) -> None:
+        """Take a hip torque (the ``hip/torque`` callback)."""
         if not math.isfinite(msg.hip_torque_nm):
             self.get_logger().error(
                 f"non-finite hip torque {msg.hip_torque_nm!r} for sample {msg.sequence} on "

@@ -46,10 +46,19 @@ SECTIONS = ("robot", "actuator", "trajectory", "control", "limits", "gait", "gai
 
 
 class TrajectoryNode(Node):
-    """Hip torque from the sensor samples of one leg."""
+    """Hip torque from the sensor samples of one leg.
 
-    def __init__(self) -> None:
+    Parameters
+    ----------
+    downstream : object with ``on_sensors(msg)`` and ``on_torque(msg)``, optional
+        The force controller of the same process (``controllers_node``): it
+        gets every sample as it arrives and every torque as it is published,
+        by a call instead of a second trip through DDS.
+    """
+
+    def __init__(self, downstream=None) -> None:
         super().__init__("trajectory_controller")
+        self._downstream = downstream
         self.declare_parameter("mirror_gait", False)
         self._mirror = bool(self.get_parameter("mirror_gait").value)
         self._params = ConfigParameters(self, SECTIONS, apply=self._configure)
@@ -106,7 +115,14 @@ class TrajectoryNode(Node):
                 f"no fresh sensor sample on {self.resolve_topic_name(topics.SENSORS)} for > "
                 f"{self._watch.timeout_s:g} s: sensor loss, not commanding until samples return")
 
+    def _publish(self, answer: HipTorque) -> None:
+        self._publisher.publish(answer)
+        if self._downstream is not None:
+            self._downstream.on_torque(answer)
+
     def _on_sensors(self, msg: HipSensors) -> None:
+        if self._downstream is not None:
+            self._downstream.on_sensors(msg)  # first: its answer needs the sample
         bad = safety.non_finite_sample(msg)
         if bad is not None:
             self.get_logger().error(
@@ -123,7 +139,7 @@ class TrajectoryNode(Node):
             # A sample sent again (lockstep resend) gets the same answer again,
             # without running the law twice; an older one is ignored.
             if self._last_answer is not None and msg.sequence == self._last_answer.sequence:
-                self._publisher.publish(self._last_answer)
+                self._publish(self._last_answer)
             return
         self._last_ns = now_ns
         if gap_ns > self._config.control.sensor_timeout_s * 1e9:
@@ -157,7 +173,7 @@ class TrajectoryNode(Node):
             out.hip_torque_nm = math.nan
             self._estimator[:] = 0.0
         self._last_answer = out
-        self._publisher.publish(out)
+        self._publish(out)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -179,13 +179,16 @@ class SimNode(Node):
         return self.get_clock().now().nanoseconds
 
     def _publish_samples(self, resend: bool = False) -> None:
+        # The samples first, every leg's: the controllers' deadline runs from
+        # them; joint_states and /clock (nobody waits for them) after.
         stamp_ns = self._stamp_ns()
-        if not resend:
-            self._clock_pub.publish(Clock(clock=to_stamp(self._k * self._period_ns)))
+        if resend:
+            for port in self._legs:
+                if port.last_sample is not None:
+                    port.sensors.publish(port.last_sample)
+            self._sent_at = time.monotonic()
+            return
         for port in self._legs:
-            if resend and port.last_sample is not None:
-                port.sensors.publish(port.last_sample)
-                continue
             piston_m, theta2_rad, p1_pa, p2_pa = port.plant.sample()
             msg = HipSensors()
             msg.header.stamp = to_stamp(stamp_ns)
@@ -198,12 +201,16 @@ class SimNode(Node):
             port.last_sample = msg
             port.sensors.publish(msg)
             port.timing.published(self._k, time.monotonic())
-            if self._k % self._joint_divider == 0:
+        if self._k % self._joint_divider == 0:
+            for port in self._legs:
+                sample = port.last_sample
                 joints = JointState()
-                joints.header = msg.header
+                joints.header = sample.header
                 joints.name = port.joint_names
-                joints.position = [theta1_from_piston(piston_m, self._act), theta2_rad]
+                joints.position = [theta1_from_piston(sample.piston_position_m, self._act),
+                                   sample.knee_angle_rad]
                 port.joints.publish(joints)
+        self._clock_pub.publish(Clock(clock=to_stamp(self._k * self._period_ns)))
         self._sent_at = time.monotonic()
 
     def _advance(self) -> None:
