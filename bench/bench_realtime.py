@@ -191,6 +191,8 @@ def main() -> int:
     parser.add_argument("--lockstep", action="store_true", help="lockstep throughput instead")
     parser.add_argument("--controllers", choices=("separate", "combined"), action="append",
                         help="bringup --controllers (repeatable; default separate and combined)")
+    parser.add_argument("--rt-priority", type=int, metavar="N",
+                        help="bringup --rt-priority (default: control.realtime_priority)")
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
                         help="parameter forwarded by bringup to every node")
     options = parser.parse_args()
@@ -199,8 +201,10 @@ def main() -> int:
     for legs in options.legs or [1, 2]:
         for controllers in options.controllers or ["separate", "combined"]:
             print(f"--- controllers: {controllers}")
-            result = run(legs, options.duration, options.lockstep, options.param,
-                         ["--controllers", controllers])
+            extra = ["--controllers", controllers]
+            if options.rt_priority is not None:
+                extra += ["--rt-priority", str(options.rt_priority)]
+            result = run(legs, options.duration, options.lockstep, options.param, extra)
             print_result(legs, options.duration, options.lockstep, result)
     return 0
 

@@ -13,6 +13,7 @@ import json
 import os
 import signal
 import time
+from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -340,6 +341,15 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
     mcap_files = lambda: list((tmp_path / "killed").glob("*.mcap"))  # noqa: E731
     wait_until(lambda: mcap_files() and mcap_files()[0].stat().st_size > 2 * 2 ** 20, 180.0,
                ros_node.spin_once, "two chunks written")
+    # On the wall clock the loop's processes run under SCHED_FIFO (control.realtime_priority),
+    # bringup and the recorder under the normal scheduler.
+    policies = {}
+    for pid in tagged_processes(tag):
+        program = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[1].decode()
+        policies[Path(program).name] = os.sched_getscheduler(pid)
+    fifo = os.SCHED_FIFO if os.geteuid() == 0 else os.SCHED_OTHER  # root: permitted
+    assert policies == {"bringup": os.SCHED_OTHER, "record": os.SCHED_OTHER,
+                        "sim_node": fifo, "controllers_node": fifo}, policies
     for pid in tagged_processes(tag):
         os.kill(pid, signal.SIGKILL)
     wait_until(lambda: not tagged_processes(tag), 10.0, what="every process gone")

@@ -41,7 +41,7 @@ import time
 from hipwalk_bringup import bag_io
 from hipwalk_bringup.children import ChildGroup, executable
 from hipwalk_driver.bringup_support import driver_command, legs_parameter
-from hipwalk_control.node_util import EXECUTOR_ENV
+from hipwalk_control.node_util import EXECUTOR_ENV, RT_PRIORITY_ENV
 from hipwalk_control.params import GAIT_NAMES, ConfigError, load_config
 
 ROLES = ("trajectory_node", "force_node")
@@ -74,6 +74,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--settle", type=float, default=2.0, help="metrics ignore the first SETTLE s")
     parser.add_argument("--network", action="store_true",
                         help="let DDS discover peers on the network (default: this machine only)")
+    parser.add_argument("--rt-priority", type=int, metavar="N",
+                        help="realtime and --hardware: SCHED_FIFO priority of the sim or driver "
+                             "and the controllers, 0 for the normal scheduler (default: "
+                             "control.realtime_priority of the configuration)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--record", metavar="DIR",
                         help="record a bag of the run in DIR (see the record command)")
@@ -84,6 +88,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     options = parser.parse_args(argv)
     if not (math.isfinite(options.duration) and options.duration >= 0.0):
         parser.error("--duration must be >= 0")
+    if options.rt_priority is not None and not 0 <= options.rt_priority <= 99:
+        parser.error("--rt-priority must be 0..99")
     for path in options.params_file:
         if not os.path.isfile(path):
             parser.error(f"--params-file {path}: no such file")
@@ -263,6 +269,13 @@ def main(argv: list[str] | None = None) -> int:
         config = load_config(extra_files=options.params_file,
                              overrides={"gait.name": options.gait} if options.gait else None)
         group, legs = build_children(options)
+        priority = (config.control.realtime_priority if options.rt_priority is None
+                    else options.rt_priority)
+        if options.timing in ("realtime", "hardware") and priority:
+            # The loop's processes only (not the recorder, whose chunk writes could
+            # hold a core): on two busy cores the normal scheduler delays them by ms.
+            for child in group.children:
+                child.extra_env[RT_PRIORITY_ENV] = str(priority)
         recorder, recorded, bag_path = None, None, None
         if options.record:
             bag_path = os.path.abspath(os.path.join(

@@ -21,8 +21,11 @@ class Child:
     name: str
     command: list[str]
     process: subprocess.Popen | None = None
+    extra_env: dict[str, str] = field(default_factory=dict)  # on top of the inherited environment
 
     def start(self, env: dict[str, str] | None = None) -> None:
+        if self.extra_env:
+            env = {**(os.environ if env is None else env), **self.extra_env}
         self.process = subprocess.Popen(self.command, stdin=subprocess.DEVNULL,
                                         env=env, start_new_session=True)
 

@@ -8,7 +8,7 @@ import os
 import signal
 import sys
 import threading
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -106,6 +106,56 @@ def make_executor(kind: str) -> Executor:
     return SingleThreadedExecutor()
 
 
+#: Environment variable with the SCHED_FIFO priority of a node's process (1..99;
+#: unset or 0: the normal scheduler). bringup sets it for the sim, the driver
+#: and the controllers of a realtime or hardware run (``control.realtime_priority``).
+RT_PRIORITY_ENV = "HIPWALK_RT_PRIORITY"
+
+
+def realtime_priority_from_env(environ: Mapping[str, str] = os.environ) -> int:
+    """The priority ``HIPWALK_RT_PRIORITY`` asks for (0 if unset); ValueError if not 0..99."""
+    value = environ.get(RT_PRIORITY_ENV, "").strip() or "0"
+    try:
+        priority = int(value)
+    except ValueError:
+        priority = -1
+    if not 0 <= priority <= 99:
+        raise ValueError(f"{RT_PRIORITY_ENV}={value!r}: expected an integer 0..99 "
+                         f"(0: the normal scheduler)")
+    return priority
+
+
+def set_realtime_priority(priority: int) -> str:
+    """Run this thread, and every thread it starts from now on, under SCHED_FIFO ``priority``.
+
+    Called before ``rclpy.init`` so that the DDS threads inherit it. On a
+    2-core machine with other work, the normal scheduler lets a busy process
+    delay a 1 kHz loop by milliseconds; SCHED_FIFO runs the loop as soon as
+    it is woken (docs/BENCHMARKS.md). The kernel's real-time throttling
+    (``sched_rt_runtime_us``) still leaves the rest of the machine 5 %.
+
+    Parameters
+    ----------
+    priority : int
+        1..99 (0: leave the scheduler alone).
+
+    Returns
+    -------
+    str
+        What was done, for the log: the policy set, or why it could not be
+        (no CAP_SYS_NICE and no ``rtprio`` limit: the process runs on normally).
+    """
+    if priority == 0:
+        return "normal scheduler"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except PermissionError:
+        return (f"SCHED_FIFO priority {priority} not permitted (needs CAP_SYS_NICE or an "
+                f"rtprio limit, e.g. '@realtime - rtprio 99' in /etc/security/limits.conf): "
+                f"running under the normal scheduler")
+    return f"SCHED_FIFO priority {priority}"
+
+
 def spin_until_stopped(nodes: Sequence[Node], stop: StopSignals) -> None:
     """Spin ``nodes`` until a signal, a shut-down context, or a node's ``done``.
 
@@ -136,6 +186,13 @@ def run_node(factory: Callable[[], Node | Sequence[Node]], program: str,
     ``exit_code`` attribute of the nodes (0 without one).
     """
     stop = StopSignals().install()
+    try:
+        priority = realtime_priority_from_env()
+    except ValueError as exc:
+        print(f"{program}: {exc}", file=sys.stderr, flush=True)
+        return 2
+    if priority:
+        print(f"{program}: {set_realtime_priority(priority)}", flush=True)
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     nodes: list[Node] = []
     try:

@@ -223,13 +223,24 @@ class LimitParams:
 
 @dataclass(frozen=True)
 class ControlParams:
-    """Control loop timing; sensor loss after ``sensor_timeout_s`` without a fresh sample."""
+    """Control loop timing; sensor loss after ``sensor_timeout_s`` without a fresh sample.
+
+    ``realtime_priority``: SCHED_FIFO priority (1..99, 0: the normal
+    scheduler) bringup gives the sim or driver and the controllers of a run
+    on the wall clock (:func:`hipwalk_control.node_util.set_realtime_priority`).
+    """
 
     rate_hz: float
     sensor_timeout_s: float
+    realtime_priority: int
 
     def __post_init__(self) -> None:
         _positive(self, "rate_hz", "sensor_timeout_s")
+        _require(isinstance(self.realtime_priority, int)
+                 and not isinstance(self.realtime_priority, bool)
+                 and 0 <= self.realtime_priority <= 99,
+                 f"ControlParams.realtime_priority must be an integer in 0..99, got "
+                 f"{self.realtime_priority!r}")
 
     @property
     def period_s(self) -> float:
