@@ -175,6 +175,9 @@ def print_result(legs: int, duration_s: float, lockstep: bool, result: dict) -> 
               f"{s['latency_ms_p99']:.3f} / {s['latency_ms_max']:.2f} | {s['jitter_ms_p50']:.3f}"
               f" / {s['jitter_ms_p99']:.3f} / {s['jitter_ms_max']:.2f} | {s['missed_pct']:.2f} | "
               f"{result['rms_error_rad'][leg]} |")
+    if not lockstep:
+        print("longest period at (s into the run): " + ", ".join(
+            f"{leg} {s['jitter_max_at_s']:.3f}" for leg, s in result["legs"].items()))
     print("CPU per process (% of one core): " + ", ".join(
         f"{name} {pct:.0f}" for name, pct in sorted(result["cpu_pct"].items())))
     # In lockstep every process handles every sample exactly once: CPU time per sample

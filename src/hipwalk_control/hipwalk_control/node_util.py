@@ -4,6 +4,7 @@ Kept here so that each node file holds only its own wiring.
 """
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -156,6 +157,20 @@ def set_realtime_priority(priority: int) -> str:
     return f"SCHED_FIFO priority {priority}"
 
 
+def freeze_start_up_heap() -> None:
+    """Keep what exists now out of every later garbage collection (``gc.freeze``).
+
+    Call once the nodes are built and their kernels compiled. numba, rclpy
+    and the compiled kernels leave about a million objects behind; Python's
+    full (generation 2) collection walks all of them and was measured to
+    stop a node for 50-250 ms, now and then, in the middle of a 1 kHz run
+    (docs/BENCHMARKS.md). Frozen, a collection only walks what the run
+    itself allocates; reference cycles made later are still collected.
+    """
+    gc.collect()
+    gc.freeze()
+
+
 def spin_until_stopped(nodes: Sequence[Node], stop: StopSignals) -> None:
     """Spin ``nodes`` until a signal, a shut-down context, or a node's ``done``.
 
@@ -210,6 +225,7 @@ def run_node(factory: Callable[[], Node | Sequence[Node]], program: str,
         except ValueError as exc:
             print(f"{program}: {exc}", file=sys.stderr, flush=True)
             return 2
+        freeze_start_up_heap()
         spin_until_stopped(nodes, stop)
     finally:
         stop.ignore()

@@ -73,6 +73,10 @@ class LoopTiming:
                 out[f"{name}_{label}"] = float(np.percentile(values, q)) if values.size else float("nan")
             out[f"{name}_max"] = float(values.max()) if values.size else float("nan")
         out["latency_ms_max"] = self.latency_max_s * 1e3  # over the whole run
+        # When the longest period happened (s after the oldest kept publish): a stall at
+        # the start and one mid-run have different causes.
+        out["jitter_max_at_s"] = (float(self.publish_times[int(np.argmax(jitter)) + 1]
+                                        - self.publish_times[0]) if jitter.size else float("nan"))
         unanswered = samples - self.answered_count
         out["missed_pct"] = 100.0 * (self.missed + unanswered) / samples if samples else float("nan")
         return out
