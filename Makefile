@@ -9,6 +9,7 @@ test: setup
 	@scripts/run_tests.sh
 
 # Realtime hardware-in-the-loop tests (emulator + driver on the wall clock): on a quiet machine.
+# (make test runs the same faults in host lockstep: tests/test_hil.py.)
 test-hil: setup
 	@source scripts/env.sh && python -m pytest -ra tests/realtime
 

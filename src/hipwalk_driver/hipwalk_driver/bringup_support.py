@@ -52,10 +52,17 @@ def driver_command(port: str, legs: list[str], common_args: list[str],
 
 
 def emulator_command(link: str, legs: int, events: str | None = None,
-                     control: str | None = None) -> list[str]:
-    """Command line of the Arduino emulator serving ``legs`` legs on the pty ``link``."""
+                     control: str | None = None, host_lockstep_s: float = 0.0) -> list[str]:
+    """Command line of the Arduino emulator serving ``legs`` legs on the pty ``link``.
+
+    ``host_lockstep_s`` > 0: ``--host-lockstep S`` (each period held for the
+    host's answer, at most S s; the emulator's clock is then independent of
+    the host's load). 0: the wall clock, as the Arduino.
+    """
     command = [str(executable("hipwalk_driver", "arduino_emulator")), "--legs", str(legs),
                "--link", link]
+    if host_lockstep_s:
+        command += ["--host-lockstep", f"{float(host_lockstep_s):g}"]
     if events:
         command += ["--events", events]
     if control:

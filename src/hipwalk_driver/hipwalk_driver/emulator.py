@@ -14,7 +14,16 @@ serial I/O, runs the full graph::
 
 Like the Arduino it runs on the wall clock: one sample per period at
 absolute deadlines (a late tick is caught up, never skipped unless the
-process was stopped for over a second). Per tick: read what the host sent
+process was stopped for over a second). With ``--host-lockstep S`` it runs
+in **host lockstep** instead (as ``arduino_simavr --host-lockstep S``, see
+:meth:`ArduinoEmulator.run`): once the host speaks, each period that sent
+a sensor frame holds the emulator's clock until the host's command
+answering that frame is on the pty (at most S seconds of wall clock,
+counted as a miss), never running ahead of the wall clock; a host silent
+for :data:`HOST_GONE_S` of waiting has gone (no holding until it speaks
+again), so the watchdog, a stall or an unplug play out on the emulator's
+own clock. The emulator's clock is the plant's: every bound (watchdog +
+one period) is then measured on it, whatever the host's load. Per tick: read what the host sent
 and apply it through :class:`~hipwalk_driver.supervisor.ValveSupervisor`
 (the firmware's failsafe, same rules), run the watchdog, sample the plant
 and send the frame, then advance the plant one period with the valve
@@ -32,6 +41,10 @@ Faults, switchable at run time (methods, or datagrams on ``--control``):
   link removed for S seconds, then a new pty appears under the same link;
   with ``reset`` the Arduino restarts (sequence and clock from 0,
   unconfigured);
+
+  (the S of ``stall`` and ``unplug`` is wall-clock time when the emulator
+  runs on the wall clock, and **emulator-clock time in host lockstep**:
+  S x rate_hz periods, which never take less than S seconds of wall clock);
 * ``clear``: no fault.
 
 Every safe-state transition of a leg is an :class:`ValveEvent`, with the
@@ -49,6 +62,7 @@ import json
 import math
 import os
 import random
+import select
 import signal
 import socket
 import sys
@@ -62,6 +76,7 @@ from typing import Callable
 from hipwalk_control.params import Config, ConfigError, kernel_params, load_config
 from hipwalk_driver import codec
 from hipwalk_driver.calibration import DriverConfig, load_driver_config
+from hipwalk_driver.simavr import HOST_GONE_S  # (one rule for both harnesses)
 from hipwalk_driver.supervisor import ValveSupervisor
 
 _U32 = 0xFFFFFFFF
@@ -121,6 +136,10 @@ class EmulatorCounters:
     end_stops: int = 0            # periods that ended with the piston on an end cap (_end_stops)
     plant_failures: int = 0       # a leg's plant state became unusable and was reset to rest
     errors: int = 0               # unexpected exceptions in a tick (reported, not fatal)
+    host_waits: int = 0           # periods held until the host's answer arrived (host lockstep)
+    host_missed: int = 0          # periods whose answer did not come within host_lockstep_s
+    host_gone: int = 0            # times the host was taken as gone (HOST_GONE_S of misses)
+    rx_bytes: int = 0             # bytes received from the host
 
 
 class ArduinoEmulator:
@@ -145,12 +164,16 @@ class ArduinoEmulator:
     on_record : callable, optional
         Called with a dict for every other notable event (fault switched,
         unplugged, plugged), for logs.
+    host_lockstep_s : float
+        > 0: host lockstep (see :meth:`run`), each period held at most this
+        long (s of wall clock) for the host's answer; 0: the wall clock.
     """
 
     def __init__(self, config: Config, driver: DriverConfig, n_legs: int = 1,
                  link: str | Path | None = None, start_us: int = 0, seed: int = 0,
                  on_event: Callable[[ValveEvent], None] | None = None,
-                 on_record: Callable[[dict], None] | None = None) -> None:
+                 on_record: Callable[[dict], None] | None = None,
+                 host_lockstep_s: float = 0.0) -> None:
         # numba compile/cache load: not at import, and not in the first tick either
         # (a cold cache would stall the Arduino's first period by seconds).
         from hipwalk_sim.simulated_leg import SimulatedLeg, warm_up
@@ -160,8 +183,11 @@ class ArduinoEmulator:
         if not 1 <= n_legs <= len(driver.calibration):
             raise ConfigError(f"n_legs must be in 1..{len(driver.calibration)} (calibration slots "
                               f"of driver.yaml), got {n_legs}")
+        if not host_lockstep_s >= 0.0:
+            raise ValueError(f"host_lockstep_s must be >= 0, got {host_lockstep_s!r}")
         self.config = config
         self.driver = driver
+        self.host_lockstep_s = float(host_lockstep_s)
         self.n_legs = n_legs
         self.link = Path(link) if link is not None else None
         self.period_us = round(config.control.period_s * 1e6)
@@ -184,9 +210,16 @@ class ArduinoEmulator:
         # Faults (plain attributes: set from any thread).
         self.corrupt_rate = 0.0
         self.drop_rate = 0.0
-        self._stall_until = 0.0
-        self._unplug_until = 0.0
+        self._stall_until_us = 0
+        self._unplug_until_us = 0
         self._unplug_reset = False
+        # Host lockstep: frames read while holding (applied at the next tick), whether the
+        # host spoke on this pty, seconds of unanswered holding since it last did, and the
+        # sequence of this tick's intact sensor frame (None: none sent, nothing to answer).
+        self._pending: list[codec.Frame] = []
+        self._host_spoke = False
+        self._silent_s = 0.0
+        self._awaiting: int | None = None
         self._reset_arduino()
 
     # --- Arduino state ----------------------------------------------------------
@@ -221,6 +254,8 @@ class ArduinoEmulator:
         tty.setraw(slave)  # no echo, no line editing: a raw byte pipe like a UART
         os.set_blocking(master, False)
         self._master, self._slave = master, slave
+        self._host_spoke = False  # a new port: no host has spoken on it yet
+        self._pending = []
         self.slave_name = os.ttyname(slave)
         if self.link is not None:
             temporary = self.link.with_name(self.link.name + ".new")
@@ -261,19 +296,33 @@ class ArduinoEmulator:
         if drop is not None:
             self.drop_rate = drop
 
+    def fault_clock_us(self) -> int:
+        """Microseconds on the clock the timed faults (stall, unplug) count on.
+
+        The wall clock (``time.monotonic_ns()``); in host lockstep the
+        emulator's own clock: periods run since the start x period (never
+        reset, unlike ``t_us``), so S seconds are S x rate_hz periods.
+        """
+        if self.host_lockstep_s > 0.0:
+            return self.counters.ticks * self.period_us
+        return time.monotonic_ns() // 1000
+
     def stall(self, seconds: float) -> None:
-        """Send nothing for ``seconds`` (the Arduino keeps running)."""
-        self._stall_until = time.monotonic() + seconds
+        """Send nothing for ``seconds`` (the Arduino keeps running; see :meth:`fault_clock_us`)."""
+        with self._lock:  # between two ticks: exactly S x rate_hz periods in lockstep
+            self._stall_until_us = self.fault_clock_us() + round(seconds * 1e6)
 
     def unplug(self, seconds: float, reset: bool = False) -> None:
         """Pull the cable for ``seconds``; ``reset``: the Arduino restarts when it is back."""
-        self._unplug_reset = reset
-        self._unplug_until = time.monotonic() + seconds
+        with self._lock:
+            self._unplug_reset = reset
+            self._unplug_until_us = self.fault_clock_us() + round(seconds * 1e6)
 
     def clear_faults(self) -> None:
-        self.corrupt_rate = self.drop_rate = 0.0
-        self._stall_until = 0.0
-        self._unplug_until = min(self._unplug_until, time.monotonic())
+        with self._lock:
+            self.corrupt_rate = self.drop_rate = 0.0
+            self._stall_until_us = 0
+            self._unplug_until_us = min(self._unplug_until_us, self.fault_clock_us())
 
     def control(self, line: str) -> str:
         """Apply one control command (``corrupt 0.05``, ``stall 0.5``, ``clear``, ...)."""
@@ -325,16 +374,31 @@ class ArduinoEmulator:
         self.close_port()
 
     def run(self, poll: Callable[[], None] | None = None) -> None:
-        """The real-time loop (until :meth:`stop` or ``quit``); ``poll`` is called every tick."""
+        """The loop (until :meth:`stop` or ``quit``); ``poll`` is called every tick.
+
+        On the wall clock: one tick per period at absolute deadlines (late
+        ticks caught up). In host lockstep (``host_lockstep_s`` > 0): once
+        the host has spoken on this pty, a tick that sent an intact sensor
+        frame is followed by :meth:`wait_for_host` (its answer, at most
+        ``host_lockstep_s``); a tick more than one period late (held) is not
+        caught up, the deadlines start again from then: the emulator's clock
+        never runs ahead of the wall clock, and a loaded host slows it
+        instead of leaving periods unanswered. A host whose
+        holds went unanswered for :data:`HOST_GONE_S` in all has gone: no
+        holding until it sends a byte again.
+        """
         if self._master is None:
             self.open_port()
         period_s = self.period_us * 1e-6
+        lockstep = self.host_lockstep_s > 0.0
         next_time = time.monotonic()
         while not self._stop.is_set():
             next_time += period_s
             delay = next_time - time.monotonic()
             if delay > 0.0:
                 time.sleep(delay)
+            elif lockstep and delay < -period_s:
+                next_time = time.monotonic()  # held for the host: no catching up
             elif delay < -RESYNC_AFTER_S:
                 # The process was stopped: the Arduino's clock ran on without samples.
                 skipped = int(-delay / period_s)
@@ -346,6 +410,8 @@ class ArduinoEmulator:
                 if poll is not None:
                     poll()
                 self.tick()
+                if lockstep:
+                    self._hold_for_host()
             except Exception as exc:  # the Arduino never stops: report and go on
                 self.counters.errors += 1
                 if self.counters.errors == 1:
@@ -359,13 +425,72 @@ class ArduinoEmulator:
         with self._lock:
             self._tick()
 
+    # --- host lockstep ------------------------------------------------------------
+    def _hold_for_host(self) -> None:
+        """After a tick in host lockstep: wait for the answer to its frame (see :meth:`run`)."""
+        if self._awaiting is None or not self._host_spoke:
+            return
+        if self._silent_s >= HOST_GONE_S:
+            return  # gone: the emulator's own clock until the host speaks again
+        if self.wait_for_host(self._awaiting, self.host_lockstep_s):
+            self.counters.host_waits += 1
+            return
+        self.counters.host_missed += 1
+        self._silent_s += self.host_lockstep_s
+        self._emit_raw({"event": "host_missed", "seq": self._awaiting, "t_us": self.t_us,
+                        "wall_ns": time.monotonic_ns()})
+        if self._silent_s >= HOST_GONE_S:
+            self.counters.host_gone += 1
+            self._emit_raw({"event": "host_gone", "t_us": self.t_us,
+                            "wall_ns": time.monotonic_ns()})
+
+    def wait_for_host(self, seq: int, timeout_s: float) -> bool:
+        """Hold until the host's command answering sensor frame ``seq`` is on the pty.
+
+        Answered: command frames for ``seq`` or later carry a fresh set-point
+        for every leg the newest of them enables (with no leg enabled, one
+        such frame). What is read is kept and applied at the next tick, as
+        if it had arrived during the period. False after ``timeout_s`` (s of
+        wall clock), or when the port is closed or the emulator stops.
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self._lock:
+                if self._master is None:
+                    return False
+                data = self._receive()
+                if data:
+                    self._pending += self._decoder.feed(data)
+                    if self._answered(seq):
+                        return True
+                master = self._master
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0 or self._stop.is_set():
+                return False
+            try:
+                ready, _, _ = select.select([master], [], [], min(remaining, 0.01))
+            except (OSError, ValueError):  # closed meanwhile
+                return False
+            if ready and not data:
+                time.sleep(0.0002)  # readable but nothing came (hang-up): do not spin
+
+    def _answered(self, seq: int) -> bool:
+        fresh = 0
+        enabled = None
+        for frame in self._pending:
+            if isinstance(frame, codec.CommandFrame) and (frame.seq - seq) & _U32 < 1 << 31:
+                fresh |= frame.fresh_mask
+                enabled = frame.enable_mask
+        return enabled is not None and not enabled & ~fresh & ((1 << self.n_legs) - 1)
+
     def _tick(self) -> None:
-        now = time.monotonic()
+        now = self.fault_clock_us()
         self._handle_unplug(now)
         wall_ns = time.monotonic_ns()
         t_wire = self.clock_us
-        # 1. What the host sent since the last tick.
-        for frame in self._decoder.feed(self._receive()):
+        # 1. What the host sent since the last tick (with what came while holding for it).
+        frames, self._pending = self._pending, []
+        for frame in frames + self._decoder.feed(self._receive()):
             self._apply(frame, t_wire, wall_ns)
         errors = sum(self._decoder.errors.values())
         if errors != self._decoder_errors:
@@ -388,7 +513,7 @@ class ArduinoEmulator:
             legs=tuple(self._sample(i) for i in range(self.n_legs)))
         self._overrun = self._rx_overflow = False
         self._seq += 1
-        self._send(codec.encode(frame), now)
+        self._awaiting = frame.seq if self._send(codec.encode(frame), now) else None
         # 4. The plant over the next period, valve set-points held.
         for i in range(self.n_legs):
             self.advance_plant(i, self.supervisor.outputs[i] if self.supervisor.configured
@@ -492,6 +617,14 @@ class ArduinoEmulator:
 
     # --- I/O ----------------------------------------------------------------------
     def _receive(self) -> bytes:
+        data = self._read_host()
+        if data:
+            self._host_spoke = True
+            self._silent_s = 0.0
+            self.counters.rx_bytes += len(data)
+        return data
+
+    def _read_host(self) -> bytes:
         if self._master is None:
             return b""
         chunks = []
@@ -509,30 +642,34 @@ class ArduinoEmulator:
             chunks.append(data)
         return b"".join(chunks)
 
-    def _send(self, wire: bytes, now: float) -> None:
-        if self._master is None or now < self._stall_until:
+    def _send(self, wire: bytes, now_us: int) -> bool:
+        """Send a frame (faults applied); True if it went out whole and intact."""
+        if self._master is None or now_us < self._stall_until_us:
             self.counters.frames_stalled += 1
-            return
+            return False
         if self.drop_rate and self._rng.random() < self.drop_rate:
             self.counters.frames_dropped += 1
-            return
+            return False
+        intact = True
         if self.corrupt_rate and self._rng.random() < self.corrupt_rate:
             self.counters.frames_corrupted += 1
             wire = self._corrupt(wire)
+            intact = False  # the host cannot answer what it cannot decode
         try:
             written = os.write(self._master, wire)
         except BlockingIOError:
             self.counters.tx_overflow += 1
-            return
+            return False
         except OSError as exc:
             if exc.errno == errno.EIO:
                 self.counters.tx_overflow += 1
-                return
+                return False
             raise
         if written == len(wire):
             self.counters.frames_sent += 1
-        else:
-            self.counters.tx_overflow += 1
+            return intact
+        self.counters.tx_overflow += 1
+        return False
 
     def _corrupt(self, wire: bytes) -> bytes:
         data = bytearray(wire)
@@ -543,14 +680,14 @@ class ArduinoEmulator:
         garbage = bytes(self._rng.randrange(256) for _ in range(self._rng.randrange(1, 24)))
         return garbage + bytes(data)
 
-    def _handle_unplug(self, now: float) -> None:
-        if now < self._unplug_until:
+    def _handle_unplug(self, now_us: int) -> None:
+        if now_us < self._unplug_until_us:
             if self._master is not None:
                 self.close_port()
                 self._emit_raw({"event": "unplugged", "t_us": self.t_us,
                                 "wall_ns": time.monotonic_ns()})
-        elif self._master is None and self._unplug_until > 0.0:
-            self._unplug_until = 0.0
+        elif self._master is None and self._unplug_until_us > 0:
+            self._unplug_until_us = 0
             if self._unplug_reset:
                 self._unplug_reset = False
                 before = self._prev_safe_mask
@@ -580,6 +717,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--seed", type=int, default=0, help="seed of the fault draws")
     parser.add_argument("--corrupt", type=float, default=0.0, help="start with this corruption probability")
     parser.add_argument("--drop", type=float, default=0.0, help="start with this drop probability")
+    parser.add_argument("--host-lockstep", type=float, default=0.0, metavar="S",
+                        help="host lockstep: once the host speaks, hold each period that sent a "
+                             "sensor frame until the host's command answering it is on the pty, "
+                             "at most S seconds of wall clock (e.g. 0.05, below the driver's stall "
+                             "timeout); the emulator's clock (the plant's) never runs ahead of the "
+                             "wall clock, and stall/unplug durations count on it (default 0: the "
+                             "wall clock, as the Arduino)")
     parser.add_argument("--priority", type=int, default=0, metavar="NICE",
                         help="lower this process's nice value by NICE (e.g. 10) when permitted: "
                              "the emulator stands in for a separate microcontroller, so the "
@@ -606,7 +750,8 @@ def main(argv: list[str] | None = None) -> int:
         emulator = ArduinoEmulator(load_config(), load_driver_config(options.driver_config),
                                    n_legs=options.legs, link=options.link,
                                    start_us=options.start_us, seed=options.seed,
-                                   on_event=lambda event: write(event.as_dict()), on_record=write)
+                                   on_event=lambda event: write(event.as_dict()), on_record=write,
+                                   host_lockstep_s=options.host_lockstep)
         emulator.set_faults(corrupt=options.corrupt, drop=options.drop)
     except (ConfigError, ValueError) as exc:
         print(f"arduino_emulator: {exc}", file=sys.stderr)
@@ -636,9 +781,11 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, interrupt)
     signal.signal(signal.SIGTERM, interrupt)
     device = emulator.open_port()
+    timing = (f"host lockstep (hold <= {emulator.host_lockstep_s:g} s)" if emulator.host_lockstep_s
+              else "wall clock")
     print(f"arduino_emulator: pty {device}"
           f"{f' (link {emulator.link})' if emulator.link else ''}, {emulator.n_legs} leg(s) at "
-          f"{1e6 / emulator.period_us:g} Hz; Ctrl-C to stop", flush=True)
+          f"{1e6 / emulator.period_us:g} Hz, {timing}; Ctrl-C to stop", flush=True)
     try:
         emulator.run(poll)
     finally:
@@ -652,7 +799,8 @@ def main(argv: list[str] | None = None) -> int:
               f"not sent (stall/unplug), {c.tx_overflow} lost (host not reading); "
               f"{c.commands} commands, {c.configs} configurations, {c.rx_errors} refused; "
               f"{c.end_stops} end-stop impact(s), {c.plant_failures} plant failure(s), "
-              f"{c.errors} error(s)",
+              f"{c.errors} error(s); host lockstep: {c.host_waits} periods held for the host's "
+              f"answer, {c.host_missed} not answered in time, host gone {c.host_gone} time(s)",
               flush=True)
         if events is not None:
             events.close()

@@ -84,3 +84,105 @@ def test_control_commands_switch_the_faults(emulator):
     assert emulator.control("clear") == "ok" and (emulator.corrupt_rate, emulator.drop_rate) == (0, 0)
     assert [r["command"] for r in emulator.records if r["event"] == "fault"] == [
         "corrupt 0.5", "drop 0.25", "clear"]
+
+
+# --- host lockstep -------------------------------------------------------------------
+
+def test_an_answer_needs_a_fresh_set_point_for_every_leg_the_host_enables(tmp_path):
+    emu = ArduinoEmulator(load_config(), load_driver_config(), n_legs=2, host_lockstep_s=0.05)
+
+    def answered(*frames: codec.CommandFrame) -> bool:
+        emu._pending = list(frames)
+        return emu._answered(7)
+
+    assert not answered()
+    assert not answered(codec.CommandFrame(6, 1, 0b01, 0b01, (0, 0)))  # answers frame 6, not 7
+    assert answered(codec.CommandFrame(7, 1, 0b01, 0b01, (0, 0)))      # the one enabled leg
+    assert not answered(codec.CommandFrame(7, 1, 0b11, 0b01, (0, 0)))  # leg 1 still to come
+    assert answered(codec.CommandFrame(7, 1, 0b11, 0b01, (0, 0)),
+                    codec.CommandFrame(7, 2, 0b11, 0b10, (0, 0)))
+    assert answered(codec.CommandFrame(8, 1, 0b00, 0b00, (0, 0)))      # all disabled: any frame
+    assert answered(codec.ConfigFrame(1, 50, 1000, ((0, 0, 4095),) * 2),
+                    codec.CommandFrame(7, 1, 0b10, 0b10, (0, 0)))
+    with pytest.raises(ValueError):
+        ArduinoEmulator(load_config(), load_driver_config(), host_lockstep_s=-1.0)
+
+
+def test_host_lockstep_holds_the_clock_for_each_answer_and_stalls_on_the_emulator_clock(
+        tmp_path, monkeypatch):
+    import tty
+
+    from hipwalk_driver import emulator as emulator_module
+
+    records = []
+    # Held at most 5 s per period: no wait below can outlast it, however loaded the machine.
+    emu = ArduinoEmulator(load_config(), load_driver_config(), n_legs=1, link=tmp_path / "ard",
+                          host_lockstep_s=5.0, on_record=records.append)
+    port = emu.start()
+    host = os.open(port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    tty.setraw(host)
+    decoder = codec.FrameDecoder(skip_partial=True)
+
+    def frames(wait_s: float, expected: int = 10 ** 9) -> list[codec.SensorFrame]:
+        got: list[codec.Frame] = []
+        deadline = time.monotonic() + wait_s
+        while len(got) < expected and time.monotonic() < deadline:
+            if select.select([host], [], [], 0.01)[0]:
+                try:
+                    got += decoder.feed(os.read(host, 4096))
+                except BlockingIOError:
+                    pass
+        return [f for f in got if isinstance(f, codec.SensorFrame)]
+
+    try:
+        # Before the host speaks the emulator runs on its own (as an Arduino nobody listens to).
+        assert len(frames(0.3)) > 20
+        safe = emu.driver.calibration[0].valve.to_counts(emu.config.actuator.valve_current_center_a,
+                                                         emu.driver.dac_bits)
+        os.write(host, codec.encode(codec.ConfigFrame(1, 50, 1000, ((safe, 0, 4095),))))
+        wait_for = time.monotonic() + 10.0
+        seen: list[codec.SensorFrame] = []
+        while emu.counters.configs == 0 and time.monotonic() < wait_for:
+            seen += frames(0.01)
+        assert emu.counters.configs == 1
+        held = frames(0.3)  # the host has spoken: at most one more frame, then held
+        assert len(held) <= 2
+        last = (seen + held)[-1]
+        assert last.status & codec.STATUS_CONFIGURED
+        assert not frames(0.3)  # still held (no answer), well inside the 5 s
+        for heartbeat in range(1, 6):
+            os.write(host, codec.encode(codec.CommandFrame(last.seq, heartbeat, 1, 1, (safe + 100,))))
+            (answer,) = frames(10.0, expected=1)
+            # One period later on the emulator's clock, whatever the wall clock did; applied.
+            assert answer.seq == last.seq + 1 and answer.t_us - last.t_us == emu.period_us
+            assert answer.cmd_seq == last.seq and answer.safe_mask == 0
+            time.sleep(0.05)  # a slow host: the emulator's clock waits
+            assert not frames(0.05)
+            last = answer
+        assert emu.counters.host_waits >= 5 and emu.counters.host_missed == 0
+        # A timed fault counts on the emulator's clock: exactly 0.2 s x 1 kHz periods unsent.
+        stalled = emu.counters.frames_stalled
+        emu.stall(0.2)
+        os.write(host, codec.encode(codec.CommandFrame(last.seq, 6, 1, 1, (safe + 100,))))
+        # No frame sent, nothing to hold for: the watchdog trips on the emulator's clock.
+        after = frames(10.0, expected=1)
+        assert after and after[0].t_us - last.t_us == 201 * emu.period_us
+        assert emu.counters.frames_stalled - stalled == 200
+        (trip,) = [e for e in emu.events if e.event == "safe" and e.reason == "watchdog"]
+        assert 50.0 < trip.elapsed_ms <= 51.0
+        # A host that stops answering: each period held up to S, a miss; gone after
+        # HOST_GONE_S of misses (here 4 x 0.05 s), then the emulator's own clock (1 kHz).
+        monkeypatch.setattr(emulator_module, "HOST_GONE_S", 0.19)
+        emu.host_lockstep_s = 0.05
+        waits = emu.counters.host_waits
+        os.write(host, codec.encode(codec.CommandFrame(after[0].seq, 7, 1, 1, (safe + 100,))))
+        wait_for = time.monotonic() + 10.0
+        while not emu.counters.host_gone and time.monotonic() < wait_for:
+            frames(0.05)
+        assert emu.counters.host_waits == waits + 1  # the frame after the stall, answered
+        assert emu.counters.host_gone == 1 and emu.counters.host_missed == 4
+        assert len(frames(0.3)) > 20
+        assert [r for r in records if r["event"] == "host_gone"]
+    finally:
+        os.close(host)
+        emu.stop()

@@ -124,8 +124,9 @@ def test_a_command_reaches_the_valve_and_the_watchdog_makes_it_safe_within_the_b
     period_ms = rig.emulator.period_us / 1000
     watchdog_ms = rig.driver.watchdog_ms
     # On the emulator's (the Arduino's) clock: more than the watchdog, at most one period
-    # more. (The wall-clock figure is asserted in tests/test_hil.py, where the emulator is a
-    # process of its own; here it shares the interpreter with the link and pytest.)
+    # more. (The wall-clock figure is asserted in tests/realtime/test_hil_realtime.py, where
+    # the emulator is a process of its own; here it shares the interpreter with the link and
+    # pytest.)
     assert watchdog_ms < event.elapsed_ms <= watchdog_ms + period_ms
     assert rig.emulator.supervisor.outputs[0] == valve.to_counts(CENTRE_A, 12)
     # The link saw the trip in the frames.
