@@ -88,7 +88,8 @@ class Graph:
             ros_node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics,
                                          topics.STATE_QOS)]
         self.measured: dict[str, object] = {}
-        self.watchdog_trips: list[dict] = []  # the safe transitions the tests expected
+        self.watchdog_trips: list[dict] = []  # the watchdog transitions the tests checked
+        self.commands_stopped: list[tuple[int, int]] = []  # wall_ns windows the tests stopped them
 
     def _on_torque(self, msg: HipTorque) -> None:
         self.torque[msg.sequence] = msg
@@ -474,11 +475,23 @@ def safe_event_after(graph: Graph, since_ns: int, what: str) -> dict:
     return found[0]
 
 
-def check_safe_bound(event: dict, label: str, graph: Graph) -> None:
+def check_safe_bound(event: dict, label: str, graph: Graph, controllers_may_precede: bool = False
+                     ) -> None:
+    """The first safe transition after the commands stopped: the Arduino's watchdog, in
+    (watchdog, watchdog + one period] after the last valid command on the emulator's clock.
+
+    ``controllers_may_precede``: the port stays open, so the controllers' safe command (their
+    sensor timeout, 0.1 s on the host's wall clock) can reach the Arduino; it comes first
+    only if the emulator ran at less than half real time meanwhile (never seen). That is
+    safe earlier, still within the bound, and recorded as such."""
     watchdog_ms = load_driver_config().watchdog_ms
     period_ms = 1.0
     graph.measured[f"{label}_safe_after_last_command_ms"] = round(event["elapsed_ms"], 3)
     graph.measured[f"{label}_safe_after_last_command_wall_ms"] = round(event["elapsed_wall_ms"], 3)
+    graph.measured[f"{label}_safe_reason"] = event["reason"]
+    if controllers_may_precede and event["reason"] == "disabled":
+        assert event["elapsed_ms"] <= watchdog_ms + period_ms
+        return
     graph.watchdog_trips.append(event)
     assert event["reason"] == "watchdog"
     assert watchdog_ms < event["elapsed_ms"] <= watchdog_ms + period_ms
@@ -493,13 +506,15 @@ def test_a_stalled_stream_is_an_error_and_the_valve_goes_safe_within_the_bound(g
                               "an ERROR for the stall")
     assert "stalled" in error.message
     # No samples -> no commands -> the Arduino's watchdog centres the spool.
-    check_safe_bound(safe_event_after(graph, sent_ns, "the valve safe"), "stall", graph)
+    check_safe_bound(safe_event_after(graph, sent_ns, "the valve safe"), "stall", graph,
+                     controllers_may_precede=True)
     # The valve's state is unknown while stalled: ERROR too.
     graph.wait_status(since, lambda s: level(s) == DiagnosticStatus.ERROR[0], "valve ERROR",
                       name=VALVE)
     # The stream comes back by itself; the controllers take over again.
     graph.wait_status(time.monotonic(), lambda s: value(s, "state") == "streaming",
                       "streaming again")
+    graph.commands_stopped.append((sent_ns, time.monotonic_ns()))
     check_tracking_resumes(graph, "stall")
     assert any(e["event"] == "active" and e["wall_ns"] > sent_ns for e in graph.events())
     graph.wait_status(time.monotonic(), lambda s: level(s) == DiagnosticStatus.OK[0]
@@ -517,6 +532,7 @@ def test_an_unplugged_port_is_an_error_retried_and_resumed_without_a_restart(gra
     back = graph.wait_status(since, lambda s: value(s, "state") == "streaming"
                              and int(value(s, "reconnects")) >= 1, "reconnected", timeout_s=20.0)
     graph.measured["reconnects"] = int(value(back, "reconnects"))
+    graph.commands_stopped.append((sent_ns, time.monotonic_ns()))
     first = graph.wait_tracking(1)
     assert first > last_before  # the sequence continues
     check_tracking_resumes(graph, "unplug")
@@ -568,7 +584,9 @@ def test_every_safe_transition_of_the_run_is_explained_and_within_the_bound(grap
                                                  if e["event"] == "host_missed"])
     assert all(watchdog_ms < e["elapsed_ms"] <= watchdog_ms + 1.0 for e in trips), trips
     assert {e["reason"] for e in safe} <= {"watchdog", "disabled", "configured"}
+    assert all(e in trips for e in graph.watchdog_trips)
     if graph.lockstep:
         # The commands stopped only where the tests stopped them (stall, unplug): the
         # loaded host never let the valve go uncommanded for a watchdog period.
-        assert [e["t_us"] for e in trips] == [e["t_us"] for e in graph.watchdog_trips]
+        assert all(any(start <= e["wall_ns"] <= end for start, end in graph.commands_stopped)
+                   for e in trips), (trips, graph.commands_stopped)
