@@ -14,21 +14,23 @@ serial I/O, runs the full graph::
 
 Like the Arduino it runs on the wall clock: one sample per period at
 absolute deadlines (a late tick is caught up, never skipped unless the
-process was stopped for over a second). With ``--host-lockstep S`` it runs
-in **host lockstep** instead (as ``arduino_simavr --host-lockstep S``, see
-:meth:`ArduinoEmulator.run`): once the host speaks, each period that sent
-a sensor frame holds the emulator's clock until the host's command
-answering that frame is on the pty (at most S seconds of wall clock,
-counted as a miss), never running ahead of the wall clock; a host silent
-for :data:`HOST_GONE_S` of waiting has gone (no holding until it speaks
-again), so the watchdog, a stall or an unplug play out on the emulator's
-own clock. The emulator's clock is the plant's: every bound (watchdog +
-one period) is then measured on it, whatever the host's load. Per tick: read what the host sent
+process was stopped for over a second). Per tick: read what the host sent
 and apply it through :class:`~hipwalk_driver.supervisor.ValveSupervisor`
 (the firmware's failsafe, same rules), run the watchdog, sample the plant
 and send the frame, then advance the plant one period with the valve
 set-points held. Its clock (``t_us`` of the frames) is that of the plant:
 ``start_us + k * period_us``, wrapping at 2^32 like ``micros()``.
+
+With ``--host-lockstep S`` it runs in **host lockstep** instead (as
+``arduino_simavr --host-lockstep S``; see :meth:`ArduinoEmulator.run`):
+once the host speaks, each period that sent a sensor frame holds the
+emulator's clock until the host's command answering that frame is on the
+pty (at most S seconds of wall clock, then counted as a miss), never
+running ahead of the wall clock; a host silent for
+:data:`~hipwalk_driver.simavr.HOST_GONE_S` of holding has gone (no holding
+until it speaks again), so the watchdog, a stall or an unplug play out on
+the emulator's own clock. That clock is the plant's: every bound (watchdog
++ one period) is then measured on it, whatever the host's load.
 
 Faults, switchable at run time (methods, or datagrams on ``--control``):
 
@@ -720,8 +722,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--host-lockstep", type=float, default=0.0, metavar="S",
                         help="host lockstep: once the host speaks, hold each period that sent a "
                              "sensor frame until the host's command answering it is on the pty, "
-                             "at most S seconds of wall clock (e.g. 0.05, below the driver's stall "
-                             "timeout); the emulator's clock (the plant's) never runs ahead of the "
+                             "at most S seconds of wall clock (e.g. 0.03, well below the driver's "
+                             "100 ms stall timeout); the emulator's clock (the plant's) never runs "
+                             "ahead of the "
                              "wall clock, and stall/unplug durations count on it (default 0: the "
                              "wall clock, as the Arduino)")
     parser.add_argument("--priority", type=int, default=0, metavar="NICE",
