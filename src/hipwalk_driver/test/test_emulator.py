@@ -145,10 +145,12 @@ def test_host_lockstep_holds_the_clock_for_each_answer_and_stalls_on_the_emulato
         while emu.counters.configs == 0 and time.monotonic() < wait_for:
             seen += frames(0.01)
         assert emu.counters.configs == 1
-        held = frames(0.3)  # the host has spoken: at most one more frame, then held
-        assert len(held) <= 2
-        last = (seen + held)[-1]
-        assert last.status & codec.STATUS_CONFIGURED
+        # The host has spoken: the tick that applied the configuration sends one frame (the
+        # first CONFIGURED one), then holds for its answer.
+        heard = seen + frames(0.3)
+        configured = [f for f in heard if f.status & codec.STATUS_CONFIGURED]
+        assert len(configured) == 1 and heard[-1] is configured[0]
+        last = configured[0]
         assert not frames(0.3)  # still held (no answer), well inside the 5 s
         for heartbeat in range(1, 6):
             os.write(host, codec.encode(codec.CommandFrame(last.seq, heartbeat, 1, 1, (safe + 100,))))
