@@ -61,7 +61,13 @@ class ForceNode(Node):
         force_step(new_estimator_state(), 0.0, piston_position(0.0, self._kernel_args[-1]), 0.0,
                    3e5, 3e5, self._config.control.period_s, *self._kernel_args)
         self._samples: collections.OrderedDict[int, HipSensors] = collections.OrderedDict()
-        self._torques: collections.OrderedDict[int, HipTorque] = collections.OrderedDict()
+        # Sequence -> hip torque (N m): the value, not the message (controllers_node's
+        # trajectory node reuses its message object).
+        self._torques: collections.OrderedDict[int, float] = collections.OrderedDict()
+        # One object each, filled and published per sample: building a message costs
+        # more than publishing it (rosidl's constructors import and default every field).
+        self._command = ValveCommand(enable=True)
+        self._force_state = ForceState()
         self._last_ns: int | None = None
         self._last_command: ValveCommand | None = None
         self._valve = self.create_publisher(ValveCommand, topics.VALVE_COMMAND, topics.COMMAND_QOS)
@@ -142,14 +148,14 @@ class ForceNode(Node):
             sample = self._samples.pop(msg.sequence, None)
             self._safe(sample.header if sample is not None else msg.header, msg.sequence)
             return
-        self._remember(self._torques, msg.sequence, msg)
+        self._remember(self._torques, msg.sequence, msg.hip_torque_nm)
         self._pair(msg.sequence)
 
     def _pair(self, sequence: int) -> None:
         if sequence in self._samples and sequence in self._torques:
             self._step(self._samples.pop(sequence), self._torques.pop(sequence))
 
-    def _step(self, sample: HipSensors, torque: HipTorque) -> None:
+    def _step(self, sample: HipSensors, hip_torque_nm: float) -> None:
         now_ns = stamp_ns(sample.header.stamp)
         gap_ns = self._period_ns if self._last_ns is None else now_ns - self._last_ns
         if gap_ns <= 0:
@@ -169,7 +175,7 @@ class ForceNode(Node):
         dt_s = samples_elapsed(gap_ns, self._period_ns) * self._config.control.period_s
         (spool, current, s, force_measured, force_desired, p1, p2, saturated,
          valve_saturated) = force_step(
-            self._estimator, torque.hip_torque_nm, sample.piston_position_m,
+            self._estimator, hip_torque_nm, sample.piston_position_m,
             sample.knee_angle_rad, sample.chamber_1_pressure_pa, sample.chamber_2_pressure_pa,
             dt_s, *self._kernel_args)
         if not (math.isfinite(spool) and math.isfinite(current)):
@@ -180,15 +186,14 @@ class ForceNode(Node):
             self._estimator[:] = 0.0
             self._safe(sample.header, sample.sequence)
             return
-        command = ValveCommand()
+        command = self._command
         command.header = sample.header
         command.sequence = sample.sequence
         command.spool_position_m = spool
         command.valve_current_a = current
-        command.enable = True
         self._last_command = command
         self._valve.publish(command)
-        state = ForceState()
+        state = self._force_state
         state.header = sample.header
         state.sequence = sample.sequence
         state.force_desired_n = force_desired

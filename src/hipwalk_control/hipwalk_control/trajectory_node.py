@@ -66,6 +66,9 @@ class TrajectoryNode(Node):
         self._last_ns: int | None = None
         self._estimator = new_trajectory_state()
         self._last_answer: HipTorque | None = None
+        # One object, filled and published per sample (building a message costs more
+        # than publishing it); so the last answer is always the newest.
+        self._answer = HipTorque()
         self._configure(self._params.config)
         # Compile (or load from numba's cache) before the first sample arrives.
         trajectory_step(new_trajectory_state(), 0.0, piston_position(0.0, self._kernel_args[-1]),
@@ -116,9 +119,9 @@ class TrajectoryNode(Node):
                 f"{self._watch.timeout_s:g} s: sensor loss, not commanding until samples return")
 
     def _publish(self, answer: HipTorque) -> None:
-        self._publisher.publish(answer)
         if self._downstream is not None:
-            self._downstream.on_torque(answer)
+            self._downstream.on_torque(answer)  # first: the valve command is the deadline
+        self._publisher.publish(answer)
 
     def _on_sensors(self, msg: HipSensors) -> None:
         if self._downstream is not None:
@@ -152,7 +155,7 @@ class TrajectoryNode(Node):
             self._estimator, (now_ns - self._t0_ns) * 1e-9, msg.piston_position_m,
             msg.knee_angle_rad, msg.chamber_1_pressure_pa, msg.chamber_2_pressure_pa, dt_s,
             *self._kernel_args)
-        out = HipTorque()
+        out = self._answer
         out.header = msg.header
         out.sequence = msg.sequence
         out.hip_torque_nm = torque

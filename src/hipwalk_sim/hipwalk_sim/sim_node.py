@@ -87,6 +87,11 @@ class LegPort:
             lambda msg: on_command(self, msg), topics.COMMAND_QOS)
         self.latest: ValveCommand | None = None
         self.last_sample: HipSensors | None = None
+        # One object each, filled per sample (building a message costs more than
+        # publishing it); last_sample is then this one, holding the newest sample.
+        self.sample_msg = HipSensors()
+        self.sample_msg.header.frame_id = self.frame_id
+        self.joint_msg = JointState(name=self.joint_names)
         self.timing = LoopTiming()
 
 
@@ -160,6 +165,7 @@ class SimNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_timer(DIAGNOSTICS_POLL_S, self._publish_diagnostics)
         self._clock_pub = self.create_publisher(Clock, topics.CLOCK, topics.CLOCK_QOS)
+        self._clock_msg = Clock()
         self._k = 0
         self._lock = threading.Lock()
         self._started = False
@@ -190,9 +196,8 @@ class SimNode(Node):
             return
         for port in self._legs:
             piston_m, theta2_rad, p1_pa, p2_pa = port.plant.sample()
-            msg = HipSensors()
+            msg = port.sample_msg
             msg.header.stamp = to_stamp(stamp_ns)
-            msg.header.frame_id = port.frame_id
             msg.sequence = self._k
             msg.chamber_1_pressure_pa = p1_pa
             msg.chamber_2_pressure_pa = p2_pa
@@ -204,13 +209,13 @@ class SimNode(Node):
         if self._k % self._joint_divider == 0:
             for port in self._legs:
                 sample = port.last_sample
-                joints = JointState()
+                joints = port.joint_msg
                 joints.header = sample.header
-                joints.name = port.joint_names
                 joints.position = [theta1_from_piston(sample.piston_position_m, self._act),
                                    sample.knee_angle_rad]
                 port.joints.publish(joints)
-        self._clock_pub.publish(Clock(clock=to_stamp(self._k * self._period_ns)))
+        self._clock_msg.clock = to_stamp(self._k * self._period_ns)
+        self._clock_pub.publish(self._clock_msg)
         self._sent_at = time.monotonic()
 
     def _advance(self) -> None:
