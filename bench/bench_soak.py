@@ -6,8 +6,9 @@
 
 Runs ``bringup --legs 2 --timing realtime --record`` for the duration and prints
 
-* memory per process: RSS (``/proc/<pid>/status`` VmRSS) sampled every
-  ``--sample`` seconds: after the warm-up, at the end, the growth and the
+* memory per process: RSS and its anonymous part (``/proc/<pid>/status``
+  VmRSS, RssAnon) sampled every
+  ``--sample`` seconds: after the warm-up, at the end and the
   slope of a straight-line fit (MiB/min);
 * message loss: the recorder's DDS reception counts per topic (publication
   numbers: messages lost in transport), from the bag's metadata;
@@ -40,14 +41,20 @@ BRINGUP = ROOT / "install" / "hipwalk_bringup" / "lib" / "hipwalk_bringup" / "br
 LEGS = ("left", "right")
 
 
-def rss_mib(pid: int) -> float | None:
+def rss_mib(pid: int) -> tuple[float, float] | None:
+    """(VmRSS, RssAnon) of ``pid`` in MiB; None once it is gone.
+
+    VmRSS also counts the pages of shared libraries and of Fast DDS's shared
+    memory segments as they are first touched (bounded); RssAnon is the
+    process's own heap and stacks, where a leak shows.
+    """
     try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
+        fields = dict(line.split(":", 1) for line in
+                      Path(f"/proc/{pid}/status").read_text().splitlines() if ":" in line)
+        return (int(fields["VmRSS"].split()[0]) / 1024.0,
+                int(fields["RssAnon"].split()[0]) / 1024.0)
+    except (OSError, KeyError, ValueError):
         return None
-    return None
 
 
 class TorqueProbe:
@@ -120,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
             for pid, name in tagged(tag).items():
                 value = rss_mib(pid)
                 if value is not None:
-                    samples.setdefault(name, []).append((now, value))
+                    samples.setdefault(name, []).append((now, *value))
             heard = sum(entry[1] for bins in probe.sums.values() for entry in bins.values())
             print(f"soak: {now:6.0f} s, {heard} torque messages heard, {len(samples)} processes",
                   file=sys.stderr, flush=True)
@@ -137,15 +144,19 @@ def main(argv: list[str] | None = None) -> int:
         log.close()
     print(f"\n# Soak: {options.minutes:g} min, two legs, realtime, recording "
           f"(bringup exit code {bringup.returncode}; log {log.name})\n")
-    print("## Memory (RSS, MiB)\n")
-    print("| process | after warm-up | end | growth | slope (MiB/min) | samples |")
-    print("|---|---|---|---|---|---|")
+    print("## Memory (MiB): VmRSS, and RssAnon (the heap, where a leak shows)\n")
+    print("| process | RSS after warm-up | end | slope (MiB/min) | anon after warm-up | end | "
+          "slope (MiB/min) | samples |")
+    print("|---|---|---|---|---|---|---|---|")
     for name in sorted(samples):
         series = np.array(samples[name])
         late = series[series[:, 0] >= min(options.warmup, series[-1, 0])]
-        slope = np.polyfit(late[:, 0] / 60.0, late[:, 1], 1)[0] if len(late) > 2 else float("nan")
-        print(f"| {name} | {late[0, 1]:.1f} | {late[-1, 1]:.1f} | {late[-1, 1] - late[0, 1]:+.1f} "
-              f"| {slope:+.3f} | {len(series)} |")
+        cells = []
+        for column in (1, 2):
+            slope = (np.polyfit(late[:, 0] / 60.0, late[:, column], 1)[0] if len(late) > 2
+                     else float("nan"))
+            cells.append(f"{late[0, column]:.1f} | {late[-1, column]:.1f} | {slope:+.3f}")
+        print(f"| {name} | {' | '.join(cells)} | {len(series)} |")
     print("\n## Message loss (recorder's DDS publication numbers)\n")
     from hipwalk_bringup import bag_io
 

@@ -35,6 +35,7 @@ PERIOD_MS = CONFIG.control.period_s * 1e3
 # A hip torque the force controller is asked for that its F_d limit (limits.force_n)
 # clips and the valve cannot follow (the force node itself does not clip torque).
 STEP_TORQUE_NM = 2.0 * CONFIG.limits.hip_torque_nm
+RT_PRIORITY = 50  # bringup --rt-priority of the recorded realtime run
 
 
 def read_events(path) -> list[dict]:
@@ -337,19 +338,25 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
     tag = uuid.uuid4().hex
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
     start_bringup(processes, "--quiet", "--timing", "realtime", "--record", str(tmp_path),
-                  "--bag-name", "killed", tag=tag)
+                  "--bag-name", "killed", "--rt-priority", str(RT_PRIORITY), tag=tag)
     mcap_files = lambda: list((tmp_path / "killed").glob("*.mcap"))  # noqa: E731
     wait_until(lambda: mcap_files() and mcap_files()[0].stat().st_size > 2 * 2 ** 20, 180.0,
                ros_node.spin_once, "two chunks written")
-    # On the wall clock the loop's processes run under SCHED_FIFO (control.realtime_priority),
-    # bringup and the recorder under the normal scheduler.
+    # With --rt-priority the loop's processes run under SCHED_FIFO, bringup and the
+    # recorder one priority below.
     policies = {}
     for pid in tagged_processes(tag):
         program = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[1].decode()
-        policies[Path(program).name] = os.sched_getscheduler(pid)
-    fifo = os.SCHED_FIFO if os.geteuid() == 0 else os.SCHED_OTHER  # root: permitted
-    assert policies == {"bringup": os.SCHED_OTHER, "record": os.SCHED_OTHER,
-                        "sim_node": fifo, "controllers_node": fifo}, policies
+        policies[Path(program).name] = (os.sched_getscheduler(pid),
+                                        os.sched_getparam(pid).sched_priority)
+    loop = RT_PRIORITY
+    if os.geteuid() == 0:  # root: permitted
+        expected = {"bringup": (os.SCHED_FIFO, loop - 1), "record": (os.SCHED_FIFO, loop - 1),
+                    "sim_node": (os.SCHED_FIFO, loop), "controllers_node": (os.SCHED_FIFO, loop)}
+    else:
+        expected = dict.fromkeys(("bringup", "record", "sim_node", "controllers_node"),
+                                 (os.SCHED_OTHER, 0))
+    assert policies == expected, policies
     for pid in tagged_processes(tag):
         os.kill(pid, signal.SIGKILL)
     wait_until(lambda: not tagged_processes(tag), 10.0, what="every process gone")

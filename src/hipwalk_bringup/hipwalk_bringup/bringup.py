@@ -14,7 +14,10 @@ the force controller (under /left and /right for two legs, the right leg
 tracking -theta1d): by default both in one ``controllers_node`` process,
 which hands the sample and the torque from one to the other by a call
 (docs/BENCHMARKS.md: less latency and CPU), or with ``--controllers
-separate`` as two processes talking over DDS. Parameters (``--params-file``, ``-p``) are
+separate`` as two processes talking over DDS. On the wall clock (realtime,
+``--hardware``) with ``--rt-priority N`` (or ``control.realtime_priority``;
+default 0: off) the sim or driver and the controllers run under SCHED_FIFO
+priority N, bringup and the recorder at N - 1. Parameters (``--params-file``, ``-p``) are
 forwarded to every child. While the run goes on it prints progress; at the
 end (duration reached) it prints the tracking metrics of each leg, computed
 from the messages it received. On hardware the Arduino's clock is the time
@@ -271,11 +274,11 @@ def main(argv: list[str] | None = None) -> int:
         group, legs = build_children(options)
         priority = (config.control.realtime_priority if options.rt_priority is None
                     else options.rt_priority)
-        if options.timing in ("realtime", "hardware") and priority:
-            # The loop's processes only (not the recorder, whose chunk writes could
-            # hold a core): on two busy cores the normal scheduler delays them by ms.
-            for child in group.children:
-                child.extra_env[RT_PRIORITY_ENV] = str(priority)
+        if options.timing not in ("realtime", "hardware"):
+            priority = 0
+        for child in group.children if priority else ():
+            # The loop's processes: on two busy cores the normal scheduler delays them by ms.
+            child.extra_env[RT_PRIORITY_ENV] = str(priority)
         recorder, recorded, bag_path = None, None, None
         if options.record:
             bag_path = os.path.abspath(os.path.join(
@@ -290,17 +293,27 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     import rclpy
-    from hipwalk_control.node_util import SPIN_SLICE_S, StopSignals
-    from rclpy.executors import SingleThreadedExecutor
+    from hipwalk_control.node_util import (SPIN_SLICE_S, StopSignals, make_executor,
+                                           set_realtime_priority)
     from rclpy.task import Future
 
     from hipwalk_bringup.monitor import Monitor
 
     stop_signals = StopSignals().install()  # SIGTERM ends the run like Ctrl-C
+    if priority:
+        # One below the loop for bringup's monitor and the recorder (a child: it
+        # inherits this): the loop preempts them, but whatever else runs on the
+        # machine does not starve them of the messages they must keep up with.
+        print(f"bringup: {set_realtime_priority(max(1, priority - 1))} for bringup and the "
+              f"recorder, {priority} for the sim or driver and the controllers", flush=True)
     rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     monitor = Monitor(legs, config, options.settle,
                       time_axis="stamp" if options.hardware else "sequence")
-    executor = SingleThreadedExecutor()
+    # rclpy's C++ EventsExecutor in every mode: spun in 0.1 s slices for a whole run,
+    # the Python SingleThreadedExecutor grew bringup's native heap by ~50 MiB per
+    # minute of two-leg traffic (RssAnon; tracemalloc saw no Python growth), the
+    # EventsExecutor stays flat (docs/RELIABILITY.md, the soak).
+    executor = make_executor("events")
     executor.add_node(monitor)
     print(f"bringup: {len(legs)} leg(s), gait {config.gait.name}, {options.timing}, "
           f"{'until Ctrl-C' if options.duration == 0 else f'{options.duration:g} s'}", flush=True)
