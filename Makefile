@@ -8,10 +8,10 @@ setup:
 test: setup
 	@scripts/run_tests.sh
 
-# Realtime hardware-in-the-loop tests (emulator + driver on the wall clock): on a quiet machine.
-# (make test runs the same faults in host lockstep: tests/test_hil.py.)
+# Hardware-in-the-loop fault tests: emulator in host lockstep (tests/test_hil.py) and on
+# the wall clock (tests/realtime, a quiet machine). Not in make test yet (issue 5).
 test-hil: setup
-	@source scripts/env.sh && python -m pytest -ra tests/realtime
+	@source scripts/env.sh && python -m pytest -ra tests/test_hil.py tests/realtime
 
 clean:
 	rm -rf build install log .venv

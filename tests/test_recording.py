@@ -78,12 +78,18 @@ def two_leg_run(ros_node, tmp_path_factory):
                               str(DURATION_S), "--settle", str(SETTLE_S), "--quiet",
                               "--record", str(folder), "--bag-name", "two")
         wait_until(lambda: len(left.messages) > 10, 120.0, ros_node.spin_once, "the graph running")
-        hashes = {}
-        for leg in ("left", "right"):
-            for name in LEG_TOPICS:
-                topic = f"/{leg}/{name}"
-                hashes[topic] = {str(info.topic_type_hash)
-                                 for info in ros_node.get_publishers_info_by_topic(topic)}
+        # Discovery of publishers this probe does not subscribe to is asynchronous:
+        # collect each topic's announced hashes as they appear, while the graph runs.
+        hashes = {f"/{leg}/{name}": set() for leg in ("left", "right") for name in LEG_TOPICS}
+
+        def collect() -> bool:
+            for topic, seen in hashes.items():
+                if not seen:
+                    seen.update(str(info.topic_type_hash)
+                                for info in ros_node.get_publishers_info_by_topic(topic))
+            return all(hashes.values())
+
+        wait_until(collect, 60.0, ros_node.spin_once, "every publisher's type hash")
         wait_until(lambda: bringup.poll() is not None, 240.0, ros_node.spin_once,
                    "bringup to finish")
         log = group.output("bringup")
