@@ -94,7 +94,6 @@ from hipwalk_control.cascade import (TRAJECTORY_STATE_SIZE, force_step, new_traj
                                      trajectory_step)
 from hipwalk_control.estimator import new_estimator_state
 from hipwalk_control.gaits import gait_kernel_args, shaped_reference
-from hipwalk_control.geometry import piston_position
 from hipwalk_control.kernel import kernel, parallel_kernel, prange
 from hipwalk_control.params import (ActuatorParams, Config, ConfigError, Gait, RobotParams,
                                     kernel_params, replace)

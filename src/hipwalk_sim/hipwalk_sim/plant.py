@@ -448,13 +448,21 @@ def plant_step(state, hist, spool_cmd_m: float, robot, act, sim) -> float:
     return 0.0
 
 
-@kernel
-def plant_in_range(state, act) -> bool:
-    """True while the plant is physical: piston within its stroke, both chamber
-    pressures above 10 % of ambient, and the rates finite.
+#: Minimum chamber pressure of a physical state, as a fraction of ambient.
+MIN_PRESSURE_FRACTION = 0.1
+#: What :func:`plant_range_violation` returns: 0 in range, else the first check failed.
+RANGE_OK, RANGE_PISTON, RANGE_P1, RANGE_P2, RANGE_DTHETA1, RANGE_THETA2, RANGE_DSPOOL = range(7)
 
-    Outside this the integration has diverged (for example a step too long
-    for the spool's bandwidth), and nothing after it means anything.
+
+@kernel
+def plant_range_violation(state, act) -> int:
+    """Which physical check the plant state fails first (:data:`RANGE_OK` if none).
+
+    Checks, in order: piston within its stroke, both chamber pressures above
+    :data:`MIN_PRESSURE_FRACTION` of ambient, theta1', theta2 and the spool
+    rate finite. Outside this the integration has diverged (for example a
+    step too long for the spool's bandwidth), and nothing after it means
+    anything.
 
     Parameters
     ----------
@@ -462,13 +470,32 @@ def plant_in_range(state, act) -> bool:
         Plant state.
     act : ActuatorParamsK
         ``kernel_params`` of the plant's true ActuatorParams.
+
+    Returns
+    -------
+    int
+        One of the ``RANGE_*`` codes.
     """
     x = piston_position(state[THETA1], act)
-    return (0.0 <= x <= act.stroke_m
-            and state[P1] > 0.1 * act.ambient_pressure_pa
-            and state[P2] > 0.1 * act.ambient_pressure_pa
-            and math.isfinite(state[DTHETA1]) and math.isfinite(state[THETA2])
-            and math.isfinite(state[DSPOOL]))
+    if not 0.0 <= x <= act.stroke_m:
+        return RANGE_PISTON
+    if not state[P1] > MIN_PRESSURE_FRACTION * act.ambient_pressure_pa:
+        return RANGE_P1
+    if not state[P2] > MIN_PRESSURE_FRACTION * act.ambient_pressure_pa:
+        return RANGE_P2
+    if not math.isfinite(state[DTHETA1]):
+        return RANGE_DTHETA1
+    if not math.isfinite(state[THETA2]):
+        return RANGE_THETA2
+    if not math.isfinite(state[DSPOOL]):
+        return RANGE_DSPOOL
+    return RANGE_OK
+
+
+@kernel
+def plant_in_range(state, act) -> bool:
+    """True while the plant is physical (:func:`plant_range_violation` finds nothing)."""
+    return plant_range_violation(state, act) == RANGE_OK
 
 
 @kernel

@@ -16,6 +16,7 @@ import numpy as np
 from hipwalk_control.params import Config, ConfigError, kernel_params
 from hipwalk_control.pneumatics import spool_from_current
 from hipwalk_control.geometry import piston_position
+from hipwalk_sim import plant
 from hipwalk_sim.plant import (DSPOOL, DTHETA1, P1, P2, THETA1, THETA2, new_plant, plant_advance,
                                plant_in_range, sample_sensors)
 
@@ -77,19 +78,20 @@ class SimulatedLeg:
                                f"the integration diverged")
 
     def _out_of_range(self) -> str:
-        """What :func:`~hipwalk_sim.plant.plant_in_range` found wrong, in words."""
+        """What :func:`~hipwalk_sim.plant.plant_range_violation` found wrong, in words."""
         state, act = self.state, self._act
-        x = piston_position(state[THETA1], act)
-        found = []
-        if not 0.0 <= x <= act.stroke_m:
-            found.append(f"piston x = {x:.4g} m outside 0 .. {act.stroke_m:g} m")
-        for name, index in (("P1", P1), ("P2", P2)):
-            if not state[index] > 0.1 * act.ambient_pressure_pa:
-                found.append(f"{name} = {state[index]:.4g} Pa below 10 % of ambient")
-        for name, index in (("theta1'", DTHETA1), ("theta2", THETA2), ("spool rate", DSPOOL)):
-            if not math.isfinite(state[index]):
-                found.append(f"{name} = {float(state[index])!r}")
-        return ", ".join(found)
+        code = plant.plant_range_violation(state, act)
+        if code == plant.RANGE_PISTON:
+            return (f"piston x = {piston_position(state[THETA1], act):.4g} m outside "
+                    f"0 .. {act.stroke_m:g} m")
+        if code in (plant.RANGE_P1, plant.RANGE_P2):
+            name, index = ("P1", P1) if code == plant.RANGE_P1 else ("P2", P2)
+            return (f"{name} = {state[index]:.4g} Pa below "
+                    f"{plant.MIN_PRESSURE_FRACTION:.0%} of ambient")
+        name, index = {plant.RANGE_DTHETA1: ("theta1'", DTHETA1),
+                       plant.RANGE_THETA2: ("theta2", THETA2),
+                       plant.RANGE_DSPOOL: ("spool rate", DSPOOL)}[code]
+        return f"{name} = {float(state[index])!r}"
 
     @property
     def theta1_rad(self) -> float:
