@@ -14,6 +14,7 @@ import os
 import re
 import signal
 import subprocess
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +67,26 @@ def knee_impacts(theta2: np.ndarray, stop: float, release: float) -> int:
     return onsets
 
 
+def _missing(values: list[int]) -> list[int]:
+    """The numbers between min(values) and max(values) that are not in values."""
+    return sorted(set(range(min(values), max(values) + 1)) - set(values))
+
+
+def _resent(output: str) -> set[int]:
+    """Samples the sim sent again (lockstep: no valve command within lockstep_timeout_s)."""
+    return {int(k) for k in re.findall(r"no valve command for sample (\d+) ", output)}
+
+
+def _complete(values: list[int], resent: set[int]) -> bool:
+    """None missing between the first and the last; a number twice only if it was sent twice.
+
+    A sample the sim sends again reaches the recorder again, and the
+    controllers answer it again: the bag holds what was sent.
+    """
+    repeated = {v for v, n in Counter(values).items() if n > 1}
+    return not _missing(values) and repeated <= resent
+
+
 @pytest.fixture(scope="module")
 def two_leg_run(ros_node, tmp_path_factory):
     """bringup --legs 2 --record for 1.5 s of lockstep; the test node listens as well."""
@@ -102,27 +123,29 @@ def two_leg_run(ros_node, tmp_path_factory):
 
 
 def test_every_message_sent_is_recorded_once(two_leg_run):
+    """Every sample on every topic, each publication once (a resent sample is two)."""
     bag, _, _, _, log = two_leg_run
-    assert "sending the sample again" not in log  # else the sim sent some samples twice
+    resent = _resent(log)  # a loaded machine can stall the loop past lockstep_timeout_s
     meta, messages, counts = read_bag(bag)
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
     expected = [f"/{leg}/{name}" for leg in ("left", "right") for name in LEG_TOPICS] + ["/clock"]
     assert sorted(counts) == sorted(expected)
     listed = {t["topic_metadata"]["name"]: t["message_count"]
               for t in meta["topics_with_message_count"]}
-    for topic in expected:
-        assert counts[topic] == N, (topic, counts[topic])   # sent: N per topic
-        assert listed[topic] == N, topic                    # metadata.yaml agrees
-        values = messages[topic]
-        if hasattr(values[0], "sequence"):
-            assert sorted(m.sequence for m in values) == list(range(N)), topic
-        else:  # joint_states, /clock: one per sample, stamped k ms
-            assert sorted(stamp_ms(m) for m in values) == list(range(N)), topic
     reception = json.loads(meta["custom_data"]["hipwalk.reception"])
     for topic in expected:
-        r = reception[topic]
+        values = messages[topic]
+        if hasattr(values[0], "sequence"):
+            keys = [m.sequence for m in values]
+        else:  # joint_states, /clock: one per sample, stamped k ms, never resent
+            keys = [stamp_ms(m) for m in values]
+            assert len(keys) == N, topic
+        assert sorted(set(keys)) == list(range(N)), topic          # every sample
+        assert _complete(keys, resent), (topic, resent)             # twice only if sent twice
+        assert counts[topic] == listed[topic] == len(values), topic  # summary, metadata agree
+        r = reception[topic]  # DDS numbers the publications: each one received, once
         assert (r["received"], r["first_publication"], r["last_publication"],
-                r["lost_between"]) == (N, 1, N, 0), (topic, r)
+                r["lost_between"]) == (len(values), 1, len(values), 0), (topic, r)
 
 
 def test_recorded_values_are_what_was_published(two_leg_run):
@@ -160,8 +183,9 @@ def test_report_metrics_agree_with_the_raw_arrays(two_leg_run, tmp_path):
     config = load_config()
     _, messages, _ = read_bag(bag)
     for leg in ("left", "right"):
-        torque = sorted(messages[f"/{leg}/hip/torque"], key=lambda m: m.sequence)
-        force = sorted(messages[f"/{leg}/hip/force"], key=lambda m: m.sequence)
+        # One message per sample (a resent sample is answered twice, alike).
+        torque = [m for _, m in sorted({m.sequence: m for m in messages[f"/{leg}/hip/torque"]}.items())]
+        force = [m for _, m in sorted({m.sequence: m for m in messages[f"/{leg}/hip/force"]}.items())]
         t = np.array([m.sequence for m in torque]) * 1e-3
         settled = t >= SETTLE_S
         error = np.array([m.theta1_error_rad for m in torque])[settled]
@@ -184,14 +208,22 @@ def test_report_metrics_agree_with_the_raw_arrays(two_leg_run, tmp_path):
     assert printed == pytest.approx(data["metrics"]["left"]["rms_error_rad"], rel=1e-3)
 
 
-def _contiguous(values: list[int]) -> bool:
-    return sorted(values) == list(range(min(values), max(values) + 1))
-
-
 def test_sigint_and_sigterm_mid_run_leave_complete_bags(processes, ros_node, tmp_path):
+    """Two recorders stopped mid-run, with a controller stall between: nothing missing.
+
+    The stall (SIGSTOP of the controllers for longer than the sim's
+    lockstep_timeout_s) makes the sim send its sample again, as a loaded
+    machine does now and then: the bag holds that sample twice, as it was
+    sent, and nothing is missing.
+    """
+    import uuid
+
+    from test_graph_bringup import start_bringup, tagged_processes
+
+    tag = uuid.uuid4().hex
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
-    bringup = processes.start("hipwalk_bringup", "bringup", "--quiet", "--record", str(tmp_path),
-                              "--bag-name", "sigint")  # runs until interrupted
+    bringup = start_bringup(processes, "--quiet", "--record", str(tmp_path), "--bag-name", "sigint",
+                            tag=tag)  # runs until interrupted
     wait_until(lambda: len(torque.messages) > 100, 120.0, ros_node.spin_once, "the graph running")
     # A second recorder, stopped by SIGTERM while the graph runs on.
     other = processes.start("hipwalk_bringup", "record", str(tmp_path), "--name", "sigterm",
@@ -202,16 +234,33 @@ def test_sigint_and_sigterm_mid_run_leave_complete_bags(processes, ros_node, tmp
     wait_until(lambda: len(torque.messages) > seen + 100, 60.0, ros_node.spin_once, "messages")
     os.killpg(other.pid, signal.SIGTERM)
     assert other.wait(timeout=60) == 0, processes.output("record")
+
+    controllers = [pid for pid in tagged_processes(tag)
+                   if b"controllers_node" in Path(f"/proc/{pid}/cmdline").read_bytes()]
+    assert controllers, "no controllers_node among bringup's processes"
+    for pid in controllers:
+        os.kill(pid, signal.SIGSTOP)
+    try:
+        wait_until(lambda: _resent(processes.output("bringup")), 30.0, ros_node.spin_once,
+                   "the sim sending a sample again")
+    finally:
+        for pid in controllers:
+            os.kill(pid, signal.SIGCONT)
+    seen = len(torque.messages)
     wait_until(lambda: len(torque.messages) > seen + 200, 60.0, ros_node.spin_once, "messages")
     os.killpg(bringup.pid, signal.SIGINT)
     assert bringup.wait(timeout=90) == 0, processes.output("bringup")
     ros_node.spin_once(0.5)
     ros_node.destroy_subscription(torque.subscription)
+    resent = _resent(processes.output("bringup"))
 
     meta, messages, counts = read_bag(tmp_path / "sigint")
     assert meta["message_count"] == sum(counts.values()) > 0
     sensors = [m.sequence for m in messages["/hip/sensors"]]
-    assert min(sensors) == 0 and _contiguous(sensors)  # from the first sample, none missing
+    # From the first sample, none missing; the stalled sample is there twice.
+    assert min(sensors) == 0 and _complete(sensors, resent), (
+        _missing(sensors), meta["custom_data"]["hipwalk.reception"], processes.output("bringup"))
+    assert any(sensors.count(k) == 2 for k in resent), resent
     # Everything the test node heard before the interrupt is in the bag.
     assert set(torque.messages) <= {m.sequence for m in messages["/hip/torque"]}
 
@@ -219,7 +268,7 @@ def test_sigint_and_sigterm_mid_run_leave_complete_bags(processes, ros_node, tmp
     assert meta["message_count"] == sum(counts.values()) > 0
     assert json.loads(meta["custom_data"]["hipwalk.recorder"])["stopped_by"] == "SIGTERM"
     for topic in ("/hip/sensors", "/hip/torque", "/hip/force"):
-        assert _contiguous([m.sequence for m in messages[topic]]), topic
+        assert _complete([m.sequence for m in messages[topic]], resent), topic
     assert re.search(r"record: wrote .*sigterm: \d+ messages", processes.output("record"))
 
 
