@@ -8,10 +8,10 @@ setup:
 test: setup
 	@scripts/run_tests.sh
 
-# Hardware-in-the-loop fault tests: emulator in host lockstep (tests/test_hil.py) and on
-# the wall clock (tests/realtime, a quiet machine). Not in make test yet (issue 5).
+# Hardware-in-the-loop fault tests with the emulator on the wall clock (tests/realtime: a
+# quiet machine). Their host-lockstep twins (tests/test_hil.py) are in make test.
 test-hil: setup
-	@source scripts/env.sh && python -m pytest -ra tests/test_hil.py tests/realtime
+	@source scripts/env.sh && python -m pytest -ra tests/realtime
 
 clean:
 	rm -rf build install log .venv

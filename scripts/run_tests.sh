@@ -7,8 +7,6 @@ source "$ROOT/scripts/env.sh"
 cd "$ROOT"
 dirs=()
 for d in src/*/test tests; do [ -d "$d" ] && dirs+=("$d"); done
-# tests/test_hil.py (the HIL faults, emulator in host lockstep) and tests/realtime (the
-# same on the wall clock) run separately: `make test-hil`. test_hil.py passes alone, but
-# failed 5 of 10 once inside the whole suite (cause not found yet: issue 5).
-# tests/test_graph_hardware.py (bringup --hardware through the emulator) is part of this run.
-exec python -m pytest -ra --ignore=tests/realtime --ignore=tests/test_hil.py "$@" "${dirs[@]}"
+# tests/realtime (the HIL faults with the emulator on the wall clock) needs a quiet
+# machine: `make test-hil`. Their host-lockstep twins, tests/test_hil.py, are part of this run.
+exec python -m pytest -ra --ignore=tests/realtime "$@" "${dirs[@]}"

@@ -1,6 +1,6 @@
 """Helpers for graph tests: real node processes on a private ROS domain.
 
-Every test session picks its own random ROS_DOMAIN_ID (conftest.py) and
+Every test module gets its own ROS_DOMAIN_ID (conftest.py: fresh shared-memory ports) and
 keeps discovery on localhost, so two runs on one machine never see each
 other. Every process a test starts is stopped by that test (SIGINT, a
 bounded wait, then SIGKILL), also when the test fails.
@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import time
+import uuid
 from pathlib import Path
 from typing import Callable
 
@@ -32,6 +33,9 @@ class Processes:
     def __init__(self, log_dir: Path) -> None:
         self.log_dir = log_dir
         self.running: list[tuple[str, subprocess.Popen]] = []
+        # Every process started here, and every process those start (bringup's
+        # children, in sessions of their own), inherits this mark: stop_all finds them all.
+        self.mark = uuid.uuid4().hex
 
     def start(self, package: str, name: str, *args: str, label: str | None = None,
               env: dict | None = None) -> subprocess.Popen:
@@ -40,7 +44,7 @@ class Processes:
         process = subprocess.Popen(
             [str(executable(package, name)), *args],
             stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            env={**os.environ, **(env or {})},
+            env={**os.environ, **(env or {}), GROUP_MARK: self.mark},
             start_new_session=True,  # its own process group: a signal reaches its children
         )
         self.running.append((label, process))
@@ -65,9 +69,56 @@ class Processes:
         return process.returncode
 
     def stop_all(self) -> None:
+        """Stop every started process; then kill what they left running, and fail on it.
+
+        A process that outlives the one that started it (a child of a bringup
+        that was killed, or that did not stop it) would go on publishing on
+        this session's domain into the next tests.
+        """
         for _, process in reversed(self.running):
             self.stop(process)
         self.running.clear()
+        left = marked_processes(GROUP_MARK, self.mark)
+        if not left:
+            return
+        described = [f"{pid}: {_cmdline(pid)}" for pid in left]
+        for pid in left:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        wait_until(lambda: not marked_processes(GROUP_MARK, self.mark), 10.0,
+                   what="the processes left running to die")
+        raise AssertionError("processes left running after their test stopped its own:\n"
+                             + "\n".join(described))
+
+
+#: Environment variable carrying a Processes group's mark.
+GROUP_MARK = "HIPWALK_TEST_GROUP"
+
+
+def marked_processes(key: str, value: str) -> list[int]:
+    """PIDs of live (not zombie) processes whose environment has ``key=value``."""
+    needle = f"{key}={value}".encode()
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            if needle in (entry / "environ").read_bytes().split(b"\0"):
+                if "State:\tZ" not in (entry / "status").read_text():
+                    pids.append(int(entry.name))
+        except OSError:
+            continue
+    return pids
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return (Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
+                .decode(errors="replace").strip())
+    except OSError:
+        return "?"
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float, spin: Callable[[], None] | None = None,

@@ -13,25 +13,13 @@ import pytest
 
 from hipwalk_msgs.msg import HipTorque
 
-from graph import executable, wait_until
+from graph import executable, marked_processes, wait_until
 from test_graph_lockstep import Recorder
 
 
 def tagged_processes(tag: str) -> list[int]:
     """PIDs of live processes whose environment carries HIPWALK_TEST_TAG=tag."""
-    needle = f"HIPWALK_TEST_TAG={tag}".encode()
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            if needle in (entry / "environ").read_bytes().split(b"\0"):
-                status = (entry / "status").read_text()
-                if "State:\tZ" not in status:
-                    pids.append(int(entry.name))
-        except OSError:
-            continue
-    return pids
+    return marked_processes("HIPWALK_TEST_TAG", tag)
 
 
 def start_bringup(processes, *args: str, tag: str):

@@ -72,19 +72,20 @@ def _missing(values: list[int]) -> list[int]:
     return sorted(set(range(min(values), max(values) + 1)) - set(values))
 
 
-def _resent(output: str) -> set[int]:
-    """Samples the sim sent again (lockstep: no valve command within lockstep_timeout_s)."""
-    return {int(k) for k in re.findall(r"no valve command for sample (\d+) ", output)}
+def _resent(output: str) -> Counter:
+    """Samples the sim sent again, and how often (lockstep: no valve command within
+    lockstep_timeout_s, each time)."""
+    return Counter(int(k) for k in re.findall(r"no valve command for sample (\d+) ", output))
 
 
-def _complete(values: list[int], resent: set[int]) -> bool:
+def _complete(values: list[int], resent: Counter) -> bool:
     """None missing between the first and the last; a number twice only if it was sent twice.
 
     A sample the sim sends again reaches the recorder again, and the
     controllers answer it again: the bag holds what was sent.
     """
     repeated = {v for v, n in Counter(values).items() if n > 1}
-    return not _missing(values) and repeated <= resent
+    return not _missing(values) and repeated <= set(resent)
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +124,7 @@ def two_leg_run(ros_node, tmp_path_factory):
 
 
 def test_every_message_sent_is_recorded_once(two_leg_run):
-    """Every sample on every topic, each publication once (a resent sample is two)."""
+    """Every sample on every topic, each publication once (a resent sample once per send)."""
     bag, _, _, _, log = two_leg_run
     resent = _resent(log)  # a loaded machine can stall the loop past lockstep_timeout_s
     meta, messages, counts = read_bag(bag)
@@ -142,6 +143,8 @@ def test_every_message_sent_is_recorded_once(two_leg_run):
             assert len(keys) == N, topic
         assert sorted(set(keys)) == list(range(N)), topic          # every sample
         assert _complete(keys, resent), (topic, resent)             # twice only if sent twice
+        if topic.endswith("/sensors"):  # what the sim sends: once, and once per resend
+            assert all(keys.count(k) == 1 + n for k, n in resent.items()), (topic, resent)
         assert counts[topic] == listed[topic] == len(values), topic  # summary, metadata agree
         r = reception[topic]  # DDS numbers the publications: each one received, once
         assert (r["received"], r["first_publication"], r["last_publication"],
@@ -183,7 +186,7 @@ def test_report_metrics_agree_with_the_raw_arrays(two_leg_run, tmp_path):
     config = load_config()
     _, messages, _ = read_bag(bag)
     for leg in ("left", "right"):
-        # One message per sample (a resent sample is answered twice, alike).
+        # One message per sample (a resent sample may be answered again, alike).
         torque = [m for _, m in sorted({m.sequence: m for m in messages[f"/{leg}/hip/torque"]}.items())]
         force = [m for _, m in sorted({m.sequence: m for m in messages[f"/{leg}/hip/force"]}.items())]
         t = np.array([m.sequence for m in torque]) * 1e-3
@@ -257,10 +260,11 @@ def test_sigint_and_sigterm_mid_run_leave_complete_bags(processes, ros_node, tmp
     meta, messages, counts = read_bag(tmp_path / "sigint")
     assert meta["message_count"] == sum(counts.values()) > 0
     sensors = [m.sequence for m in messages["/hip/sensors"]]
-    # From the first sample, none missing; the stalled sample is there twice.
+    # From the first sample, none missing; the stalled sample once more per resend.
     assert min(sensors) == 0 and _complete(sensors, resent), (
         _missing(sensors), meta["custom_data"]["hipwalk.reception"], processes.output("bringup"))
-    assert any(sensors.count(k) == 2 for k in resent), resent
+    assert all(sensors.count(k) == 1 + n for k, n in resent.items()), (
+        resent, json.loads(meta["custom_data"]["hipwalk.reception"])["/hip/sensors"])
     # Everything the test node heard before the interrupt is in the bag.
     assert set(torque.messages) <= {m.sequence for m in messages["/hip/torque"]}
 
