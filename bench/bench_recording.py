@@ -68,8 +68,8 @@ def synthetic_publisher(legs: int, duration_s: float) -> int:
 
     rclpy.init()
     node = rclpy.create_node("synthetic_graph")
-    per_leg = ((HipSensors, topics.SENSORS, topics.SENSOR_QOS),
-               (JointState, topics.JOINT_STATES, topics.SENSOR_QOS),
+    per_leg = ((HipSensors, topics.SENSORS, topics.SENSOR_PUBLISHER_QOS),
+               (JointState, topics.JOINT_STATES, topics.SENSOR_PUBLISHER_QOS),
                (HipTorque, topics.TORQUE, topics.STATE_QOS),
                (ForceState, topics.FORCE, topics.STATE_QOS),
                (ValveCommand, topics.VALVE_COMMAND, topics.COMMAND_QOS))

@@ -59,9 +59,11 @@ def test_realtime_mode_runs_on_the_wall_clock_and_tracks(processes, ros_node):
                        for m in torque.messages.values()])
     assert abs(stamps.max() - time.time()) < 30.0  # wall-clock stamps, not simulated time
     late = [m for k, m in torque.messages.items() if k >= 1000]
-    assert len(late) > 500  # most periods answered (the exact share is a benchmark figure)
+    # Most periods answered (the exact share is a benchmark figure).
+    assert len(late) > 500, (len(late), processes.output("sim_node"))
     # Realtime depends on machine load (late commands disturb the loop), so the
     # bound is loose; lockstep is where exact tracking is tested.
     errors = np.array([m.theta1_error_rad for m in late])
     # Untracked, the RMS error would be ~0.21 rad; seen here 0.004-0.044 with load.
-    assert np.sqrt(np.mean(errors ** 2)) < 0.08
+    rms = np.sqrt(np.mean(errors ** 2))
+    assert rms < 0.08, (rms, processes.output("sim_node"))

@@ -12,12 +12,14 @@ and the ``mcap`` tools open (:mod:`hipwalk_bringup.bag_io`).
 
 Not losing messages:
 
-* Each subscription matches its publisher's reliability (topics.py):
-  reliable for the controllers' state and commands and ``/clock``, best
-  effort for the sensor streams (a reliable reader cannot match a
-  best-effort writer), with a deep history (``--depth``, default 10000
-  messages = 10 s at 1 kHz) so that a slow moment of this process never
-  overwrites a message DDS already received.
+* Each subscription matches its publisher's reliability (topics.py): all of
+  hipwalk's are reliable (the sensor streams too: published reliable, read
+  best effort by the controllers), so what a loaded moment loses on the way
+  is sent again; a topic of someone else's published best effort is read
+  best effort (a reliable reader cannot match a best-effort writer). Each
+  has a deep history (``--depth``, default 10000 messages = 10 s at 1 kHz)
+  so that a slow moment of this process never overwrites a message DDS
+  already received.
 * Messages are taken in a tight loop straight from the subscriptions (the
   rclpy executor costs ~0.5 ms per message, far too slow for 11 topics at
   1 kHz) and queued to a writer thread; the loop never waits for the disk.
@@ -67,11 +69,11 @@ def topic_table() -> tuple[list[tuple[str, str, bool, int]], list[tuple[str, str
     def row(name, msgtype, qos):
         return (name, msgtype, qos.reliability == ReliabilityPolicy.RELIABLE, qos.depth)
 
-    per_leg = [row(topics.JOINT_STATES, "sensor_msgs/msg/JointState", topics.SENSOR_QOS),
+    per_leg = [row(topics.JOINT_STATES, "sensor_msgs/msg/JointState", topics.SENSOR_PUBLISHER_QOS),
                row(topics.TORQUE, "hipwalk_msgs/msg/HipTorque", topics.STATE_QOS),
                row(topics.FORCE, "hipwalk_msgs/msg/ForceState", topics.STATE_QOS),
                row(topics.VALVE_COMMAND, "hipwalk_msgs/msg/ValveCommand", topics.COMMAND_QOS),
-               row(topics.SENSORS, "hipwalk_msgs/msg/HipSensors", topics.SENSOR_QOS)]
+               row(topics.SENSORS, "hipwalk_msgs/msg/HipSensors", topics.SENSOR_PUBLISHER_QOS)]
     shared = [row(topics.CLOCK, "rosgraph_msgs/msg/Clock", topics.CLOCK_QOS)]
     return per_leg, shared
 

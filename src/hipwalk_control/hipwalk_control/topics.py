@@ -5,9 +5,15 @@ Names are relative, so the same nodes run per leg under a namespace
 
 QoS choices (see README, "Topics"):
 
-* Sensor samples and joint states: **best effort, keep last 1**
-  (``qos_profile_sensor_data`` depth 1). A late sample is worthless to a
-  1 kHz controller; retransmitting it would only delay the next one.
+* Sensor samples and joint states: **read best effort, keep last 1**
+  (``SENSOR_QOS``, ``qos_profile_sensor_data`` depth 1). A late sample is
+  worthless to a 1 kHz controller; retransmitting it would only delay the
+  next one. **Published reliable, keep last 1000** (``SENSOR_PUBLISHER_QOS``):
+  a best-effort reader (the controllers) still gets no retransmission, but a
+  reliable one (the recorder) gets back what a loaded moment lost on the
+  way. A best-effort writer gave the recorder no way to: on the loaded
+  2-core machine it lost bursts of samples (47 in a row once, inside the
+  test suite) while the controllers got every one.
 * Commands (hip torque, valve command): **reliable, keep last 1, volatile**
   on the reading side. Reliable so that a command is not silently dropped on
   a loaded machine, depth 1 so that a command never queues behind a stale
@@ -35,6 +41,9 @@ DIAGNOSTICS = "/diagnostics"
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.BEST_EFFORT,
                         durability=DurabilityPolicy.VOLATILE)
+SENSOR_PUBLISHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                                  reliability=ReliabilityPolicy.RELIABLE,
+                                  durability=DurabilityPolicy.VOLATILE)
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)

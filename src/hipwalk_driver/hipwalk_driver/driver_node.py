@@ -225,9 +225,11 @@ class DriverNode(LifecycleNode):
         try:
             for index, port in enumerate(self._ports):
                 port.sensors = self.create_publisher(
-                    HipSensors, topics.leg_topic(port.leg, topics.SENSORS), topics.SENSOR_QOS)
+                    HipSensors, topics.leg_topic(port.leg, topics.SENSORS),
+                    topics.SENSOR_PUBLISHER_QOS)
                 port.joints = self.create_publisher(
-                    JointState, topics.leg_topic(port.leg, topics.JOINT_STATES), topics.SENSOR_QOS)
+                    JointState, topics.leg_topic(port.leg, topics.JOINT_STATES),
+                    topics.SENSOR_PUBLISHER_QOS)
                 port.commands = self.create_subscription(
                     ValveCommand, topics.leg_topic(port.leg, topics.VALVE_COMMAND),
                     lambda msg, i=index: self._on_command(i, msg), topics.COMMAND_QOS)

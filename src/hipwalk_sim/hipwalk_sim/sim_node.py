@@ -79,9 +79,9 @@ class LegPort:
         self.frame_id = f"{leg}_hip" if leg else "hip"
         self.joint_names = [f"{leg}_hip" if leg else "hip", f"{leg}_knee" if leg else "knee"]
         self.sensors = node.create_publisher(HipSensors, topics.leg_topic(leg, topics.SENSORS),
-                                             topics.SENSOR_QOS)
+                                             topics.SENSOR_PUBLISHER_QOS)
         self.joints = node.create_publisher(JointState, topics.leg_topic(leg, topics.JOINT_STATES),
-                                            topics.SENSOR_QOS)
+                                            topics.SENSOR_PUBLISHER_QOS)
         self.commands = node.create_subscription(
             ValveCommand, topics.leg_topic(leg, topics.VALVE_COMMAND),
             lambda msg: on_command(self, msg), topics.COMMAND_QOS)
