@@ -45,13 +45,16 @@ def test_lockstep_waits_for_the_command_and_resends_a_sample_left_unanswered(pro
 
 
 def test_realtime_mode_runs_on_the_wall_clock_and_tracks(processes, ros_node):
+    # As bringup runs a realtime graph (combined controllers, EventsExecutor): with the two
+    # controllers as separate processes on the Python executor a period costs ~1.8 ms of
+    # CPU on two cores, and a loaded machine then misses nearly every deadline (seen: 98 %).
+    events = {"HIPWALK_EXECUTOR": "events"}
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
-    processes.start("hipwalk_control", "trajectory_node")
-    processes.start("hipwalk_control", "force_node")
+    processes.start("hipwalk_control", "controllers_node", env=events)
     wait_until(lambda: torque.subscription.get_publisher_count() > 0, 60.0, ros_node.spin_once,
-               "trajectory_node")
+               "controllers_node")
     sim = processes.start("hipwalk_sim", "sim_node", "--ros-args", "-p", "timing_mode:=realtime",
-                          "-p", "duration_s:=2.5", "-p", "min_sensor_subscribers:=2")
+                          "-p", "duration_s:=2.5", "-p", "min_sensor_subscribers:=1", env=events)
     wait_until(lambda: sim.poll() is not None, 60.0, ros_node.spin_once, "the sim to finish")
     ros_node.destroy_subscription(torque.subscription)
     assert sim.returncode == 0, processes.output("sim_node")

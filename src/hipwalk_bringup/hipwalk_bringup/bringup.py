@@ -264,10 +264,9 @@ def main(argv: list[str] | None = None) -> int:
     options = parse_args(sys.argv[1:] if argv is None else argv)
     if not options.network:
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    # On the wall clock the nodes spin in rclpy's C++ EventsExecutor (less than half
-    # the CPU per period); lockstep keeps the default (see node_util.make_executor).
-    if options.timing in ("realtime", "hardware"):
-        os.environ.setdefault(EXECUTOR_ENV, "events")
+    # The nodes spin in rclpy's C++ EventsExecutor (less than half the CPU per period,
+    # and lockstep 1.3-1.4 sim-s per wall-s instead of 0.76-0.83; node_util.make_executor).
+    os.environ.setdefault(EXECUTOR_ENV, "events")
     try:
         config = load_config(extra_files=options.params_file,
                              overrides={"gait.name": options.gait} if options.gait else None)

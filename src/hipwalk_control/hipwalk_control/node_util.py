@@ -95,10 +95,9 @@ def make_executor(kind: str) -> Executor:
     ``single`` is rclpy's pure-Python ``SingleThreadedExecutor``; ``events``
     its C++ ``EventsExecutor`` (rclpy >= 7.1.4, experimental), which needs
     less than half the CPU per control period here (docs/BENCHMARKS.md).
-    bringup picks ``events`` on the wall clock (realtime, hardware), where
-    latency is what counts; lockstep keeps ``single``: there the graph runs as
-    fast as it can, and a faster graph outruns best-effort observers (the
-    recorder, test probes) on a loaded machine.
+    bringup picks ``events`` in every timing mode (lockstep 1.3-1.4 sim-s
+    per wall-s with it, 0.76-0.83 with ``single``); a node started on its own
+    (``ros2 run``) spins ``single`` unless ``HIPWALK_EXECUTOR`` says otherwise.
     """
     if kind == "events":
         from rclpy.experimental import EventsExecutor
