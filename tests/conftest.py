@@ -2,14 +2,13 @@
 
 Each module gets a domain of its own, and its own probe node on it:
 
-* Fast DDS's shared-memory ports are numbered by domain. A process a test
-  kills with SIGKILL leaves its ports behind ("zombie" ports); the next
-  participant that opens one finds it dead, destroys and recreates it, and
-  a stream already flowing through it loses a burst of messages (seen: 47
-  consecutive samples of a best-effort topic at the recorder, in a later
-  module; eProsima/Fast-DDS#5469). A fresh domain has fresh ports.
 * A process some test failed to stop, or a subscription it forgot on the
   probe, cannot reach into the next module's graph.
+* Fast DDS's shared-memory ports are numbered by domain. A process a test
+  kills with SIGKILL leaves its ports behind ("zombie" ports), and Fast DDS
+  reports that reopening one can disturb the streams through it
+  (eProsima/Fast-DDS#5469). A fresh domain has fresh ports. (Not reproduced
+  here as a loss; it is a precaution.)
 """
 from __future__ import annotations
 

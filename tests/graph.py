@@ -1,9 +1,10 @@
 """Helpers for graph tests: real node processes on a private ROS domain.
 
-Every test module gets its own ROS_DOMAIN_ID (conftest.py: fresh shared-memory ports) and
-keeps discovery on localhost, so two runs on one machine never see each
-other. Every process a test starts is stopped by that test (SIGINT, a
-bounded wait, then SIGKILL), also when the test fails.
+Every test module gets its own ROS_DOMAIN_ID (conftest.py) and keeps
+discovery on localhost, so one module's processes never reach the next's,
+and two runs on one machine rarely share a domain. Every process a test
+starts is stopped by that test (SIGINT, a bounded wait, then SIGKILL), also
+when the test fails, and so is every process those started (stop_all).
 """
 from __future__ import annotations
 
@@ -73,7 +74,7 @@ class Processes:
 
         A process that outlives the one that started it (a child of a bringup
         that was killed, or that did not stop it) would go on publishing on
-        this session's domain into the next tests.
+        this module's domain into the next tests.
         """
         for _, process in reversed(self.running):
             self.stop(process)

@@ -88,6 +88,11 @@ def _complete(values: list[int], resent: Counter) -> bool:
     return not _missing(values) and repeated <= set(resent)
 
 
+def _one_per_sample(messages: list) -> list:
+    """One message per sequence number, in sequence order."""
+    return [m for _, m in sorted({m.sequence: m for m in messages}.items())]
+
+
 @pytest.fixture(scope="module")
 def two_leg_run(ros_node, tmp_path_factory):
     """bringup --legs 2 --record for 1.5 s of lockstep; the test node listens as well."""
@@ -187,8 +192,8 @@ def test_report_metrics_agree_with_the_raw_arrays(two_leg_run, tmp_path):
     _, messages, _ = read_bag(bag)
     for leg in ("left", "right"):
         # One message per sample (a resent sample may be answered again, alike).
-        torque = [m for _, m in sorted({m.sequence: m for m in messages[f"/{leg}/hip/torque"]}.items())]
-        force = [m for _, m in sorted({m.sequence: m for m in messages[f"/{leg}/hip/force"]}.items())]
+        torque = _one_per_sample(messages[f"/{leg}/hip/torque"])
+        force = _one_per_sample(messages[f"/{leg}/hip/force"])
         t = np.array([m.sequence for m in torque]) * 1e-3
         settled = t >= SETTLE_S
         error = np.array([m.theta1_error_rad for m in torque])[settled]
@@ -216,8 +221,8 @@ def test_sigint_and_sigterm_mid_run_leave_complete_bags(processes, ros_node, tmp
 
     The stall (SIGSTOP of the controllers for longer than the sim's
     lockstep_timeout_s) makes the sim send its sample again, as a loaded
-    machine does now and then: the bag holds that sample twice, as it was
-    sent, and nothing is missing.
+    machine does now and then: the bag holds that sample once more for each
+    time it was sent again, and nothing is missing.
     """
     import uuid
 
