@@ -37,19 +37,33 @@ class Processes:
         # Every process started here, and every process those start (bringup's
         # children, in sessions of their own), inherits this mark: stop_all finds them all.
         self.mark = uuid.uuid4().hex
+        self._process_marks: dict[int, str] = {}  # pid -> the mark of that one's tree
 
     def start(self, package: str, name: str, *args: str, label: str | None = None,
               env: dict | None = None) -> subprocess.Popen:
         label = label or name
         log = open(self.log_dir / f"{label}.log", "w", encoding="utf-8")
+        process_mark = uuid.uuid4().hex
         process = subprocess.Popen(
             [str(executable(package, name)), *args],
             stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            env={**os.environ, **(env or {}), GROUP_MARK: self.mark},
+            env={**os.environ, **(env or {}), GROUP_MARK: self.mark, PROCESS_MARK: process_mark},
             start_new_session=True,  # its own process group: a signal reaches its children
         )
+        self._process_marks[process.pid] = process_mark
         self.running.append((label, process))
         return process
+
+    def tree(self, process: subprocess.Popen, named: str | None = None) -> list[int]:
+        """PIDs of the live processes of ``process``'s tree: itself and what it started
+        (bringup's children run in sessions of their own), also once it has exited.
+
+        ``named``: only those whose command line contains it (a program's name).
+        """
+        pids = marked_processes(PROCESS_MARK, self._process_marks[process.pid])
+        if named is None:
+            return pids
+        return [pid for pid in pids if named in _cmdline(pid)]
 
     def output(self, label: str) -> str:
         return (self.log_dir / f"{label}.log").read_text(encoding="utf-8", errors="replace")
@@ -94,8 +108,9 @@ class Processes:
                              + "\n".join(described))
 
 
-#: Environment variable carrying a Processes group's mark.
+#: Environment variables carrying a Processes group's mark and a started process's.
 GROUP_MARK = "HIPWALK_TEST_GROUP"
+PROCESS_MARK = "HIPWALK_TEST_PROCESS"
 
 
 def marked_processes(key: str, value: str) -> list[int]:

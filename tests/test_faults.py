@@ -330,22 +330,19 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
     in memory and writes it whole when it closes (1 MiB), so what SIGKILL
     loses is that chunk and the writer's queue: a bounded tail.
     """
-    import uuid
-
     from hipwalk_bringup import bag_io
-    from test_graph_bringup import start_bringup, tagged_processes
 
-    tag = uuid.uuid4().hex
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
-    start_bringup(processes, "--quiet", "--timing", "realtime", "--record", str(tmp_path),
-                  "--bag-name", "killed", "--rt-priority", str(RT_PRIORITY), tag=tag)
+    bringup = processes.start("hipwalk_bringup", "bringup", "--quiet", "--timing", "realtime",
+                              "--record", str(tmp_path), "--bag-name", "killed",
+                              "--rt-priority", str(RT_PRIORITY))
     mcap_files = lambda: list((tmp_path / "killed").glob("*.mcap"))  # noqa: E731
     wait_until(lambda: mcap_files() and mcap_files()[0].stat().st_size > 2 * 2 ** 20, 180.0,
                ros_node.spin_once, "two chunks written")
     # With --rt-priority the loop's processes run under SCHED_FIFO, bringup and the
     # recorder one priority below.
     policies = {}
-    for pid in tagged_processes(tag):
+    for pid in processes.tree(bringup):
         program = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[1].decode()
         policies[Path(program).name] = (os.sched_getscheduler(pid),
                                         os.sched_getparam(pid).sched_priority)
@@ -357,9 +354,9 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
         expected = dict.fromkeys(("bringup", "record", "sim_node", "controllers_node"),
                                  (os.SCHED_OTHER, 0))
     assert policies == expected, policies
-    for pid in tagged_processes(tag):
+    for pid in processes.tree(bringup):
         os.kill(pid, signal.SIGKILL)
-    wait_until(lambda: not tagged_processes(tag), 10.0, what="every process gone")
+    wait_until(lambda: not processes.tree(bringup), 10.0, what="every process gone")
     deadline = time.monotonic() + 1.0
     while time.monotonic() < deadline:  # what was on its way to the probe
         ros_node.spin_once(timeout_sec=0.01)

@@ -5,31 +5,21 @@ import os
 import signal
 import subprocess
 import time
-import uuid
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from hipwalk_msgs.msg import HipTorque
 
-from graph import executable, marked_processes, wait_until
+from graph import executable, wait_until
 from test_graph_lockstep import Recorder
-
-
-def tagged_processes(tag: str) -> list[int]:
-    """PIDs of live processes whose environment carries HIPWALK_TEST_TAG=tag."""
-    return marked_processes("HIPWALK_TEST_TAG", tag)
-
-
-def start_bringup(processes, *args: str, tag: str):
-    return processes.start("hipwalk_bringup", "bringup", *args, env={"HIPWALK_TEST_TAG": tag})
 
 
 def test_two_legs_walk_in_antiphase(processes, ros_node):
     left = Recorder(ros_node, HipTorque, "/left/hip/torque")
     right = Recorder(ros_node, HipTorque, "/right/hip/torque")
-    bringup = start_bringup(processes, "--legs", "2", "--duration", "2", "--quiet", tag=uuid.uuid4().hex)
+    bringup = processes.start("hipwalk_bringup", "bringup", "--legs", "2", "--duration", "2",
+                              "--quiet")
     wait_until(lambda: bringup.poll() is not None, 240.0, ros_node.spin_once, "bringup to finish")
     assert bringup.returncode == 0, processes.output("bringup")
     common = sorted(set(left.messages) & set(right.messages))
@@ -46,11 +36,10 @@ def test_two_legs_walk_in_antiphase(processes, ros_node):
 
 
 def test_ctrl_c_stops_every_process_without_traceback(processes, ros_node):
-    tag = uuid.uuid4().hex
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
-    bringup = start_bringup(processes, tag=tag)  # runs until interrupted
+    bringup = processes.start("hipwalk_bringup", "bringup")  # runs until interrupted
     wait_until(lambda: len(torque.messages) > 200, 120.0, ros_node.spin_once, "the graph running")
-    assert len(tagged_processes(tag)) >= 3  # bringup, sim, controllers_node
+    assert len(processes.tree(bringup)) >= 3  # bringup, sim, controllers_node
     os.killpg(bringup.pid, signal.SIGINT)
     bringup.wait(timeout=15.0)
     output = processes.output("bringup")
@@ -59,24 +48,23 @@ def test_ctrl_c_stops_every_process_without_traceback(processes, ros_node):
     # The valves were put in their safe state before the children were stopped.
     assert "bringup: /sim/estop: e-stop latched" in output, output
     assert "[sim]: e-stop: every valve held in its safe state" in output, output
-    wait_until(lambda: not tagged_processes(tag), 5.0, what="no process left behind")
+    wait_until(lambda: not processes.tree(bringup), 5.0, what="no process left behind")
 
 
 @pytest.mark.parametrize("controllers, victim", [("combined", "controllers_node"),
                                                  ("separate", "force_node")])
 def test_a_dying_child_stops_the_rest_and_names_it(processes, ros_node, controllers, victim):
-    tag = uuid.uuid4().hex
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
-    bringup = start_bringup(processes, "--quiet", "--controllers", controllers, tag=tag)
+    bringup = processes.start("hipwalk_bringup", "bringup", "--quiet", "--controllers",
+                              controllers)
     wait_until(lambda: len(torque.messages) > 200, 120.0, ros_node.spin_once, "the graph running")
-    victims = [pid for pid in tagged_processes(tag)
-               if victim.encode() in Path(f"/proc/{pid}/cmdline").read_bytes()]
+    victims = processes.tree(bringup, named=victim)
     assert len(victims) == 1
     os.kill(victims[0], signal.SIGKILL)
     bringup.wait(timeout=20.0)
     assert bringup.returncode != 0
     assert f"{victim} exited with code" in processes.output("bringup")
-    wait_until(lambda: not tagged_processes(tag), 5.0, what="no process left behind")
+    wait_until(lambda: not processes.tree(bringup), 5.0, what="no process left behind")
 
 
 def test_bad_parameter_is_refused_at_start_with_its_reason():

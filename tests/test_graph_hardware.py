@@ -11,10 +11,8 @@ from __future__ import annotations
 
 import re
 import subprocess
-import uuid
 
 from graph import executable, wait_until
-from test_graph_bringup import start_bringup, tagged_processes
 
 
 def _metric(output: str, label: str) -> float:
@@ -23,18 +21,17 @@ def _metric(output: str, label: str) -> float:
     return float(match.group(1))
 
 
-def run_hardware_bringup(processes, port, timeout_s: float) -> tuple[str, str]:
-    """``bringup --hardware --port PORT`` for 3 s (1 s settling); its output and test tag."""
-    tag = uuid.uuid4().hex
-    bringup = start_bringup(processes, "--hardware", "--port", str(port), "--duration", "3",
-                            "--settle", "1", "--quiet", tag=tag)
+def run_hardware_bringup(processes, port, timeout_s: float) -> tuple[str, subprocess.Popen]:
+    """``bringup --hardware --port PORT`` for 3 s (1 s settling); its output and process."""
+    bringup = processes.start("hipwalk_bringup", "bringup", "--hardware", "--port", str(port),
+                              "--duration", "3", "--settle", "1", "--quiet")
     wait_until(lambda: bringup.poll() is not None, timeout_s, what="bringup to finish")
     output = processes.output("bringup")
     assert bringup.returncode == 0, output
     assert "Traceback" not in output
     assert "bringup: 1 leg(s), gait average, hardware, 3 s" in output
     assert "duration 3 s reached" in output  # the driver ended the run
-    return output, tag
+    return output, bringup
 
 
 def test_bringup_runs_the_gait_on_the_arduino_and_prints_its_metrics(processes, tmp_path):
@@ -45,7 +42,7 @@ def test_bringup_runs_the_gait_on_the_arduino_and_prints_its_metrics(processes, 
     # numbers are far from 0 when the driver starts.
     wait_until(lambda: "Ctrl-C to stop" in processes.output("arduino_emulator"), 60.0,
                what="the emulator running")
-    output, tag = run_hardware_bringup(processes, link, 240.0)
+    output, bringup = run_hardware_bringup(processes, link, 240.0)
     # The axis starts at the first sample heard: at most the 3000 samples of 3 s. On the
     # wall clock a loaded machine makes the controllers skip samples (measured here: 1458
     # paired on a quiet machine, 990 with two other jobs running); the loop must run.
@@ -54,7 +51,7 @@ def test_bringup_runs_the_gait_on_the_arduino_and_prints_its_metrics(processes, 
     # Untracked the RMS error would be the gait's own, 0.3/sqrt(2) = 0.21 rad; the
     # realtime loop through the serial hop measured 0.031 rad quiet, 0.058 loaded.
     assert _metric(output, "RMS theta1 error after settling") < 0.12, output
-    wait_until(lambda: not tagged_processes(tag), 10.0, what="no process left behind")
+    wait_until(lambda: not processes.tree(bringup), 10.0, what="no process left behind")
     assert emulator.poll() is None  # the Arduino is not ours to stop
 
 

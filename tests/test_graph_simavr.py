@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from graph import wait_until
 from test_firmware_avr import build_board, harness_built  # noqa: F401 (fixture)
-from test_graph_bringup import tagged_processes
 from test_graph_hardware import _metric, run_hardware_bringup
 
 
@@ -28,7 +27,7 @@ def test_bringup_drives_the_real_firmware_binary_and_the_gait_tracks(processes, 
     wait_until(lambda: "Ctrl-C to stop" in processes.output("arduino_simavr"), 60.0,
                what="the simulated Arduino running")
     assert link.is_symlink()
-    output, tag = run_hardware_bringup(processes, link, 300.0)
+    output, bringup = run_hardware_bringup(processes, link, 300.0)
     # 3 s on the Arduino's clock: the firmware sends all 3000 (tests/test_firmware_avr.py) and,
     # held in lockstep with the host, each is answered before the next is sampled (bringup
     # counts the samples both controllers answered; they take only the newest, SENSOR_QOS).
@@ -39,5 +38,5 @@ def test_bringup_drives_the_real_firmware_binary_and_the_gait_tracks(processes, 
     print(f"\nreal firmware under simavr: {samples:.0f} samples in 3 s, RMS theta1 error "
           f"{rms:.4f} rad")
     assert rms < 0.1, output
-    wait_until(lambda: not tagged_processes(tag), 10.0, what="no process left behind")
+    wait_until(lambda: not processes.tree(bringup), 10.0, what="no process left behind")
     assert arduino.poll() is None

@@ -224,14 +224,9 @@ def test_sigint_and_sigterm_mid_run_leave_complete_bags(processes, ros_node, tmp
     machine does now and then: the bag holds that sample once more for each
     time it was sent again, and nothing is missing.
     """
-    import uuid
-
-    from test_graph_bringup import start_bringup, tagged_processes
-
-    tag = uuid.uuid4().hex
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
-    bringup = start_bringup(processes, "--quiet", "--record", str(tmp_path), "--bag-name", "sigint",
-                            tag=tag)  # runs until interrupted
+    bringup = processes.start("hipwalk_bringup", "bringup", "--quiet", "--record", str(tmp_path),
+                              "--bag-name", "sigint")  # runs until interrupted
     wait_until(lambda: len(torque.messages) > 100, 120.0, ros_node.spin_once, "the graph running")
     # A second recorder, stopped by SIGTERM while the graph runs on.
     other = processes.start("hipwalk_bringup", "record", str(tmp_path), "--name", "sigterm",
@@ -243,8 +238,7 @@ def test_sigint_and_sigterm_mid_run_leave_complete_bags(processes, ros_node, tmp
     os.killpg(other.pid, signal.SIGTERM)
     assert other.wait(timeout=60) == 0, processes.output("record")
 
-    controllers = [pid for pid in tagged_processes(tag)
-                   if b"controllers_node" in Path(f"/proc/{pid}/cmdline").read_bytes()]
+    controllers = processes.tree(bringup, named="controllers_node")
     assert controllers, "no controllers_node among bringup's processes"
     for pid in controllers:
         os.kill(pid, signal.SIGSTOP)
