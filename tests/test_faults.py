@@ -25,7 +25,7 @@ from hipwalk_control import topics
 from hipwalk_control.params import driver_section, load_config
 from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand
 
-from graph import wait_until
+from graph import call_until_answered, wait_until
 from test_graph_lockstep import Recorder
 
 CONFIG = load_config()
@@ -48,9 +48,9 @@ def call(ros_node, name: str) -> Trigger.Response:
     client = ros_node.create_client(Trigger, name)
     try:
         assert client.wait_for_service(timeout_sec=60.0), name
-        future = client.call_async(Trigger.Request())
-        wait_until(future.done, 30.0, ros_node.spin_once, name)
-        return future.result()
+        # e-stop and reset: latched or cleared once, whether asked once or twice
+        return call_until_answered(lambda: client.call_async(Trigger.Request()), 30.0,
+                                   ros_node.spin_once, name)
     finally:
         ros_node.destroy_client(client)
 
@@ -215,20 +215,29 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
     wait_until(lambda: max(traj_torque.messages, default=0) >= 1200, 30.0, ros_node.spin_once,
                "the trajectory node tracking again")
     assert all(np.isfinite(m.hip_torque_nm) for m in traj_torque.messages.values())
+
+    def ends_in_loss(log: str) -> bool:
+        return log.rfind("sensor loss") > log.rfind("sensor samples back")
+
+    # This probe's samples have ended too: a loss that each node reports as well.
+    wait_until(lambda: all(ends_in_loss(processes.output(name))
+                           for name in ("force_node", "trajectory_node")),
+               10.0, ros_node.spin_once, "both nodes to report the end of the samples")
     force_log = processes.output("force_node")
     traj_log = processes.output("trajectory_node")
     assert "chamber_1_pressure_pa = nan" in force_log and "chamber_1_pressure_pa = nan" in traj_log
     assert "non-finite hip torque nan for sample 200" in force_log
     for log in (force_log, traj_log):
-        # Said once per loss, and once when it ended (a loaded machine may add a loss).
-        assert log.count("sensor loss") == log.count("sensor samples back") >= 1, log
+        # Said once per loss (the stall, the end; a loaded machine may add one), and
+        # once when it ended.
+        assert log.count("sensor loss") == log.count("sensor samples back") + 1 >= 2, log
     # A bad value at run time is refused, the node keeps running.
     client = AsyncParameterClient(ros_node, "force_controller")
     assert client.wait_for_services(timeout_sec=30.0)
     for name, value in (("limits.force_n", float("nan")), ("control.sensor_timeout_s", -1.0)):
-        future = client.set_parameters([Parameter(name, value=value)])
-        wait_until(future.done, 30.0, ros_node.spin_once, f"set {name}")
-        assert not future.result().results[0].successful, name
+        result = call_until_answered(lambda: client.set_parameters([Parameter(name, value=value)]),
+                                     30.0, ros_node.spin_once, f"set {name}")  # refused: resendable
+        assert not result.results[0].successful, name
     for entity in (sensors, torques):
         ros_node.destroy_publisher(entity)
     ros_node.destroy_subscription(valve)
@@ -422,12 +431,9 @@ def test_driver_estop_latches_the_arduinos_valves_safe_until_reset(processes, ro
         assert client.wait_for_service(timeout_sec=30.0)
         stream(0.2)  # the controller's commands keep coming, also while the call is handled
         estop_ns = time.monotonic_ns()
-        future = client.call_async(Trigger.Request())
-        deadline = time.monotonic() + 30.0
-        while not future.done():
-            assert time.monotonic() < deadline, "no answer from /arduino_driver/estop"
-            stream(0.01)
-        assert future.result().success
+        answer = call_until_answered(lambda: client.call_async(Trigger.Request()), 30.0,
+                                     lambda: stream(0.01), "/arduino_driver/estop")  # latching
+        assert answer.success
         ros_node.destroy_client(client)
         stream(1.0)  # not forwarded while latched
         after = [e for e in events() if e["wall_ns"] > estop_ns]

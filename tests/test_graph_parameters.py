@@ -7,14 +7,14 @@ from rclpy.parameter_client import AsyncParameterClient
 
 from hipwalk_msgs.msg import HipTorque
 
-from graph import wait_until
+from graph import call_until_answered, wait_until
 from test_graph_lockstep import Recorder
 
 
 def set_parameter(ros_node, client: AsyncParameterClient, name: str, value):
-    future = client.set_parameters([Parameter(name, value=value)])
-    wait_until(future.done, 30.0, ros_node.spin_once, f"set_parameters {name}")
-    return future.result().results[0]
+    """Set one parameter (a value set twice is set once: safe to resend)."""
+    return call_until_answered(lambda: client.set_parameters([Parameter(name, value=value)]),
+                               30.0, ros_node.spin_once, f"set_parameters {name}").results[0]
 
 
 def test_gait_switches_live_and_bad_values_are_refused(processes, ros_node):

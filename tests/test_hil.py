@@ -41,7 +41,7 @@ from hipwalk_control import topics
 from hipwalk_driver.calibration import load_driver_config
 from hipwalk_msgs.msg import HipTorque
 
-from graph import Processes, wait_until
+from graph import Processes, call_until_answered, wait_until
 
 #: The emulator's --host-lockstep: each period held at most this long (s of wall clock) for
 #: the driver's answer; well below the driver's stall timeout and the controllers' sensor
@@ -272,11 +272,12 @@ def set_parameter(ros_node, name: str, value):
     client = ros_node.create_client(SetParameters, "/arduino_driver/set_parameters")
     try:
         wait_until(client.service_is_ready, 10.0, ros_node.spin_once, "the parameter service")
-        future = client.call_async(SetParameters.Request(parameters=[Parameter(
+        request = SetParameters.Request(parameters=[Parameter(
             name=name, value=ParameterValue(type=ParameterType.PARAMETER_INTEGER,
-                                            integer_value=value))]))
-        wait_until(future.done, 10.0, ros_node.spin_once, "the parameter change")
-        return future.result().results[0]
+                                            integer_value=value))])
+        # a value set twice is set once: safe to resend
+        return call_until_answered(lambda: client.call_async(request), 10.0, ros_node.spin_once,
+                                   "the parameter change").results[0]
     finally:
         ros_node.destroy_client(client)
 
@@ -554,6 +555,12 @@ def test_deactivating_the_driver_makes_the_valve_safe_at_once(graph):
             wait_until(future.done, 10.0, graph.spin, "the transition")
             return future.result().success
 
+        # A transition is not safe to resend; a refused one is (configure, while
+        # active): once it is answered, so are this client's next requests.
+        refused = call_until_answered(lambda: client.call_async(ChangeState.Request(
+            transition=Transition(id=Transition.TRANSITION_CONFIGURE))), 30.0, graph.spin,
+            "the lifecycle service")
+        assert not refused.success
         sent_ns = time.monotonic_ns()
         assert change(Transition.TRANSITION_DEACTIVATE)
         event = safe_event_after(graph, sent_ns, "the valve safe on deactivate")

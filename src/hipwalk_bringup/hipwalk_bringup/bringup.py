@@ -51,6 +51,10 @@ ROLES = ("trajectory_node", "force_node")
 STARTUP_TIMEOUT_S = 60.0
 #: How long bringup waits for the e-stop service to answer before stopping the children anyway.
 ESTOP_TIMEOUT_S = 2.0
+#: An unanswered e-stop request is sent again after this long, s: a new client's
+#: first response can be dropped (rmw_fastrtps answers only a client whose response
+#: reader it has matched within 100 ms); the e-stop latches, so twice is once.
+ESTOP_RESEND_S = 0.5
 # The recorder writes what it still holds before it exits; give it time.
 RECORDER_STOP_TIMEOUT_S = 60.0
 
@@ -251,9 +255,13 @@ def send_estop(monitor, executor, hardware: bool) -> bool:
         if not client.wait_for_service(timeout_sec=ESTOP_TIMEOUT_S):
             print(f"bringup: {name} not available: stopping without an e-stop", flush=True)
             return False
-        future = client.call_async(Trigger.Request())
-        executor.spin_until_future_complete(future, timeout_sec=ESTOP_TIMEOUT_S)
-        answer = future.result() if future.done() else None
+        deadline = time.monotonic() + ESTOP_TIMEOUT_S
+        futures = [client.call_async(Trigger.Request())]
+        while not any(f.done() for f in futures) and time.monotonic() < deadline:
+            executor.spin_until_future_complete(futures[-1], timeout_sec=ESTOP_RESEND_S)
+            if not any(f.done() for f in futures):
+                futures.append(client.call_async(Trigger.Request()))
+        answer = next((f.result() for f in futures if f.done()), None)
         print(f"bringup: {name}: " + (answer.message if answer else "no answer"), flush=True)
         return bool(answer and answer.success)
     finally:

@@ -9,10 +9,12 @@ import os
 import signal
 import sys
 import threading
+import time
 from typing import Callable, Mapping, Sequence
 
 import rclpy
 from builtin_interfaces.msg import Time
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -190,6 +192,52 @@ def spin_until_stopped(nodes: Sequence[Node], stop: StopSignals) -> None:
         executor.shutdown()
 
 
+#: How long a node that ended by itself (the sim at the end of ``duration_s``)
+#: waits for its reliable readers to acknowledge what it published, s. Long
+#: enough for one repair: Fast DDS resends unacknowledged data after its next
+#: heartbeat, every 3 s by default.
+FLUSH_AFTER_DONE_S = 4.0
+#: The same after Ctrl-C or SIGTERM, s: well inside the 5 s bringup gives a
+#: child to stop, and a reader that is gone (killed) costs no more than this.
+FLUSH_AFTER_SIGNAL_S = 1.0
+#: rclpy's own topics: nobody depends on their last message.
+_UNFLUSHED_TOPICS = ("/rosout", "/parameter_events")
+
+
+def flush_publishers(nodes: Sequence[Node], timeout_s: float) -> list[str]:
+    """Wait until every reliable reader has acknowledged what ``nodes`` published.
+
+    A reliable writer repairs a lost message only while it exists: a process
+    that exits right after its last publication takes what its readers have
+    not acknowledged with it (a recorder's bag then ends a sample early).
+    Best-effort publishers return at once.
+
+    Parameters
+    ----------
+    nodes : sequence of Node
+        The nodes of this process.
+    timeout_s : float
+        The bound for all publishers together, s.
+
+    Returns
+    -------
+    list of str
+        The topics still not acknowledged by every reader at the bound.
+    """
+    deadline = time.monotonic() + timeout_s
+    late = []
+    for node in nodes:
+        if not node.context.ok():
+            continue  # shut down from outside: its publishers are gone
+        for publisher in node.publishers:
+            if publisher.topic_name in _UNFLUSHED_TOPICS:
+                continue
+            remaining_s = max(0.0, deadline - time.monotonic())
+            if not publisher.wait_for_all_acked(Duration(nanoseconds=int(remaining_s * 1e9))):
+                late.append(publisher.topic_name)
+    return late
+
+
 def run_node(factory: Callable[[], Node | Sequence[Node]], program: str,
              args: list[str] | None = None) -> int:
     """Create the node (or nodes of one process), spin until Ctrl-C, SIGTERM or shutdown.
@@ -197,7 +245,9 @@ def run_node(factory: Callable[[], Node | Sequence[Node]], program: str,
     An invalid parameter ends the program with one line on stderr and exit
     code 2; Ctrl-C or SIGTERM ends it quietly with exit code 0, as does a
     node that sets its ``done`` attribute. The exit code is the largest
-    ``exit_code`` attribute of the nodes (0 without one).
+    ``exit_code`` attribute of the nodes (0 without one). Before the nodes are
+    destroyed, :func:`flush_publishers` lets the reliable readers catch up
+    (bounded; a topic still unacknowledged is named on stderr).
     """
     stop = StopSignals().install()
     try:
@@ -226,6 +276,11 @@ def run_node(factory: Callable[[], Node | Sequence[Node]], program: str,
             return 2
         freeze_start_up_heap()
         spin_until_stopped(nodes, stop)
+        timeout_s = FLUSH_AFTER_SIGNAL_S if stop.is_set() else FLUSH_AFTER_DONE_S
+        late = flush_publishers(nodes, timeout_s)
+        if late:
+            print(f"{program}: not acknowledged by every reader within {timeout_s:g} s: "
+                  f"{', '.join(late)}", file=sys.stderr, flush=True)
     finally:
         stop.ignore()
         for node in nodes:

@@ -139,6 +139,12 @@ class DriverNode(LifecycleNode):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
+        # rclpy 7.1.5 (Jazzy) lets a transition that is not available in the current
+        # state raise out of the executor and end the process (ros2/rclpy#1209, fixed
+        # upstream by #1319): `ros2 lifecycle set /arduino_driver configure` while
+        # active would kill the driver. Refused here instead, as rclcpp does.
+        self._service_change_state.callback = self._refusing_unavailable_transitions(
+            self._service_change_state.callback)
         self.exit_code = 0
         self.done = False
         legs = list(self.declare_parameter(
@@ -186,6 +192,21 @@ class DriverNode(LifecycleNode):
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
                 raise ConfigError("configure transition failed (see the log)")
             self.trigger_activate()
+
+    def _refusing_unavailable_transitions(self, change_state):
+        """``change_state`` (the service callback) answering ``success=False`` to a
+        transition id the current state does not offer."""
+        def guarded(request, response):
+            transition = request.transition
+            available = {t[0] for t in self._state_machine.available_transitions}
+            if not transition.label and transition.id not in available:
+                self.get_logger().error(
+                    f"lifecycle transition {transition.id} is not available in state "
+                    f"{self._state_machine.current_state[1]}: refused")
+                response.success = False
+                return response
+            return change_state(request, response)  # a label: rclpy checks it itself
+        return guarded
 
     # --- configuration ----------------------------------------------------------------
     def _check(self, driver: cal.DriverConfig, config: Config | None) -> None:
