@@ -357,6 +357,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"bringup: recorder exited with code {status}", file=sys.stderr, flush=True)
                 code = 1
         if code == 0 and options.duration > 0 and finished.done():
+            monitor.take_all()  # what arrived since the monitor's last turn
             print(monitor.record.metrics_table(), flush=True)
         executor.shutdown()
         monitor.destroy_node()

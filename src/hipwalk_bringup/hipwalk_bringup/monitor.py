@@ -4,9 +4,21 @@ It subscribes every leg's ``hip/torque`` and ``hip/force`` and hands each
 message to a :class:`hipwalk_bringup.leg_metrics.RunningRecord`, which aligns
 them by sample and computes the metrics (the same as the offline
 simulator's and the report's) as the run goes, in bounded memory.
+
+The messages are taken in batches, every :data:`TAKE_PERIOD_S`, not one
+callback per message: at 1 kHz a callback per message woke bringup 2000
+times a second per leg, and on two cores those wake-ups land on the core
+the loop needs (realtime, one leg, 20 s: missed deadlines 31-42 % with the
+monitor listening per message, 8-20 % without it; docs/BENCHMARKS.md).
+The subscriptions belong to a node that no executor spins, so nothing calls
+their callbacks; the readers keep what arrives (``STATE_QOS``: 1000 deep,
+a second at 1 kHz) until the monitor's timer takes it.
 """
 from __future__ import annotations
 
+from typing import Any, Callable
+
+import rclpy
 from rclpy.node import Node
 
 from hipwalk_bringup.leg_metrics import RunningRecord
@@ -14,23 +26,52 @@ from hipwalk_control import topics
 from hipwalk_control.params import Config
 from hipwalk_msgs.msg import ForceState, HipTorque
 
+#: How often the monitor takes what its subscriptions hold, s (far below the
+#: readers' second of history at 1 kHz).
+TAKE_PERIOD_S = 0.05
+
 
 class Monitor(Node):
     """Subscribes every leg's controller state topics into ``self.record``."""
 
     def __init__(self, legs: list[str], config: Config, settle_s: float,
-                 time_axis: str = "sequence") -> None:
+                 time_axis: str = "sequence", take_period_s: float = TAKE_PERIOD_S) -> None:
         super().__init__("bringup_monitor")
         self.record = RunningRecord(legs, config, settle_s, time_axis)
-        self._controller_subs = []
+        # Not added to an executor: its subscriptions only hold messages for take_all.
+        self._inbox = rclpy.create_node("bringup_monitor_inbox", context=self.context,
+                                        start_parameter_services=False)
+        self._controller_subs: list[tuple[Any, Callable[[Any], None]]] = []
         for leg in legs:
-            self._controller_subs.append(self.create_subscription(
-                HipTorque, topics.leg_topic(leg, topics.TORQUE),
-                lambda m, l=leg: self.record.on_torque(l, m), topics.STATE_QOS))
-            self._controller_subs.append(self.create_subscription(
-                ForceState, topics.leg_topic(leg, topics.FORCE),
-                lambda m, l=leg: self.record.on_force(l, m), topics.STATE_QOS))
+            for msg_type, name, handler in (
+                    (HipTorque, topics.TORQUE, lambda m, l=leg: self.record.on_torque(l, m)),
+                    (ForceState, topics.FORCE, lambda m, l=leg: self.record.on_force(l, m))):
+                sub = self._inbox.create_subscription(msg_type, topics.leg_topic(leg, name),
+                                                      _never_called, topics.STATE_QOS)
+                self._controller_subs.append((sub, handler))
+        self.create_timer(take_period_s, self.take_all)
+
+    def take_all(self) -> int:
+        """Hand every message the subscriptions hold to the record; returns how many."""
+        taken = 0
+        for sub, handler in self._controller_subs:
+            while True:
+                with sub.handle:
+                    item = sub.handle.take_message(sub.msg_type, False)
+                if item is None:
+                    break
+                handler(item[0])
+                taken += 1
+        return taken
 
     def connected(self) -> bool:
         """Every controller topic of every leg has its publisher."""
-        return all(sub.get_publisher_count() > 0 for sub in self._controller_subs)
+        return all(sub.get_publisher_count() > 0 for sub, _ in self._controller_subs)
+
+    def destroy_node(self) -> None:
+        self._inbox.destroy_node()
+        super().destroy_node()
+
+
+def _never_called(_message: Any) -> None:
+    """The inbox's callbacks: no executor spins the inbox (see the module docstring)."""
