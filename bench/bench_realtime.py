@@ -196,6 +196,8 @@ def main() -> int:
                         help="bringup --controllers (repeatable; default separate and combined)")
     parser.add_argument("--rt-priority", type=int, metavar="N",
                         help="bringup --rt-priority (default: control.realtime_priority)")
+    parser.add_argument("--cpu-pinning", choices=("auto", "off"),
+                        help="bringup --cpu-pinning (default: bringup's, auto)")
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
                         help="parameter forwarded by bringup to every node")
     options = parser.parse_args()
@@ -207,6 +209,8 @@ def main() -> int:
             extra = ["--controllers", controllers]
             if options.rt_priority is not None:
                 extra += ["--rt-priority", str(options.rt_priority)]
+            if options.cpu_pinning is not None:
+                extra += ["--cpu-pinning", options.cpu_pinning]
             result = run(legs, options.duration, options.lockstep, options.param, extra)
             print_result(legs, options.duration, options.lockstep, result)
     return 0

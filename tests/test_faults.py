@@ -363,6 +363,15 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
         expected = dict.fromkeys(("bringup", "record", "sim_node", "controllers_node"),
                                  (os.SCHED_OTHER, 0))
     assert policies == expected, policies
+    # On the wall clock, with a CPU for each: the sim and the controllers each on its own.
+    cpus = sorted(os.sched_getaffinity(0))
+    affinity = {}
+    for pid in processes.tree(bringup):
+        program = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[1].decode()
+        affinity[Path(program).name] = sorted(os.sched_getaffinity(pid))
+    if len(cpus) >= 2:
+        assert affinity == {"bringup": cpus, "record": cpus, "sim_node": [cpus[0]],
+                            "controllers_node": [cpus[1]]}, affinity
     for pid in processes.tree(bringup):
         os.kill(pid, signal.SIGKILL)
     wait_until(lambda: not processes.tree(bringup), 10.0, what="every process gone")

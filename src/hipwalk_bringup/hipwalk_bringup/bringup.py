@@ -17,7 +17,9 @@ which hands the sample and the torque from one to the other by a call
 separate`` as two processes talking over DDS. On the wall clock (realtime,
 ``--hardware``) with ``--rt-priority N`` (or ``control.realtime_priority``;
 default 0: off) the sim or driver and the controllers run under SCHED_FIFO
-priority N, bringup and the recorder at N - 1. Parameters (``--params-file``, ``-p``) are
+priority N, bringup and the recorder at N - 1, and (``--cpu-pinning auto``, the
+default) with a CPU for each, the sim or driver and each controller process
+run pinned to a CPU of their own. Parameters (``--params-file``, ``-p``) are
 forwarded to every child. While the run goes on it prints progress; at the
 end (duration reached) it prints the tracking metrics of each leg, computed
 from the messages it received. On hardware the Arduino's clock is the time
@@ -44,7 +46,7 @@ import time
 from hipwalk_bringup import bag_io
 from hipwalk_bringup.children import ChildGroup, executable
 from hipwalk_driver.bringup_support import driver_command, legs_parameter
-from hipwalk_control.node_util import EXECUTOR_ENV, RT_PRIORITY_ENV
+from hipwalk_control.node_util import CPUS_ENV, EXECUTOR_ENV, RT_PRIORITY_ENV
 from hipwalk_control.params import GAIT_NAMES, ConfigError, load_config
 
 ROLES = ("trajectory_node", "force_node")
@@ -86,6 +88,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                              "and the controllers, 0 for the normal scheduler (default: "
                              "control.realtime_priority of the configuration)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--cpu-pinning", choices=("auto", "off"), default="auto",
+                        help="on the wall clock: the sim (or the driver) on the first CPU, the "
+                             "controllers on the others (auto, the default, with 2 CPUs or "
+                             "more), or every process on every CPU (off)")
     parser.add_argument("--record", metavar="DIR",
                         help="record a bag of the run in DIR (see the record command)")
     parser.add_argument("--bag-name", help="with --record: the bag's folder name "
@@ -196,6 +202,19 @@ def build_children(options: argparse.Namespace) -> tuple[ChildGroup, list[str]]:
     return group, legs
 
 
+def cpu_plan(children: list[str], cpus: list[int]) -> dict[str, str]:
+    """``HIPWALK_CPUS`` per child: each on a CPU of its own, the first (the sim or the
+    driver) on ``cpus[0]``; nothing unless there is a CPU for every child.
+
+    Two controller processes sharing a core answered later than unpinned ones
+    (two legs on two cores, docs/BENCHMARKS.md). Bringup and the recorder are
+    not pinned: they take what the loop leaves.
+    """
+    if len(children) > len(cpus):
+        return {}
+    return {name: str(cpu) for name, cpu in zip(children, cpus)}
+
+
 def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, stop: threading.Event,
            recorder: ChildGroup | None = None, recorded: list[bag_io.TopicSpec] | None = None
            ) -> None:
@@ -286,6 +305,12 @@ def main(argv: list[str] | None = None) -> int:
         for child in group.children if priority else ():
             # The loop's processes: on two busy cores the normal scheduler delays them by ms.
             child.extra_env[RT_PRIORITY_ENV] = str(priority)
+        if options.timing in ("realtime", "hardware") and options.cpu_pinning == "auto":
+            plan = cpu_plan([child.name for child in group.children],
+                            sorted(os.sched_getaffinity(0)))
+            for child in group.children:
+                if child.name in plan:
+                    child.extra_env[CPUS_ENV] = plan[child.name]
         recorder, recorded, bag_path = None, None, None
         if options.record:
             bag_path = os.path.abspath(os.path.join(

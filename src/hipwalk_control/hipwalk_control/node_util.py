@@ -158,6 +158,44 @@ def set_realtime_priority(priority: int) -> str:
     return f"SCHED_FIFO priority {priority}"
 
 
+#: Environment variable with the CPUs a node's process runs on ("1", "0,2"; unset:
+#: every CPU). bringup sets it on the wall clock (``--cpu-pinning``).
+CPUS_ENV = "HIPWALK_CPUS"
+
+
+def cpus_from_env(environ: Mapping[str, str] = os.environ) -> set[int] | None:
+    """The CPUs ``HIPWALK_CPUS`` asks for (None if unset); ValueError if not CPU numbers."""
+    value = environ.get(CPUS_ENV, "").strip()
+    if not value:
+        return None
+    try:
+        cpus = {int(item) for item in value.split(",")}
+    except ValueError:
+        cpus = set()
+    if not cpus or min(cpus) < 0:
+        raise ValueError(f"{CPUS_ENV}={value!r}: expected CPU numbers, e.g. '1' or '0,2'")
+    return cpus
+
+
+def set_cpu_affinity(cpus: set[int]) -> str:
+    """Run this thread, and every thread it starts from now on, on ``cpus`` only.
+
+    Called before ``rclpy.init`` so that the DDS threads inherit it. Two
+    busy 1 kHz processes on two cores answer sooner each on a core of its
+    own than when the scheduler moves them (docs/BENCHMARKS.md).
+
+    Returns
+    -------
+    str
+        What was done, for the log (or why not: a CPU this process may not use).
+    """
+    try:
+        os.sched_setaffinity(0, cpus)
+    except OSError as exc:
+        return f"CPU affinity {sorted(cpus)} not possible ({exc}): running on every CPU"
+    return f"pinned to CPU {','.join(str(cpu) for cpu in sorted(cpus))}"
+
+
 def freeze_start_up_heap() -> None:
     """Keep what exists now out of every later garbage collection (``gc.freeze``).
 
@@ -257,6 +295,13 @@ def run_node(factory: Callable[[], Node | Sequence[Node]], program: str,
         return 2
     if priority:
         print(f"{program}: {set_realtime_priority(priority)}", flush=True)
+    try:
+        cpus = cpus_from_env()
+    except ValueError as exc:
+        print(f"{program}: {exc}", file=sys.stderr, flush=True)
+        return 2
+    if cpus is not None:
+        print(f"{program}: {set_cpu_affinity(cpus)}", flush=True)
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     nodes: list[Node] = []
     try:

@@ -7,8 +7,9 @@ import sys
 
 import pytest
 
-from hipwalk_control.node_util import (RT_PRIORITY_ENV, StopSignals, realtime_priority_from_env,
-                                       samples_elapsed, set_realtime_priority)
+from hipwalk_control.node_util import (CPUS_ENV, RT_PRIORITY_ENV, StopSignals, cpus_from_env,
+                                       realtime_priority_from_env, samples_elapsed,
+                                       set_cpu_affinity, set_realtime_priority)
 
 
 @pytest.fixture
@@ -57,21 +58,44 @@ def test_the_realtime_priority_comes_from_the_environment_and_is_checked():
     assert set_realtime_priority(0) == "normal scheduler"
 
 
-def test_a_realtime_priority_is_set_for_the_thread_and_the_threads_it_starts():
-    # In a child process: this one's scheduling must not change.
+def _in_a_child(setup: str, probe: str) -> list[str]:
+    """In a fresh interpreter (this one's scheduling must not change): print what
+    ``setup`` returns, then ``probe`` in the main thread and in a thread started after."""
     script = (
         "import os, threading\n"
-        "from hipwalk_control.node_util import set_realtime_priority\n"
-        "print(set_realtime_priority(20))\n"
+        "from hipwalk_control import node_util\n"
+        f"print({setup})\n"
         "seen = []\n"
-        "t = threading.Thread(target=lambda: seen.append(os.sched_getscheduler(0)))\n"
+        f"t = threading.Thread(target=lambda: seen.append({probe}))\n"
         "t.start(); t.join()\n"
-        "print(os.sched_getscheduler(0) == os.SCHED_FIFO, seen[0] == os.SCHED_FIFO,\n"
-        "      os.sched_getparam(0).sched_priority)\n")
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                         timeout=60, check=True).stdout.splitlines()
+        f"print({probe}, seen[0])\n")
+    return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=60, check=True).stdout.splitlines()
+
+
+def test_a_realtime_priority_is_set_for_the_thread_and_the_threads_it_starts():
+    out = _in_a_child("node_util.set_realtime_priority(20)",
+                      "(os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)")
     permitted = os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= 20
     if permitted:
-        assert out == ["SCHED_FIFO priority 20", "True True 20"]
+        assert out == ["SCHED_FIFO priority 20", f"({os.SCHED_FIFO}, 20) ({os.SCHED_FIFO}, 20)"]
     else:
-        assert out[0].startswith("SCHED_FIFO priority 20 not permitted") and out[1] == "False False 0"
+        assert out[0].startswith("SCHED_FIFO priority 20 not permitted")
+        assert out[1] == f"({os.SCHED_OTHER}, 0) ({os.SCHED_OTHER}, 0)"
+
+
+def test_the_cpus_come_from_the_environment_and_are_checked():
+    assert cpus_from_env({}) is None and cpus_from_env({CPUS_ENV: " "}) is None
+    assert cpus_from_env({CPUS_ENV: "1"}) == {1}
+    assert cpus_from_env({CPUS_ENV: "0,2"}) == {0, 2}
+    for bad in ("one", "-1", "1,", "0.5"):
+        with pytest.raises(ValueError, match="CPU numbers"):
+            cpus_from_env({CPUS_ENV: bad})
+
+
+def test_a_cpu_affinity_is_set_for_the_thread_and_the_threads_it_starts():
+    cpu = max(os.sched_getaffinity(0))
+    out = _in_a_child(f"node_util.set_cpu_affinity({{{cpu}}})", "sorted(os.sched_getaffinity(0))")
+    assert out == [f"pinned to CPU {cpu}", f"[{cpu}] [{cpu}]"]
+    # A CPU this machine does not have: said, and the process runs on.
+    assert set_cpu_affinity({4096}).startswith("CPU affinity [4096] not possible")
