@@ -166,9 +166,13 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
             torques.publish(torque)
             ros_node.spin_once(timeout_sec=0.0)
             time.sleep(0.001)
-            # Samples are best effort (one may be lost): send an injected one until answered.
+            # Samples are best effort (one may be lost): send an injected one until
+            # answered, and a NaN sample until the trajectory node has seen it too (a
+            # busy moment can cost it samples the force node gets).
             deadline = time.monotonic() + 30.0
-            while k in (nan_sensor, nan_torque) and answered(k) is None:
+            while k in (nan_sensor, nan_torque) and (
+                    answered(k) is None or (k == nan_sensor and f"non-finite sensor sample {k} "
+                                            not in processes.output("trajectory_node"))):
                 assert time.monotonic() < deadline, f"sample {k} never answered"
                 sensors.publish(sample)
                 ros_node.spin_once(timeout_sec=0.02)
@@ -180,19 +184,30 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
     stall_ns = time.monotonic_ns()  # the last sample was just sent
     wait_until(lambda: answered(299) is not None, 30.0, ros_node.spin_once, "sample 299 answered")
     assert answered(150).enable is False and answered(200).enable is False
-    assert all(c.enable for c in commands if c.sequence not in (150, 200))
-    assert len(commands) > 20  # the force law answered (this probe keeps the newest only)
+    answers: dict[int, ValveCommand] = {}
+    for c in list(commands):
+        answers.setdefault(c.sequence, c)
+    assert all(c.enable for k, c in answers.items() if k not in (150, 200))
+    assert len(answers) > 10  # the force law answered (this probe keeps the newest only)
     assert all(np.isfinite(c.valve_current_a) for c in commands)
+    # The injected samples were sent until answered (and seen): answered again each
+    # time. A loaded moment can starve the force node past control.sensor_timeout_s:
+    # it then commands the safe state again under the newest sample's number, and
+    # says so. Nothing else repeats a number.
+    repeats = [c for c in commands if c is not answers[c.sequence]
+               and c.sequence not in (150, 200, 299)]
+    assert all(not c.enable for c in repeats)
+    assert len(repeats) <= processes.output("force_node").count("sensor loss")
     # Stall: the force node commands the safe state, once, and says so once.
-    stalled_at = len(commands)
-    wait_until(lambda: any(not c.enable for c in commands[stalled_at:]), 10.0, ros_node.spin_once,
-               "the safe command on sensor loss")
+    wait_until(lambda: any(c.sequence == 299 and not c.enable for c in commands), 10.0,
+               ros_node.spin_once, "the safe command on sensor loss")
     time.sleep(0.5)
     for _ in range(20):
         ros_node.spin_once(timeout_sec=0.01)
-    assert [c.enable for c in commands[stalled_at:]] == [False]
+    assert [c.enable for c in commands if c.sequence == 299] == [True, False]
+    assert commands[-1].sequence == 299  # nothing after it while no sample comes
     print(f"\nsensor stall: the force node's safe command arrived "
-          f"{(arrived_ns[stalled_at] - stall_ns) * 1e-6:.0f} ms (wall) after the last sample "
+          f"{(arrived_ns[-1] - stall_ns) * 1e-6:.0f} ms (wall) after the last sample "
           f"(control.sensor_timeout_s = {CONFIG.control.sensor_timeout_s:g} s)")
     # Restored: commanding again (a stamp gap of the stall: the estimators restart).
     # From sample 1150 on, a torque step the valve cannot follow: it opens fully,

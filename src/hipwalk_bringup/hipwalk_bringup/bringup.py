@@ -89,9 +89,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                              "control.realtime_priority of the configuration)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--cpu-pinning", choices=("auto", "off"), default="auto",
-                        help="on the wall clock: the sim (or the driver) on the first CPU, the "
-                             "controllers on the others (auto, the default, with 2 CPUs or "
-                             "more), or every process on every CPU (off)")
+                        help="on the wall clock: the sim (or the driver) and each controller "
+                             "process on a CPU of its own, when there is one for each (auto, "
+                             "the default), or every process on every CPU (off)")
     parser.add_argument("--record", metavar="DIR",
                         help="record a bag of the run in DIR (see the record command)")
     parser.add_argument("--bag-name", help="with --record: the bag's folder name "

@@ -8,8 +8,8 @@ simulator's and the report's) as the run goes, in bounded memory.
 The messages are taken in batches, every :data:`TAKE_PERIOD_S`, not one
 callback per message: at 1 kHz a callback per message woke bringup 2000
 times a second per leg, and on two cores those wake-ups land on the core
-the loop needs (realtime, one leg, 20 s: missed deadlines 31-42 % with the
-monitor listening per message, 8-20 % without it; docs/BENCHMARKS.md).
+the loop needs (realtime, one leg, 20 s: missed deadlines 14-42 % with a
+callback per message, 8-14 % batched; docs/BENCHMARKS.md).
 The subscriptions belong to a node that no executor spins, so nothing calls
 their callbacks; the readers keep what arrives (``STATE_QOS``: 1000 deep,
 a second at 1 kHz) until the monitor's timer takes it.
