@@ -139,10 +139,11 @@ class DriverNode(LifecycleNode):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        # rclpy 7.1.5 (Jazzy) lets a transition that is not available in the current
-        # state raise out of the executor and end the process (ros2/rclpy#1209, fixed
-        # upstream by #1319): `ros2 lifecycle set /arduino_driver configure` while
-        # active would kill the driver. Refused here instead, as rclcpp does.
+        # The Jazzy rclpy pinned here (ros-jazzy-rclpy 7.1.6) lets a transition that
+        # is not available in the current state raise out of the executor and end the
+        # process (ros2/rclpy#1209, fixed upstream by #1319): `ros2 lifecycle set
+        # /arduino_driver configure` while active would kill the driver. Refused here
+        # instead, as rclcpp does.
         self._service_change_state.callback = self._refusing_unavailable_transitions(
             self._service_change_state.callback)
         self.exit_code = 0
