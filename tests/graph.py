@@ -156,30 +156,15 @@ RESEND_AFTER_S = 2.0
 
 def call_until_answered(send: Callable[[], object], timeout_s: float, spin: Callable[[], None],
                         what: str, resend_after_s: float = RESEND_AFTER_S):
-    """The result of a service call whose request is sent again while unanswered.
+    """:func:`hipwalk_control.node_util.call_until_answered`, an AssertionError at the bound.
 
     Only for requests whose repetition changes nothing: a refused parameter
     value, a value set again, the latching e-stop, a transition refused in the
-    current state. ``send()`` sends the request and returns its future.
-
-    A client's first request can go unanswered for good: ``wait_for_service``
-    proves only the client's half of discovery, and rmw_fastrtps drops a
-    response when the server has not matched the client's response reader
-    within 100 ms of the request (the server prints "failed to send response
-    (timeout)"; ros2/rmw_fastrtps#390, #467). On a loaded machine the server's
-    half can take longer. Once one response has arrived, that client's later
-    requests are answered.
+    current state (see there why a first request can go unanswered).
     """
-    deadline = time.monotonic() + timeout_s
-    while True:
-        future = send()
-        resend_at = time.monotonic() + resend_after_s
-        while not future.done():
-            now = time.monotonic()
-            if now > deadline:
-                raise AssertionError(f"no answer within {timeout_s:.0f} s from {what}")
-            if now > resend_at:
-                break
-            spin()
-        if future.done():
-            return future.result()
+    from hipwalk_control.node_util import call_until_answered as call
+
+    answer = call(send, spin, timeout_s, resend_after_s)
+    if answer is None:
+        raise AssertionError(f"no answer within {timeout_s:.0f} s from {what}")
+    return answer

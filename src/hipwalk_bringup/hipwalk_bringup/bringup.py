@@ -53,9 +53,9 @@ ROLES = ("trajectory_node", "force_node")
 STARTUP_TIMEOUT_S = 60.0
 #: How long bringup waits for the e-stop service to answer before stopping the children anyway.
 ESTOP_TIMEOUT_S = 2.0
-#: An unanswered e-stop request is sent again after this long, s: a new client's
-#: first response can be dropped (rmw_fastrtps answers only a client whose response
-#: reader it has matched within 100 ms); the e-stop latches, so twice is once.
+#: An unanswered e-stop request is sent again after this long, s (a new client's
+#: first response can be dropped: node_util.call_until_answered); it latches, so
+#: twice is once.
 ESTOP_RESEND_S = 0.5
 # The recorder writes what it still holds before it exits; give it time.
 RECORDER_STOP_TIMEOUT_S = 60.0
@@ -265,6 +265,7 @@ def send_estop(monitor, executor, hardware: bool) -> bool:
     """Call the valve source's ``estop`` (std_srvs/Trigger); True if it answered success."""
     from std_srvs.srv import Trigger
 
+    from hipwalk_control.node_util import call_until_answered
     from hipwalk_driver.driver_node import NODE_NAME as DRIVER
     from hipwalk_sim.sim_node import NODE_NAME as SIM
 
@@ -274,13 +275,9 @@ def send_estop(monitor, executor, hardware: bool) -> bool:
         if not client.wait_for_service(timeout_sec=ESTOP_TIMEOUT_S):
             print(f"bringup: {name} not available: stopping without an e-stop", flush=True)
             return False
-        deadline = time.monotonic() + ESTOP_TIMEOUT_S
-        futures = [client.call_async(Trigger.Request())]
-        while not any(f.done() for f in futures) and time.monotonic() < deadline:
-            executor.spin_until_future_complete(futures[-1], timeout_sec=ESTOP_RESEND_S)
-            if not any(f.done() for f in futures):
-                futures.append(client.call_async(Trigger.Request()))
-        answer = next((f.result() for f in futures if f.done()), None)
+        answer = call_until_answered(lambda: client.call_async(Trigger.Request()),
+                                     lambda: executor.spin_once(timeout_sec=0.01),
+                                     ESTOP_TIMEOUT_S, ESTOP_RESEND_S)
         print(f"bringup: {name}: " + (answer.message if answer else "no answer"), flush=True)
         return bool(answer and answer.success)
     finally:

@@ -99,3 +99,25 @@ def test_a_cpu_affinity_is_set_for_the_thread_and_the_threads_it_starts():
     assert out == [f"pinned to CPU {cpu}", f"[{cpu}] [{cpu}]"]
     # A CPU this machine does not have: said, and the process runs on.
     assert set_cpu_affinity({4096}).startswith("CPU affinity [4096] not possible")
+
+
+def test_an_unanswered_request_is_sent_again_and_the_first_answer_is_taken():
+    from rclpy.task import Future
+
+    from hipwalk_control.node_util import call_until_answered
+
+    sent: list[Future] = []
+
+    def send() -> Future:
+        sent.append(Future())
+        return sent[-1]
+
+    def spin() -> None:  # the server answers only the second request
+        if len(sent) == 2 and not sent[1].done():
+            sent[1].set_result("answer")
+
+    assert call_until_answered(send, spin, 5.0, 0.01) == "answer"
+    assert len(sent) == 2
+    sent.clear()
+    assert call_until_answered(send, lambda: None, 0.05, 0.01) is None  # never answered
+    assert len(sent) >= 2  # sent again, to the bound
