@@ -137,11 +137,20 @@ class Graph:
         return self.newest
 
     def wait_tracking(self, periods: int, timeout_s: float = LOOP_TIMEOUT_S) -> int:
-        """Wait until ``periods`` more torque messages arrived; returns the first new sequence."""
+        """Wait for the first torque message newer than what arrived so far, then until
+        ``periods`` periods from it have come; returns its sequence.
+
+        From the first new message, not from the newest old one plus one: after a stall
+        the sequence jumps by the stalled periods, and a window counted from before the
+        jump would lie in the gap (the "streaming" diagnostic can come first).
+        """
         start = self.newest_sequence()
-        wait_until(lambda: self.newest_sequence() >= start + periods, timeout_s, self.spin,
+        wait_until(lambda: self.newest_sequence() > start, timeout_s, self.spin,
+                   "a new controller period")
+        first = min(k for k in self.torque if k > start)
+        wait_until(lambda: self.newest_sequence() >= first + periods - 1, timeout_s, self.spin,
                    f"{periods} more controller periods")
-        return start + 1
+        return first
 
     def alive(self) -> None:
         for label, process in self.processes.running:
