@@ -72,7 +72,7 @@ def synthetic_publisher(legs: int, duration_s: float) -> int:
                (JointState, topics.JOINT_STATES, topics.SENSOR_PUBLISHER_QOS),
                (HipTorque, topics.TORQUE, topics.STATE_QOS),
                (ForceState, topics.FORCE, topics.STATE_QOS),
-               (ValveCommand, topics.VALVE_COMMAND, topics.COMMAND_QOS))
+               (ValveCommand, topics.VALVE_COMMAND, topics.COMMAND_PUBLISHER_QOS))
     pubs = [(cls, node.create_publisher(cls, topics.leg_topic(leg, name), qos), leg)
             for leg in leg_names(legs) for cls, name, qos in per_leg]
     clock = node.create_publisher(Clock, topics.CLOCK, topics.CLOCK_QOS)

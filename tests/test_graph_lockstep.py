@@ -6,6 +6,9 @@ tracking, rate and agreement with the offline simulator.
 from __future__ import annotations
 
 import math
+import os
+import signal
+import time
 
 import numpy as np
 import pytest
@@ -31,8 +34,14 @@ class Recorder:
 
 
 def run_lockstep(processes: Processes, ros_node, duration_s: float, extra: list[str] | None = None,
-                 namespace: str = "") -> tuple[Recorder, Recorder]:
-    """Start the controllers, then the sim for ``duration_s``; return torque and force recorders."""
+                 namespace: str = "", stall: tuple[str, int, float] | None = None
+                 ) -> tuple[Recorder, Recorder]:
+    """Start the controllers, then the sim for ``duration_s``; return torque and force recorders.
+
+    ``stall``: (process label, sample, seconds): that process is stopped (SIGSTOP)
+    for that long once the torque of that sample has arrived, as a loaded
+    machine can stop it.
+    """
     extra = extra or []
     ns_args = ["-r", f"__ns:=/{namespace}"] if namespace else []
     processes.start("hipwalk_control", "trajectory_node", "--ros-args", *ns_args, *extra)
@@ -47,7 +56,21 @@ def run_lockstep(processes: Processes, ros_node, duration_s: float, extra: list[
     sim = processes.start("hipwalk_sim", "sim_node", "--ros-args", "-p", f"legs:={legs}",
                           "-p", f"duration_s:={duration_s}", "-p", "min_sensor_subscribers:=2",
                           *extra)
-    wait_until(lambda: sim.poll() is not None, 240.0, ros_node.spin_once, "the sim to finish")
+    stalled = stall is None
+
+    def spin() -> None:
+        nonlocal stalled
+        ros_node.spin_once()
+        if not stalled and len(torque.messages) > stall[1]:
+            stalled = True
+            pid = next(p.pid for label, p in processes.running if label == stall[0])
+            os.kill(pid, signal.SIGSTOP)
+            try:
+                time.sleep(stall[2])
+            finally:
+                os.kill(pid, signal.SIGCONT)
+
+    wait_until(lambda: sim.poll() is not None, 240.0, spin, "the sim to finish")
     assert sim.returncode == 0, processes.output("sim_node")
     n = int(round(duration_s * 1000))
     wait_until(lambda: len(torque.messages) >= n and len(force.messages) >= n, 10.0,
@@ -99,3 +122,23 @@ def test_lockstep_graph_agrees_with_offline_simulator(lockstep_run):
     # The comparison can fail: another gait's offline run does not match.
     other = run_closed_loop(load_config(), "brisk", duration_s=0.5)
     assert np.max(np.abs(other.series["torque"] - result.series["torque"][:500])) > 1e-3
+
+
+@pytest.mark.parametrize("stalled", ["sim_node", "force_node", "trajectory_node"])
+def test_lockstep_result_does_not_depend_on_a_stalled_process(ros_node, tmp_path, stalled):
+    """A process stopped for longer than the controllers' sensor timeout (0.1 s) changes nothing.
+
+    On the wall clock the force controller takes that stall for sensor loss
+    and commands the valve safe for the sample it last answered; in lockstep
+    that must not overtake the answer the sim has not taken yet.
+    """
+    duration_s = 1.0
+    group = Processes(tmp_path)
+    try:
+        torque, _ = run_lockstep(group, ros_node, duration_s, stall=(stalled, 400, 0.4))
+    finally:
+        group.stop_all()
+    offline = run_closed_loop(load_config(), "average", duration_s=duration_s)
+    n = int(duration_s * 1000)
+    graph_torque = np.array([torque.messages[k].hip_torque_nm for k in range(n)])
+    np.testing.assert_allclose(graph_torque, offline.series["torque"][:n], rtol=0, atol=1e-6)

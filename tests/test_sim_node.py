@@ -1,6 +1,7 @@
 """sim_node on its own: lockstep resend semantics and realtime mode."""
 from __future__ import annotations
 
+import json
 import time
 
 import numpy as np
@@ -70,3 +71,50 @@ def test_realtime_mode_runs_on_the_wall_clock_and_tracks(processes, ros_node):
     # Untracked, the RMS error would be ~0.21 rad; seen here 0.004-0.044 with load.
     rms = np.sqrt(np.mean(errors ** 2))
     assert rms < 0.08, (rms, processes.output("sim_node"))
+
+
+def test_lockstep_takes_the_first_command_for_a_sample_as_its_answer(processes, ros_node, tmp_path):
+    """A second command for an answered sample (here the safe state, as the force node
+    sends when a stall of the sim looks like sensor loss to it) must not replace the answer,
+    also while the other leg's answer is still missing."""
+    centre_a = load_config().actuator.valve_current_center_a
+    publishers = {leg: ros_node.create_publisher(ValveCommand, f"/{leg}/hip/valve_command",
+                                                 topics.COMMAND_PUBLISHER_QOS)
+                  for leg in ("left", "right")}
+    received: dict[str, list[int]] = {"left": [], "right": []}
+
+    def answer(leg: str, sample: HipSensors) -> None:
+        received[leg].append(sample.sequence)
+        command = ValveCommand(header=sample.header, sequence=sample.sequence,
+                               valve_current_a=centre_a, enable=True)
+        if leg == "left":
+            publishers["left"].publish(command)
+            if sample.sequence == 3:
+                publishers["left"].publish(ValveCommand(header=sample.header, sequence=3,
+                                                        valve_current_a=centre_a, enable=False))
+        elif sample.sequence == 3:
+            time.sleep(0.05)  # the right leg answers sample 3 after both of the left's
+            publishers["right"].publish(command)
+        else:
+            publishers["right"].publish(command)
+
+    subscriptions = [ros_node.create_subscription(HipSensors, f"/{leg}/hip/sensors",
+                                                  lambda m, leg=leg: answer(leg, m),
+                                                  topics.SENSOR_QOS)
+                     for leg in ("left", "right")]
+    events_file = tmp_path / "events.jsonl"
+    try:
+        sim = processes.start("hipwalk_sim", "sim_node", "--ros-args", "-p", "duration_s:=0.01",
+                              "-p", "legs:=['left', 'right']", "-p", f"events_file:={events_file}")
+        wait_until(lambda: sim.poll() is not None, 60.0, ros_node.spin_once, "the sim to finish")
+    finally:
+        for subscription in subscriptions:
+            ros_node.destroy_subscription(subscription)
+        for publisher in publishers.values():
+            ros_node.destroy_publisher(publisher)
+    assert sim.returncode == 0, processes.output("sim_node")
+    assert received["left"] == list(range(10)) and received["right"] == list(range(10)), received
+    events = [json.loads(line) for line in events_file.read_text().splitlines()]
+    # Each valve: commanded from sample 0 on, never safe in between.
+    assert [(e["leg"], e["event"]) for e in events if e["event"] != "reason"] == \
+        [("left", "active"), ("right", "active")], events

@@ -72,7 +72,8 @@ def topic_table() -> tuple[list[tuple[str, str, bool, int]], list[tuple[str, str
     per_leg = [row(topics.JOINT_STATES, "sensor_msgs/msg/JointState", topics.SENSOR_PUBLISHER_QOS),
                row(topics.TORQUE, "hipwalk_msgs/msg/HipTorque", topics.STATE_QOS),
                row(topics.FORCE, "hipwalk_msgs/msg/ForceState", topics.STATE_QOS),
-               row(topics.VALVE_COMMAND, "hipwalk_msgs/msg/ValveCommand", topics.COMMAND_QOS),
+               row(topics.VALVE_COMMAND, "hipwalk_msgs/msg/ValveCommand",
+                   topics.COMMAND_PUBLISHER_QOS),
                row(topics.SENSORS, "hipwalk_msgs/msg/HipSensors", topics.SENSOR_PUBLISHER_QOS)]
     shared = [row(topics.CLOCK, "rosgraph_msgs/msg/Clock", topics.CLOCK_QOS)]
     return per_leg, shared

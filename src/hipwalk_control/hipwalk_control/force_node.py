@@ -70,7 +70,8 @@ class ForceNode(Node):
         self._force_state = ForceState()
         self._last_ns: int | None = None
         self._last_command: ValveCommand | None = None
-        self._valve = self.create_publisher(ValveCommand, topics.VALVE_COMMAND, topics.COMMAND_QOS)
+        self._valve = self.create_publisher(ValveCommand, topics.VALVE_COMMAND,
+                                             topics.COMMAND_PUBLISHER_QOS)
         self._state = self.create_publisher(ForceState, topics.FORCE, topics.STATE_QOS)
         if not direct_inputs:
             self.create_subscription(HipSensors, topics.SENSORS, self.on_sensors,

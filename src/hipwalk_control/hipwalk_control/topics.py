@@ -18,6 +18,14 @@ QoS choices (see README, "Topics"):
   on the reading side. Reliable so that a command is not silently dropped on
   a loaded machine, depth 1 so that a command never queues behind a stale
   one: a slow reader gets the newest value, never an old backlog.
+* The valve command's writer keeps the last 1000 (``COMMAND_PUBLISHER_QOS``)
+  and the lockstep sim reads it so (``LOCKSTEP_COMMAND_QOS``): the force node
+  can send a second command for a sample it has answered (the safe state, when
+  a wall-clock stall of the sim looks like sensor loss to it). With depth 1 on
+  either side that second command replaced an answer the stalled sim had not
+  yet taken, and the lockstep plant advanced on the safe state: the result
+  depended on machine load (seen in CI). Deep on both sides, the sim takes the
+  answer first and ignores what follows for the same sample.
 * Controller state (``hip/force``, and ``hip/torque``, which is the
   trajectory controller's state as well as the force node's command):
   published reliable with keep last 1000 (1 s at 1 kHz), so that a recorder
@@ -49,6 +57,11 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        durability=DurabilityPolicy.VOLATILE)
 #: The sensor streams' writers: the controller state's profile (reliable, 1000 deep).
 SENSOR_PUBLISHER_QOS = STATE_QOS
+#: The valve command's writer: every command kept until each reliable reader has it.
+COMMAND_PUBLISHER_QOS = STATE_QOS
+#: The lockstep sim's valve command reader: the answer to a sample is the first
+#: command for it, never replaced by one sent after it.
+LOCKSTEP_COMMAND_QOS = STATE_QOS
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)

@@ -10,7 +10,11 @@ Timing modes (parameter ``timing_mode``):
   command answering the last sample has arrived from every leg. Results are
   deterministic and independent of machine load. If no command arrives
   within ``lockstep_timeout_s`` the same sample is sent again (with a
-  warning), so a lost message never changes the result.
+  warning), so a lost message never changes the result. The first command
+  for a sample is its answer; the commands are read keep last 1000 so that a
+  later one for the same sample (the safe state a controller sends when a
+  stall of this process looks like sensor loss on its wall clock) cannot
+  replace it.
 * ``realtime``: the plant runs on the wall clock at the control rate and
   uses the newest command of each leg, as the hardware does.
 
@@ -72,7 +76,7 @@ class LegPort:
     """The topics of one simulated leg and its newest command."""
 
     def __init__(self, node: Node, leg: str, plant: SimulatedLeg, on_command,
-                 gate: safety.ValveGate) -> None:
+                 gate: safety.ValveGate, command_qos) -> None:
         self.leg = leg
         self.plant = plant
         self.gate = gate
@@ -84,7 +88,7 @@ class LegPort:
                                             topics.SENSOR_PUBLISHER_QOS)
         self.commands = node.create_subscription(
             ValveCommand, topics.leg_topic(leg, topics.VALVE_COMMAND),
-            lambda msg: on_command(self, msg), topics.COMMAND_QOS)
+            lambda msg: on_command(self, msg), command_qos)
         self.latest: ValveCommand | None = None
         self.last_sample: HipSensors | None = None
         # One object each, filled per sample (building a message costs more than
@@ -151,9 +155,11 @@ class SimNode(Node):
         self._period_ns = round(1e9 / config.control.rate_hz)
         self._act = kernel_params(config.actuator)
         # Leg i gets seed sim.seed + i: independent noise, the first leg as offline.
+        command_qos = (topics.LOCKSTEP_COMMAND_QOS if self._mode == "lockstep"
+                       else topics.COMMAND_QOS)
         self._legs = [LegPort(self, leg, SimulatedLeg(config, config.sim.seed + i), self._on_command,
                               safety.ValveGate(leg or "hip", self._watchdog_ms * 1e-3,
-                                               config.control.period_s))
+                                               config.control.period_s), command_qos)
                       for i, leg in enumerate(legs)]
         warm_up(config)  # compiled before the clock starts, not in the first period
         self._events = open(self._events_file, "a", encoding="utf-8") if self._events_file else None
@@ -345,6 +351,11 @@ class SimNode(Node):
             return
         if self.done or msg.sequence != self._k:
             return  # an answer to an older sample
+        if port.latest is not None and port.latest.sequence == self._k:
+            # The first command for a sample is its answer. A second one (the same
+            # answer to a resent sample, or the safe state the force node sends when a
+            # stall of this process looks like sensor loss to it) changes nothing.
+            return
         port.latest = msg
         self._gate_command(port, msg)
         if all(p.latest is not None and p.latest.sequence == self._k for p in self._legs):
