@@ -34,6 +34,7 @@ frame arrives than the least delay seen is its lateness (late frames).
 from __future__ import annotations
 
 import enum
+import math
 import os
 import select
 import threading
@@ -130,7 +131,7 @@ class LinkCounters:
     commands_sent: int = 0
     commands_invalid: int = 0       # NaN/inf current: leg sent to its safe state instead
     commands_clamped: int = 0
-    commands_unsent: int = 0        # no port open
+    commands_unsent: int = 0        # not written: no port open, or a write timeout or failure
     write_errors: int = 0
     watchdog_trips: int = 0         # legs the Arduino made safe by its watchdog
     arduino_rx_errors: int = 0      # frames the Arduino refused (its own counter, since its reset)
@@ -479,23 +480,55 @@ class SerialLink:
             self._send_config()
 
     # --- sending --------------------------------------------------------------------
-    def _write(self, data: bytes) -> bool:
+    def _write(self, data: bytes) -> str:
+        """Send ``data``; '' if all of it was written, else why not ('no port',
+        'write timeout': the port took no byte for ``write_timeout``, 'write failed')."""
         with self._write_lock:
             port = self._port
             if port is None:
-                return False
+                return "no port"
             try:
-                port.write(data)
-                return True
+                self._write_all(port, data)
+                return ""
             except serial.SerialTimeoutException:
                 with self._lock:
                     self.counters.write_errors += 1
-                return False
+                return "write timeout"
             except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
                 with self._lock:
                     self.counters.write_errors += 1
                 self._write_failed = exc  # the reader thread reconnects
-                return False
+                return "write failed"
+
+    @staticmethod
+    def _write_all(port, data: bytes) -> None:
+        """Write every byte, waiting up to the port's ``write_timeout`` for room.
+
+        Not ``Serial.write`` on POSIX: pyserial 3.5 raises its write timeout
+        when the clock has run out after a write that took every byte (it
+        checks the deadline after ``os.write``), so a thread descheduled for
+        10 ms on a loaded machine reported a frame it had sent as unsent
+        (seen in the suite under load). Here only a port that has no room
+        for the rest within the timeout is a timeout.
+        """
+        fd = getattr(port, "fd", None)
+        if not isinstance(fd, int):
+            port.write(data)
+            return
+        view = memoryview(data)
+        timeout_s = port.write_timeout
+        deadline = math.inf if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            try:
+                view = view[os.write(fd, view):]
+            except BlockingIOError:  # (pyserial opens the port non-blocking)
+                pass
+            if not view:
+                return
+            left_s = deadline - time.monotonic()
+            if left_s <= 0.0 or not select.select([], [fd], [], None if timeout_s is None
+                                                  else left_s)[1]:
+                raise serial.SerialTimeoutException("Write timeout")
 
     def _send_config(self, retry: bool = False) -> None:
         now = time.monotonic()
@@ -504,7 +537,7 @@ class SerialLink:
                 return
             self._config_sent_at = now
             generation = self._config_generation
-        if self._write(codec.encode(self.config_frame())):
+        if not self._write(codec.encode(self.config_frame())):
             with self._lock:
                 self.counters.configs_sent += 1
                 self._config_sent_generation = generation
@@ -527,8 +560,9 @@ class SerialLink:
         -------
         str
             '' if sent as asked; 'non-finite' (the leg was sent to its safe
-            state instead), 'clamped' (the current was limited) or 'no port'
-            (nothing could be sent).
+            state instead), 'clamped' (the current was limited), or why
+            nothing was sent: 'no port', 'write timeout' (the port took no
+            byte for its write timeout), 'write failed' (the port is lost).
         """
         value, problem = sanitize_current(current_a, self.config)
         with self._lock:
@@ -544,10 +578,11 @@ class SerialLink:
                 self._command_at[leg] = time.monotonic()
             frame = self._command_frame(fresh_mask=(1 << leg) if enable else 0,
                                         sequence=sequence, config=config)
-        if not self._write(codec.encode(frame)):
+        unsent = self._write(codec.encode(frame))
+        if unsent:
             with self._lock:
                 self.counters.commands_unsent += 1
-            return problem or "no port"
+            return problem or unsent
         with self._lock:
             self.counters.commands_sent += 1
         return problem
@@ -559,7 +594,7 @@ class SerialLink:
             self._command_current = [None] * self.n_legs
             frame = self._command_frame(fresh_mask=0, sequence=self._last_published or 0,
                                         config=self.config)
-        return self._write(codec.encode(frame))
+        return self._write(codec.encode(frame)) == ""
 
     def _command_frame(self, fresh_mask: int, sequence: int, config: DriverConfig
                        ) -> codec.CommandFrame:

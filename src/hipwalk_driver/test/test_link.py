@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import threading
 import time
 
 import pytest
+import serial
 
 from hipwalk_control.params import load_config
 from hipwalk_driver import codec
@@ -253,3 +255,51 @@ def test_arduino_clock_unwraps_and_keeps_the_first_offset():
     assert clock.lateness_ns(base_ns + 1_000_000, base_ns + 3_000_000) == 2_100_000
     clock.reset()
     assert clock.stamp(7, base_ns, not_before_ns=base_ns + 10_000_000) == base_ns + 10_000_000
+
+
+class _PipePort:
+    """The two attributes of a pyserial port that the link's writer uses, on a pipe."""
+
+    def __init__(self, write_timeout: float) -> None:
+        self.read_fd, self.fd = os.pipe()
+        os.set_blocking(self.fd, False)  # as pyserial opens a port
+        self.write_timeout = write_timeout
+
+    def close(self) -> None:
+        os.close(self.read_fd)
+        os.close(self.fd)
+
+
+def test_a_frame_written_whole_is_sent_even_if_the_writer_was_late(monkeypatch):
+    # pyserial 3.5's write raises its timeout when the deadline passed during a write
+    # that took every byte; a descheduled thread then reported a sent frame as unsent.
+    port = _PipePort(write_timeout=0.01)
+    real_write = os.write
+
+    def late_write(fd, data):
+        written = real_write(fd, data)
+        time.sleep(0.03)  # the thread descheduled right after the write
+        return written
+
+    monkeypatch.setattr("hipwalk_driver.link.os.write", late_write)
+    try:
+        SerialLink._write_all(port, b"\x01\x02\x03\x00")
+        assert os.read(port.read_fd, 16) == b"\x01\x02\x03\x00"
+    finally:
+        port.close()
+
+
+def test_a_port_without_room_is_a_write_timeout():
+    port = _PipePort(write_timeout=0.02)
+    try:
+        while True:  # fill the pipe: nobody reads it
+            try:
+                os.write(port.fd, b"\x00" * 4096)
+            except BlockingIOError:
+                break
+        started = time.monotonic()
+        with pytest.raises(serial.SerialTimeoutException):
+            SerialLink._write_all(port, b"\x01" * 64)
+        assert time.monotonic() - started >= 0.02
+    finally:
+        port.close()
