@@ -134,8 +134,11 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
         commands.append(msg)
         arrived_ns.append(time.monotonic_ns())
 
+    # Every command, as the force node keeps them (keep last 1000): with depth 1 a loss's
+    # safe command replaced the answer to the NaN torque before this probe took it, and
+    # that sample was never answered again (seen under load).
     valve = ros_node.create_subscription(ValveCommand, "/hip/valve_command", on_command,
-                                         topics.COMMAND_QOS)
+                                         topics.COMMAND_PUBLISHER_QOS)
     processes.start("hipwalk_control", "force_node")
     # The trajectory node's output goes elsewhere: this test is the torque source.
     processes.start("hipwalk_control", "trajectory_node", "--ros-args", "-r",
@@ -148,7 +151,10 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
     sequence = [0]
     t0_ns = time.time_ns()
 
-    def publish(n: int, nan_sensor: int = -1, nan_torque: int = -1, step_at: int = -1) -> None:
+    def publish(n: int, nan_sensor: int = -1, nan_torque: int = -1, step_at: int = -1,
+                paced: bool = False) -> None:
+        """``paced``: each sample sent (again) until answered before the next, so that
+        the force node sees every one however loaded the machine (its time is the stamps)."""
         for _ in range(n):
             k = sequence[0]
             sequence[0] += 1
@@ -170,7 +176,7 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
             # answered, and a NaN sample until the trajectory node has seen it too (a
             # busy moment can cost it samples the force node gets).
             deadline = time.monotonic() + 30.0
-            while k in (nan_sensor, nan_torque) and (
+            while (paced or k in (nan_sensor, nan_torque)) and (
                     answered(k) is None or (k == nan_sensor and f"non-finite sensor sample {k} "
                                             not in processes.output("trajectory_node"))):
                 assert time.monotonic() < deadline, f"sample {k} never answered"
@@ -188,7 +194,7 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
     for c in list(commands):
         answers.setdefault(c.sequence, c)
     assert all(c.enable for k, c in answers.items() if k not in (150, 200))
-    assert len(answers) > 10  # the force law answered (this probe keeps the newest only)
+    assert len(answers) > 10  # the force law answered (best effort: not every sample)
     assert all(np.isfinite(c.valve_current_a) for c in commands)
     # The injected samples were sent until answered (and seen): answered again each
     # time. A loaded moment can starve the force node past control.sensor_timeout_s:
@@ -211,9 +217,11 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
           f"(control.sensor_timeout_s = {CONFIG.control.sensor_timeout_s:g} s)")
     # Restored: commanding again (a stamp gap of the stall: the estimators restart).
     # From sample 1150 on, a torque step the valve cannot follow: it opens fully,
-    # and the force state says so.
+    # and the force state says so. The valve saturates for 20 samples after the
+    # step (1151-1170 offline: F_d' of the clipped step); paced, so that no lost sample hides them
+    # (under load the force node once paired none of them).
     sequence[0] = 1001
-    publish(200, step_at=1150)
+    publish(200, step_at=1150, paced=True)
     wait_until(lambda: answered(1200) is not None, 30.0, ros_node.spin_once, "sample 1200 answered")
     assert answered(1200).enable
     wait_until(lambda: max(force_state.messages, default=0) >= 1200, 30.0, ros_node.spin_once,
