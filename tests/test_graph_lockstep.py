@@ -73,8 +73,15 @@ def run_lockstep(processes: Processes, ros_node, duration_s: float, extra: list[
     wait_until(lambda: sim.poll() is not None, 240.0, spin, "the sim to finish")
     assert sim.returncode == 0, processes.output("sim_node")
     n = int(round(duration_s * 1000))
-    wait_until(lambda: len(torque.messages) >= n and len(force.messages) >= n, 10.0,
-               ros_node.spin_once, "the last messages")
+    try:
+        wait_until(lambda: len(torque.messages) >= n and len(force.messages) >= n, 10.0,
+                   ros_node.spin_once, "the last messages")
+    except AssertionError as exc:
+        missing = {name: sorted(set(range(n)) - set(recorder.messages))
+                   for name, recorder in (("torque", torque), ("force", force))}
+        raise AssertionError(f"{exc}: missing {missing}\n"
+                             + "\n".join(processes.output(label) for label, _ in processes.running)
+                             ) from None
     ros_node.destroy_subscription(torque.subscription)
     ros_node.destroy_subscription(force.subscription)
     return torque, force
@@ -82,11 +89,16 @@ def run_lockstep(processes: Processes, ros_node, duration_s: float, extra: list[
 
 @pytest.fixture(scope="module")
 def lockstep_run(ros_node, tmp_path_factory):
+    # The processes end before the tests run: left running, this run's controllers
+    # satisfied the next run's waits for a publisher and for sensor readers, so that
+    # sim started before its own controllers had matched (its first messages were
+    # then missing once under load).
     group = Processes(tmp_path_factory.mktemp("lockstep"))
     try:
-        yield run_lockstep(group, ros_node, DURATION_S)
+        recorders = run_lockstep(group, ros_node, DURATION_S)
     finally:
         group.stop_all()
+    return recorders
 
 
 def test_force_state_arrives_for_every_control_period(lockstep_run):

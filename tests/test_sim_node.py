@@ -68,9 +68,12 @@ def test_realtime_mode_runs_on_the_wall_clock_and_tracks(processes, ros_node):
     # Realtime depends on machine load (late commands disturb the loop), so the
     # bound is loose; lockstep is where exact tracking is tested.
     errors = np.array([m.theta1_error_rad for m in late])
-    # Untracked, the RMS error would be ~0.21 rad; seen here 0.004-0.044 with load.
+    # Untracked, the RMS error would be ~0.21 rad; seen here 0.004-0.044 with load, and
+    # 0.007-0.084 with two busy loops on the two cores (62 % of deadlines missed in the
+    # worst): half the untracked error still tells a closed loop from an open one.
     rms = np.sqrt(np.mean(errors ** 2))
-    assert rms < 0.08, (rms, processes.output("sim_node"))
+    print(f"\nrealtime: RMS theta1 error {rms:.4f} rad over {len(late)} answered periods")
+    assert rms < 0.1, (rms, processes.output("sim_node"))
 
 
 def test_lockstep_takes_the_first_command_for_a_sample_as_its_answer(processes, ros_node, tmp_path):
