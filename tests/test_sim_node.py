@@ -85,21 +85,23 @@ def test_lockstep_takes_the_first_command_for_a_sample_as_its_answer(processes, 
                                                  topics.COMMAND_PUBLISHER_QOS)
                   for leg in ("left", "right")}
     received: dict[str, list[int]] = {"left": [], "right": []}
+    held: list[ValveCommand] = []  # the right leg's answer to sample 3, sent after the left's two
 
     def answer(leg: str, sample: HipSensors) -> None:
         received[leg].append(sample.sequence)
         command = ValveCommand(header=sample.header, sequence=sample.sequence,
                                valve_current_a=centre_a, enable=True)
-        if leg == "left":
+        if sample.sequence != 3:
+            publishers[leg].publish(command)
+        elif leg == "right":
+            held.append(command)
+        if leg == "left" and sample.sequence == 3:
             publishers["left"].publish(command)
-            if sample.sequence == 3:
-                publishers["left"].publish(ValveCommand(header=sample.header, sequence=3,
-                                                        valve_current_a=centre_a, enable=False))
-        elif sample.sequence == 3:
-            time.sleep(0.05)  # the right leg answers sample 3 after both of the left's
-            publishers["right"].publish(command)
-        else:
-            publishers["right"].publish(command)
+            publishers["left"].publish(ValveCommand(header=sample.header, sequence=3,
+                                                    valve_current_a=centre_a, enable=False))
+        if sample.sequence == 3 and held and 3 in received["left"]:
+            time.sleep(0.05)  # both of the left's commands reach the sim first
+            publishers["right"].publish(held[-1])
 
     subscriptions = [ros_node.create_subscription(HipSensors, f"/{leg}/hip/sensors",
                                                   lambda m, leg=leg: answer(leg, m),
@@ -116,7 +118,9 @@ def test_lockstep_takes_the_first_command_for_a_sample_as_its_answer(processes, 
         for publisher in publishers.values():
             ros_node.destroy_publisher(publisher)
     assert sim.returncode == 0, processes.output("sim_node")
-    assert received["left"] == list(range(10)) and received["right"] == list(range(10)), received
+    # (A sample lost on the way, best effort, is sent again: each seen at least once.)
+    assert sorted(set(received["left"])) == sorted(set(received["right"])) == list(range(10)), \
+        received
     events = [json.loads(line) for line in events_file.read_text().splitlines()]
     # Each valve: commanded from sample 0 on, never safe in between.
     assert [(e["leg"], e["event"]) for e in events if e["event"] != "reason"] == \

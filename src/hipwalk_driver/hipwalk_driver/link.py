@@ -482,7 +482,7 @@ class SerialLink:
     # --- sending --------------------------------------------------------------------
     def _write(self, data: bytes) -> str:
         """Send ``data``; '' if all of it was written, else why not ('no port',
-        'write timeout': the port took no byte for ``write_timeout``, 'write failed')."""
+        'write timeout': no room for the rest within ``write_timeout``, 'write failed')."""
         with self._write_lock:
             port = self._port
             if port is None:
@@ -561,8 +561,9 @@ class SerialLink:
         str
             '' if sent as asked; 'non-finite' (the leg was sent to its safe
             state instead), 'clamped' (the current was limited), or why
-            nothing was sent: 'no port', 'write timeout' (the port took no
-            byte for its write timeout), 'write failed' (the port is lost).
+            nothing was sent: 'no port', 'write timeout' (the port had no
+            room for the frame within its write timeout), 'write failed' (the
+            port is lost).
         """
         value, problem = sanitize_current(current_a, self.config)
         with self._lock:

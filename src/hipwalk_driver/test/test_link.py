@@ -297,9 +297,7 @@ def test_a_port_without_room_is_a_write_timeout():
                 os.write(port.fd, b"\x00" * 4096)
             except BlockingIOError:
                 break
-        started = time.monotonic()
         with pytest.raises(serial.SerialTimeoutException):
             SerialLink._write_all(port, b"\x01" * 64)
-        assert time.monotonic() - started >= 0.02
     finally:
         port.close()

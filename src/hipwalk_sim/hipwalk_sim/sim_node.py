@@ -44,6 +44,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -76,7 +77,7 @@ class LegPort:
     """The topics of one simulated leg and its newest command."""
 
     def __init__(self, node: Node, leg: str, plant: SimulatedLeg, on_command,
-                 gate: safety.ValveGate, command_qos) -> None:
+                 gate: safety.ValveGate, command_qos: QoSProfile) -> None:
         self.leg = leg
         self.plant = plant
         self.gate = gate
