@@ -120,9 +120,16 @@ def test_a_command_reaches_the_valve_and_the_watchdog_makes_it_safe_within_the_b
     wait_for(lambda: rig.emulator.supervisor.outputs[0] == valve.to_counts(0.014, 12), 2.0,
              "the set-point applied")
     assert rig.emulator.supervisor.safe_mask == 2  # leg 1 never commanded: still safe
-    wait_for(lambda: any(e.event == "safe" and e.reason == "watchdog" and e.leg == 0
-                         for e in rig.emulator.events[events_before:]), 2.0, "the watchdog")
-    event = [e for e in rig.emulator.events[events_before:] if e.event == "safe"][-1]
+
+    def trips_after_the_last_command() -> list:
+        # A loaded moment can leave more than the watchdog between two of the commands
+        # above (a trip, then active again): the trip that counts follows the last one.
+        events = [e for e in rig.emulator.events[events_before:] if e.leg == 0]
+        last = max((i for i, e in enumerate(events) if e.event == "active"), default=-1)
+        return [e for e in events[last + 1:] if e.event == "safe" and e.reason == "watchdog"]
+
+    wait_for(trips_after_the_last_command, 2.0, "the watchdog")
+    event = trips_after_the_last_command()[0]
     period_ms = rig.emulator.period_us / 1000
     watchdog_ms = rig.driver.watchdog_ms
     # On the emulator's (the Arduino's) clock: more than the watchdog, at most one period
@@ -236,8 +243,13 @@ def test_stamps_cross_the_32_bit_microsecond_wrap(tmp_path):
         rig.streaming(600)
         samples = rig.recent(600)
         assert samples[0].frame.t_us > samples[-1].frame.t_us  # the raw clock wrapped
-        steps = {b.stamp_ns - a.stamp_ns for a, b in zip(samples, samples[1:])}
-        assert steps == {1_000_000}
+        # Each stamp step is the Arduino's clock step, modulo 2^32 us: one period per
+        # frame, or more where the emulator (a thread of this loaded process) was held
+        # for over a second and resynchronised (its clock ran on; seen under load).
+        steps = [(b.stamp_ns - a.stamp_ns, ((b.frame.t_us - a.frame.t_us) & 0xFFFFFFFF) * 1000)
+                 for a, b in zip(samples, samples[1:])]
+        assert all(stamp_step == clock_step for stamp_step, clock_step in steps), steps
+        assert min(step for step, _ in steps) == 1_000_000
     finally:
         rig.close()
 
