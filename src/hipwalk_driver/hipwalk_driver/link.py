@@ -34,7 +34,6 @@ frame arrives than the least delay seen is its lateness (late frames).
 from __future__ import annotations
 
 import enum
-import math
 import os
 import select
 import threading
@@ -516,8 +515,8 @@ class SerialLink:
             port.write(data)
             return
         view = memoryview(data)
-        timeout_s = port.write_timeout
-        deadline = math.inf if timeout_s is None else time.monotonic() + timeout_s
+        timeout_s = port.write_timeout  # None: wait as long as it takes
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while True:
             try:
                 view = view[os.write(fd, view):]
@@ -525,9 +524,8 @@ class SerialLink:
                 pass
             if not view:
                 return
-            left_s = deadline - time.monotonic()
-            if left_s <= 0.0 or not select.select([], [fd], [], None if timeout_s is None
-                                                  else left_s)[1]:
+            left_s = None if deadline is None else max(0.0, deadline - time.monotonic())
+            if not select.select([], [fd], [], left_s)[1]:
                 raise serial.SerialTimeoutException("Write timeout")
 
     def _send_config(self, retry: bool = False) -> None:
