@@ -86,9 +86,14 @@ class CpuWatch(threading.Thread):
         self._marked = False
 
     def _sample(self) -> None:
-        for pid, name in tagged(self.tag).items():
+        with self._lock:
+            marked = self._marked
+        # Until the mark, look for the run's processes; from it on, read only theirs: a
+        # scan reads every process's environ, ~1 ms of CPU on the loop's cores every
+        # 0.1 s (a sched trace showed it delaying the loop's processes by that much).
+        for pid, name in (dict(self.names) if marked else tagged(self.tag)).items():
             cpu = _cpu_s(pid)
-            if cpu is None or name == "bringup":
+            if cpu is None:
                 continue
             with self._lock:
                 self.names[pid] = name
@@ -102,6 +107,9 @@ class CpuWatch(threading.Thread):
             self._marked = True
 
     def run(self) -> None:
+        # The measuring thread yields to every other thread on the machine (SCHED_IDLE,
+        # this thread only: bringup is started by the main thread).
+        os.sched_setscheduler(threading.get_native_id(), os.SCHED_IDLE, os.sched_param(0))
         while not self.stop.wait(0.1):
             self._sample()
 
@@ -120,6 +128,15 @@ class CpuWatch(threading.Thread):
                 for pid, (_, c1) in self.last.items()}
 
 
+def _cpu_ticks() -> tuple[int, int]:
+    """(steal, total) jiffies of the machine since boot (/proc/stat's first line)."""
+    try:
+        fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
+
+
 def run(legs: int, duration_s: float, lockstep: bool, params: list[str],
         extra: list[str] | None = None) -> dict:
     tag = uuid.uuid4().hex
@@ -133,6 +150,7 @@ def run(legs: int, duration_s: float, lockstep: bool, params: list[str],
         watch = CpuWatch(tag)
         watch.start()
         load = os.getloadavg()[0]
+        steal_0, total_0 = _cpu_ticks()
         process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                    text=True, env={**os.environ, TAG_ENV: tag})
         output = []
@@ -141,6 +159,7 @@ def run(legs: int, duration_s: float, lockstep: bool, params: list[str],
             if "controllers found: simulating" in line:
                 watch.mark()  # CPU from here on is the run's, not start-up's
         process.wait(timeout=60)
+        steal_1, total_1 = _cpu_ticks()
         watch.stop.set()
         watch.join()
         text = "".join(output)
@@ -152,6 +171,9 @@ def run(legs: int, duration_s: float, lockstep: bool, params: list[str],
     samples = result["simulated_s"] * 1000.0
     result["cpu_ms_per_sample"] = {name: 1e3 * cpu / samples for name, cpu in watch.cpu_s().items()}
     result["load_before"] = load
+    # Time the hypervisor gave the VM's CPUs to someone else: the noise no setting here moves.
+    result["steal_pct"] = (100.0 * (steal_1 - steal_0) / (total_1 - total_0)
+                           if total_1 > total_0 else float("nan"))
     # bringup's metrics table: one column per leg, in the sim's leg order.
     row = re.search(r"^\| RMS theta1 error after settling \(rad\) \| (.+) \|$", text,
                     re.MULTILINE)
@@ -164,7 +186,8 @@ def run(legs: int, duration_s: float, lockstep: bool, params: list[str],
 def print_result(legs: int, duration_s: float, lockstep: bool, result: dict) -> None:
     mode = "lockstep" if lockstep else "realtime"
     print(f"\n## {mode}, {legs} leg(s), {duration_s:g} s simulated "
-          f"(load average before: {result['load_before']:.2f})")
+          f"(load average before: {result['load_before']:.2f}; CPU steal during the run: "
+          f"{result['steal_pct']:.1f} %)")
     if lockstep:
         print(f"throughput: {result.get('sim_s_per_wall_s', float('nan')):.3f} sim-s per wall-s")
     print("| leg | samples | latency p50 / p99 / max (ms) | jitter p50 / p99 / max (ms) | "
@@ -198,6 +221,8 @@ def main() -> int:
                         help="bringup --rt-priority (default: control.realtime_priority)")
     parser.add_argument("--cpu-pinning", choices=("auto", "off"),
                         help="bringup --cpu-pinning (default: bringup's, auto)")
+    parser.add_argument("--cpu-latency", choices=("auto", "off"),
+                        help="bringup --cpu-latency (default: bringup's, auto)")
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
                         help="parameter forwarded by bringup to every node")
     options = parser.parse_args()
@@ -211,6 +236,8 @@ def main() -> int:
                 extra += ["--rt-priority", str(options.rt_priority)]
             if options.cpu_pinning is not None:
                 extra += ["--cpu-pinning", options.cpu_pinning]
+            if options.cpu_latency is not None:
+                extra += ["--cpu-latency", options.cpu_latency]
             result = run(legs, options.duration, options.lockstep, options.param, extra)
             print_result(legs, options.duration, options.lockstep, result)
     return 0

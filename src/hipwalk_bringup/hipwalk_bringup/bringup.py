@@ -19,7 +19,10 @@ separate`` as two processes talking over DDS. On the wall clock (realtime,
 default 0: off) the sim or driver and the controllers run under SCHED_FIFO
 priority N, bringup and the recorder at N - 1, and (``--cpu-pinning auto``, the
 default) with a CPU for each, the sim or driver and each controller process
-run pinned to a CPU of their own. Parameters (``--params-file``, ``-p``) are
+run pinned to a CPU of their own; there (``--cpu-latency auto``, the
+default, where permitted) every CPU's wake-up latency is held at 0 us while
+the run lasts, and once every child runs bringup's own threads yield to
+them (SCHED_IDLE, unless ``--rt-priority``). Parameters (``--params-file``, ``-p``) are
 forwarded to every child. While the run goes on it prints progress; at the
 end (duration reached) it prints the tracking metrics of each leg, computed
 from the messages it received. On hardware the Arduino's clock is the time
@@ -44,7 +47,7 @@ import time
 
 
 from hipwalk_bringup import bag_io
-from hipwalk_bringup.children import ChildGroup, executable
+from hipwalk_bringup.children import ChildGroup, executable, yield_to_children
 from hipwalk_driver.bringup_support import driver_command, legs_parameter
 from hipwalk_control.node_util import CPUS_ENV, EXECUTOR_ENV, RT_PRIORITY_ENV
 from hipwalk_control.params import GAIT_NAMES, ConfigError, load_config
@@ -92,6 +95,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="on the wall clock: the sim (or the driver) and each controller "
                              "process on a CPU of its own, when there is one for each (auto, "
                              "the default), or every process on every CPU (off)")
+    parser.add_argument("--cpu-latency", choices=("auto", "off"), default="auto",
+                        help="on the wall clock: hold every CPU's wake-up latency at 0 us while "
+                             "the run lasts (/dev/cpu_dma_latency; auto, the default, where "
+                             "permitted: idle CPUs then poll instead of sleeping), or leave the "
+                             "CPUs' idle states to the system (off)")
     parser.add_argument("--record", metavar="DIR",
                         help="record a bag of the run in DIR (see the record command)")
     parser.add_argument("--bag-name", help="with --record: the bag's folder name "
@@ -216,9 +224,13 @@ def cpu_plan(children: list[str], cpus: list[int]) -> dict[str, str]:
 
 
 def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, stop: threading.Event,
-           recorder: ChildGroup | None = None, recorded: list[bag_io.TopicSpec] | None = None
-           ) -> None:
-    """Start the children in order, watch them, print progress; set ``finished`` to the exit code."""
+           recorder: ChildGroup | None = None, recorded: list[bag_io.TopicSpec] | None = None,
+           yield_cpu: bool = False) -> None:
+    """Start the children in order, watch them, print progress; set ``finished`` to the exit code.
+
+    With ``yield_cpu``, once every child runs, bringup's own threads go under
+    SCHED_IDLE (:func:`hipwalk_bringup.children.yield_to_children`).
+    """
     # Recorder and controllers first; the sim (or the driver) only once the
     # listener hears them and the recorder listens (and the sim waits for the
     # controllers' and the recorder's sensor subscriptions), so that no sample
@@ -243,6 +255,9 @@ def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, st
     if stop.is_set():
         return
     source.start()
+    if yield_cpu:
+        print(f"bringup: {yield_to_children()} of bringup: the loop's processes come first",
+              flush=True)
     last_progress = time.monotonic()
     code = 0
     while not stop.wait(0.05):
@@ -322,13 +337,18 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     import rclpy
-    from hipwalk_control.node_util import (SPIN_SLICE_S, StopSignals, make_executor,
-                                           set_realtime_priority)
+    from hipwalk_control.node_util import (SPIN_SLICE_S, StopSignals, hold_cpu_wake_latency,
+                                           make_executor, set_realtime_priority)
     from rclpy.task import Future
 
     from hipwalk_bringup.monitor import Monitor
 
     stop_signals = StopSignals().install()  # SIGTERM ends the run like Ctrl-C
+    latency_fd = None
+    if options.timing in ("realtime", "hardware") and options.cpu_latency == "auto":
+        # A CPU woken from a deep idle state woke late and cold: half the loop's CPU time.
+        latency_fd, said = hold_cpu_wake_latency(0)
+        print(f"bringup: {said}", flush=True)
     if priority:
         # One below the loop for bringup's monitor and the recorder (a child: it
         # inherits this): the loop preempts them, but whatever else runs on the
@@ -348,8 +368,12 @@ def main(argv: list[str] | None = None) -> int:
           f"{'until Ctrl-C' if options.duration == 0 else f'{options.duration:g} s'}", flush=True)
     finished = Future()
     stop = threading.Event()
+    # On the wall clock without SCHED_FIFO, bringup yields the CPU to the loop once it
+    # runs (docs/BENCHMARKS.md, "Changes"); in lockstep the loop waits for nobody's
+    # deadline, and a starved listener could overflow its readers' history.
+    yield_cpu = options.timing in ("realtime", "hardware") and not priority
     watcher = threading.Thread(target=_watch, args=(group, monitor, options, finished, stop,
-                                                    recorder, recorded), daemon=True)
+                                                    recorder, recorded, yield_cpu), daemon=True)
     code = 0
     interrupted = False
     try:
@@ -384,6 +408,8 @@ def main(argv: list[str] | None = None) -> int:
         executor.shutdown()
         monitor.destroy_node()
         rclpy.try_shutdown()
+        if latency_fd is not None:
+            os.close(latency_fd)  # the kernel drops the request with the fd
     return code
 
 

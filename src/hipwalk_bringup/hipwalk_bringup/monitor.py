@@ -13,6 +13,13 @@ callback per message, 8-14 % batched; docs/BENCHMARKS.md).
 The subscriptions belong to a node that no executor spins, so nothing calls
 their callbacks; the readers keep what arrives (``STATE_QOS``: 1000 deep,
 a second at 1 kHz) until the monitor's timer takes it.
+
+Each message is taken serialized and decoded by rosbags (the library the
+bags are written with, :func:`hipwalk_bringup.bag_io.hipwalk_typestore`):
+about 9 us a message instead of 18-23 us for rclpy's take into a message
+object. A batch is a burst of CPU on a core the loop needs, and its length
+showed in the loop's missed deadlines at the batch period
+(docs/BENCHMARKS.md, "Changes").
 """
 from __future__ import annotations
 
@@ -21,6 +28,7 @@ from typing import Any, Callable
 import rclpy
 from rclpy.node import Node
 
+from hipwalk_bringup.bag_io import hipwalk_typestore
 from hipwalk_bringup.leg_metrics import RunningRecord
 from hipwalk_control import topics
 from hipwalk_control.params import Config
@@ -41,36 +49,43 @@ class Monitor(Node):
         # Not added to an executor: its subscriptions only hold messages for take_all.
         self._inbox = rclpy.create_node("bringup_monitor_inbox", context=self.context,
                                         start_parameter_services=False)
-        self._controller_subs: list[tuple[Any, Callable[[Any], None]]] = []
+        self._controller_subs: list[tuple[Any, str, Callable[[Any], None]]] = []
+        self._decode = hipwalk_typestore().deserialize_cdr
         for leg in legs:
             for msg_type, name, handler in (
                     (HipTorque, topics.TORQUE, lambda m, l=leg: self.record.on_torque(l, m)),
                     (ForceState, topics.FORCE, lambda m, l=leg: self.record.on_force(l, m))):
                 sub = self._inbox.create_subscription(msg_type, topics.leg_topic(leg, name),
                                                       _never_called, topics.STATE_QOS)
-                self._controller_subs.append((sub, handler))
+                self._controller_subs.append((sub, _type_name(msg_type), handler))
         self.create_timer(take_period_s, self.take_all)
 
     def take_all(self) -> int:
         """Hand every message the subscriptions hold to the record; returns how many."""
         taken = 0
-        for sub, handler in self._controller_subs:
+        decode = self._decode
+        for sub, type_name, handler in self._controller_subs:
             while True:
                 with sub.handle:
-                    item = sub.handle.take_message(sub.msg_type, False)
+                    item = sub.handle.take_message(sub.msg_type, True)  # raw: CDR bytes
                 if item is None:
                     break
-                handler(item[0])
+                handler(decode(item[0], type_name))
                 taken += 1
         return taken
 
     def connected(self) -> bool:
         """Every controller topic of every leg has its publisher."""
-        return all(sub.get_publisher_count() > 0 for sub, _ in self._controller_subs)
+        return all(sub.get_publisher_count() > 0 for sub, _, _ in self._controller_subs)
 
     def destroy_node(self) -> None:
         self._inbox.destroy_node()
         super().destroy_node()
+
+
+def _type_name(msg_type: type) -> str:
+    """``pkg/msg/Name`` of a generated message class (rosbags' type name)."""
+    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
 
 
 def _never_called(_message: Any) -> None:

@@ -19,3 +19,8 @@ def test_no_pinning_without_a_cpu_for_every_process():
 def test_pinning_is_on_by_default_and_can_be_turned_off():
     assert parse_args([]).cpu_pinning == "auto"
     assert parse_args(["--cpu-pinning", "off"]).cpu_pinning == "off"
+
+
+def test_the_cpu_latency_hold_is_on_by_default_and_can_be_turned_off():
+    assert parse_args([]).cpu_latency == "auto"
+    assert parse_args(["--cpu-latency", "off"]).cpu_latency == "off"

@@ -197,6 +197,53 @@ def set_cpu_affinity(cpus: set[int]) -> str:
     return f"pinned to CPU {','.join(str(cpu) for cpu in sorted(cpus))}"
 
 
+#: The kernel's PM QoS device for CPU wake-up latency (Linux).
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+
+
+def hold_cpu_wake_latency(latency_us: int = 0, device: str = CPU_LATENCY_DEVICE
+                          ) -> tuple[int | None, str]:
+    """Keep every CPU's wake-up latency at most ``latency_us`` while the returned fd is open.
+
+    The kernel's PM QoS request (what ``cyclictest`` does by default): no CPU
+    enters an idle state that takes longer than ``latency_us`` to leave. At 0
+    an idle CPU polls instead of halting. Measured on this project's 2-core
+    VM (the ``haltpoll`` idle driver): a halted vCPU woke late and cold, and
+    the loop spent half its CPU time per period on that; held at 0, one leg's
+    CPU per period went from ~0.48 to ~0.26-0.29 ms per process and the latency p99 from
+    1.36 to 0.88 ms (docs/BENCHMARKS.md, "Changes"). The price: idle CPUs
+    spin, so the host sees them busy. The request ends when the fd is closed,
+    also when the process is killed.
+
+    Parameters
+    ----------
+    latency_us : int
+        The longest wake-up latency to allow, microseconds (>= 0).
+    device : str
+        The PM QoS device (a test can pass a plain file).
+
+    Returns
+    -------
+    (int or None, str)
+        The fd to keep open (None if nothing is held) and what was done, for
+        the log (or why not: no device, or no write access to it, which
+        needs root or a udev rule).
+    """
+    if latency_us < 0:
+        raise ValueError(f"latency_us must be >= 0, got {latency_us}")
+    try:
+        fd = os.open(device, os.O_WRONLY)
+    except OSError as exc:
+        return None, (f"CPU wake-up latency left to the system (cannot open {device}: "
+                      f"{exc.strerror or exc})")
+    try:
+        os.write(fd, latency_us.to_bytes(4, sys.byteorder, signed=True))  # an s32, native order
+    except OSError as exc:
+        os.close(fd)
+        return None, f"CPU wake-up latency left to the system ({device}: {exc.strerror or exc})"
+    return fd, f"CPU wake-up latency held at {latency_us} us ({device}) while the run lasts"
+
+
 def freeze_start_up_heap() -> None:
     """Keep what exists now out of every later garbage collection (``gc.freeze``).
 

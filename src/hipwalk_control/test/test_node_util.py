@@ -8,8 +8,8 @@ import sys
 import pytest
 
 from hipwalk_control.node_util import (CPUS_ENV, RT_PRIORITY_ENV, StopSignals, cpus_from_env,
-                                       realtime_priority_from_env, samples_elapsed,
-                                       set_cpu_affinity, set_realtime_priority)
+                                       hold_cpu_wake_latency, realtime_priority_from_env,
+                                       samples_elapsed, set_cpu_affinity, set_realtime_priority)
 
 
 @pytest.fixture
@@ -99,6 +99,27 @@ def test_a_cpu_affinity_is_set_for_the_thread_and_the_threads_it_starts():
     assert out == [f"pinned to CPU {cpu}", f"[{cpu}] [{cpu}]"]
     # A CPU this machine does not have: said, and the process runs on.
     assert set_cpu_affinity({4096}).startswith("CPU affinity [4096] not possible")
+
+
+def test_the_wake_latency_request_is_one_native_s32_written_to_the_device(tmp_path):
+    # The kernel's interface (Documentation/power/pm_qos_interface.rst): a 32-bit
+    # signed value in microseconds, in effect while the fd is open.
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    fd, said = hold_cpu_wake_latency(25, str(device))
+    try:
+        assert fd is not None and said.startswith("CPU wake-up latency held at 25 us")
+        assert device.read_bytes() == (25).to_bytes(4, sys.byteorder, signed=True)
+    finally:
+        os.close(fd)
+
+
+def test_without_the_device_nothing_is_held_and_it_is_said(tmp_path):
+    fd, said = hold_cpu_wake_latency(0, str(tmp_path / "missing"))
+    assert fd is None
+    assert said.startswith("CPU wake-up latency left to the system (cannot open")
+    with pytest.raises(ValueError):
+        hold_cpu_wake_latency(-1, str(tmp_path / "missing"))
 
 
 def test_an_unanswered_request_is_sent_again_and_the_first_answer_is_taken():
