@@ -45,17 +45,24 @@ def test_lockstep_waits_for_the_command_and_resends_a_sample_left_unanswered(pro
     assert "no valve command for sample 5" in processes.output("sim_node")
 
 
-def test_realtime_mode_runs_on_the_wall_clock_and_tracks(processes, ros_node):
-    # As bringup runs a realtime graph (combined controllers, EventsExecutor): with the two
-    # controllers as separate processes on the Python executor a period costs ~1.8 ms of
-    # CPU on two cores, and a loaded machine then misses nearly every deadline (seen: 98 %).
+def _realtime_loop(processes, ros_node, *sim_parameters: str):
+    """controllers_node, then a realtime sim_node; returns (the hip/torque recorder, the sim)."""
     events = {"HIPWALK_EXECUTOR": "events"}
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
     processes.start("hipwalk_control", "controllers_node", env=events)
     wait_until(lambda: torque.subscription.get_publisher_count() > 0, 60.0, ros_node.spin_once,
                "controllers_node")
-    sim = processes.start("hipwalk_sim", "sim_node", "--ros-args", "-p", "timing_mode:=realtime",
-                          "-p", "duration_s:=2.5", "-p", "min_sensor_subscribers:=1", env=events)
+    parameters = [item for name in ("timing_mode:=realtime", "min_sensor_subscribers:=1",
+                                    *sim_parameters) for item in ("-p", name)]
+    sim = processes.start("hipwalk_sim", "sim_node", "--ros-args", *parameters, env=events)
+    return torque, sim
+
+
+def test_realtime_mode_runs_on_the_wall_clock_and_tracks(processes, ros_node):
+    # As bringup runs a realtime graph (combined controllers, EventsExecutor): with the two
+    # controllers as separate processes on the Python executor a period costs ~1.8 ms of
+    # CPU on two cores, and a loaded machine then misses nearly every deadline (seen: 98 %).
+    torque, sim = _realtime_loop(processes, ros_node, "duration_s:=2.5")
     wait_until(lambda: sim.poll() is not None, 60.0, ros_node.spin_once, "the sim to finish")
     ros_node.destroy_subscription(torque.subscription)
     assert sim.returncode == 0, processes.output("sim_node")
@@ -74,6 +81,19 @@ def test_realtime_mode_runs_on_the_wall_clock_and_tracks(processes, ros_node):
     rms = np.sqrt(np.mean(errors ** 2))
     print(f"\nrealtime: RMS theta1 error {rms:.4f} rad over {len(late)} answered periods")
     assert rms < 0.1, (rms, processes.output("sim_node"))
+
+
+def test_a_realtime_sim_stopped_by_ctrl_c_ends_quietly(processes, ros_node):
+    # Its loop thread publishes every period: it must end before the node is flushed and
+    # destroyed (it used to publish into the destroyed node and log "realtime loop failed").
+    torque, sim = _realtime_loop(processes, ros_node)
+    wait_until(lambda: len(torque.messages) > 300, 60.0, ros_node.spin_once, "the loop to run")
+    ros_node.destroy_subscription(torque.subscription)
+    code = processes.stop(sim)
+    output = processes.output("sim_node")
+    assert code == 0, output
+    for sign in ("realtime loop failed", "Traceback", "InvalidHandle"):
+        assert sign not in output, output
 
 
 def test_lockstep_takes_the_first_command_for_a_sample_as_its_answer(processes, ros_node, tmp_path):

@@ -21,9 +21,10 @@ priority N, bringup and the recorder at N - 1, and (``--cpu-pinning auto``, the
 default) with a CPU for each, the sim or driver and each controller process
 run pinned to a CPU of their own; there (``--cpu-latency auto``, the
 default, where permitted) every CPU's wake-up latency is held at 0 us while
-the run lasts, and once every child runs bringup's own threads yield to
-them (SCHED_IDLE, unless ``--rt-priority``). Parameters (``--params-file``, ``-p``) are
-forwarded to every child. While the run goes on it prints progress; at the
+the run lasts, and once every child runs the thread of bringup's monitor
+that takes its batches yields to them (SCHED_IDLE, unless
+``--rt-priority``). Parameters (``--params-file``, ``-p``) are forwarded
+to every child. While the run goes on it prints progress; at the
 end (duration reached) it prints the tracking metrics of each leg, computed
 from the messages it received. On hardware the Arduino's clock is the time
 (no ``use_sim_time``; ``--duration`` counts Arduino time from the first
@@ -47,7 +48,7 @@ import time
 
 
 from hipwalk_bringup import bag_io
-from hipwalk_bringup.children import ChildGroup, executable, yield_to_children
+from hipwalk_bringup.children import ChildGroup, executable
 from hipwalk_driver.bringup_support import driver_command, legs_parameter
 from hipwalk_control.node_util import CPUS_ENV, EXECUTOR_ENV, RT_PRIORITY_ENV
 from hipwalk_control.params import GAIT_NAMES, ConfigError, load_config
@@ -228,8 +229,8 @@ def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, st
            yield_cpu: bool = False) -> None:
     """Start the children in order, watch them, print progress; set ``finished`` to the exit code.
 
-    With ``yield_cpu``, once every child runs, bringup's own threads go under
-    SCHED_IDLE (:func:`hipwalk_bringup.children.yield_to_children`).
+    With ``yield_cpu``, once every child runs, the monitor's batch thread goes
+    under SCHED_IDLE (:meth:`hipwalk_bringup.monitor.Monitor.yield_cpu`).
     """
     # Recorder and controllers first; the sim (or the driver) only once the
     # listener hears them and the recorder listens (and the sim waits for the
@@ -256,8 +257,7 @@ def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, st
         return
     source.start()
     if yield_cpu:
-        print(f"bringup: {yield_to_children()} of bringup: the loop's processes come first",
-              flush=True)
+        print(f"bringup: {monitor.yield_cpu()}: the loop's processes come first", flush=True)
     last_progress = time.monotonic()
     code = 0
     while not stop.wait(0.05):
@@ -346,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
     stop_signals = StopSignals().install()  # SIGTERM ends the run like Ctrl-C
     latency_fd = None
     if options.timing in ("realtime", "hardware") and options.cpu_latency == "auto":
-        # A CPU woken from a deep idle state woke late and cold: half the loop's CPU time.
+        # A halted CPU woke late and cold: ~40 % of the loop's CPU time (node_util).
         latency_fd, said = hold_cpu_wake_latency(0)
         print(f"bringup: {said}", flush=True)
     if priority:
@@ -368,9 +368,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{'until Ctrl-C' if options.duration == 0 else f'{options.duration:g} s'}", flush=True)
     finished = Future()
     stop = threading.Event()
-    # On the wall clock without SCHED_FIFO, bringup yields the CPU to the loop once it
-    # runs (docs/BENCHMARKS.md, "Changes"); in lockstep the loop waits for nobody's
-    # deadline, and a starved listener could overflow its readers' history.
+    # On the wall clock without SCHED_FIFO, the monitor's batches yield the CPU to the
+    # loop once it runs (docs/BENCHMARKS.md, "Changes"); in lockstep the loop waits for
+    # nobody's deadline, and a starved listener could overflow its readers' history.
     yield_cpu = options.timing in ("realtime", "hardware") and not priority
     watcher = threading.Thread(target=_watch, args=(group, monitor, options, finished, stop,
                                                     recorder, recorded, yield_cpu), daemon=True)
@@ -403,6 +403,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"bringup: recorder exited with code {status}", file=sys.stderr, flush=True)
                 code = 1
         if code == 0 and options.duration > 0 and finished.done():
+            monitor.stop_taking()
             monitor.take_all()  # what arrived since the monitor's last turn
             print(monitor.record.metrics_table(), flush=True)
         executor.shutdown()

@@ -6,8 +6,8 @@ bounded wait, then SIGKILL of the child's process group. The children stay
 in bringup's session: Linux's scheduler (with ``sched_autogroup``, the
 default of most distributions) shares the CPU between sessions first, and
 between the threads of one session only within its share, so a child in a
-session of its own would compete with bringup as an equal, whatever
-bringup's own scheduling class (:func:`yield_to_children`).
+session of its own would compete with bringup as an equal, whatever the
+scheduling class of bringup's monitor (:meth:`hipwalk_bringup.monitor.Monitor.yield_cpu`).
 """
 from __future__ import annotations
 
@@ -77,31 +77,3 @@ class ChildGroup:
                 except ProcessLookupError:
                     pass
                 child.process.wait(timeout=5.0)
-
-
-def yield_to_children() -> str:
-    """Put every thread of this process under SCHED_IDLE; says what was done.
-
-    Called once every child is started (a child forked after this would
-    inherit the policy, and an unprivileged process cannot leave it). On the
-    wall clock, bringup's listener takes its messages in bursts of a few ms;
-    on two cores a burst lands on a core the loop needs, and under the normal
-    policy the loop's process waited for it (a scheduler trace showed ~1 ms).
-    A SCHED_IDLE thread is preempted at once by any normal one, and still
-    runs whenever a core has nothing else to do. Linux only; elsewhere, or if
-    refused, nothing changes.
-    """
-    if not hasattr(os, "SCHED_IDLE"):
-        return "scheduling unchanged (no SCHED_IDLE on this platform)"
-    try:
-        threads = [int(tid) for tid in os.listdir("/proc/self/task")]
-    except OSError as exc:
-        return f"scheduling unchanged ({exc})"
-    changed = 0
-    for tid in threads:
-        try:
-            os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
-            changed += 1
-        except OSError:
-            pass  # a thread that has just ended
-    return f"SCHED_IDLE for {changed} of {len(threads)} threads"

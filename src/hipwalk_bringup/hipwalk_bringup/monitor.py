@@ -5,14 +5,15 @@ message to a :class:`hipwalk_bringup.leg_metrics.RunningRecord`, which aligns
 them by sample and computes the metrics (the same as the offline
 simulator's and the report's) as the run goes, in bounded memory.
 
-The messages are taken in batches, every :data:`TAKE_PERIOD_S`, not one
-callback per message: at 1 kHz a callback per message woke bringup 2000
+The messages are taken in batches, every :data:`TAKE_PERIOD_S` by a thread
+of the monitor's own (:meth:`Monitor.yield_cpu` puts it under SCHED_IDLE),
+not one callback per message: at 1 kHz a callback per message woke bringup 2000
 times a second per leg, and on two cores those wake-ups land on the core
 the loop needs (realtime, one leg, 20 s: missed deadlines 14-42 % with a
 callback per message, 8-14 % batched; docs/BENCHMARKS.md).
 The subscriptions belong to a node that no executor spins, so nothing calls
 their callbacks; the readers keep what arrives (``STATE_QOS``: 1000 deep,
-a second at 1 kHz) until the monitor's timer takes it.
+a second at 1 kHz) until the monitor's batch thread takes it.
 
 Each message is taken serialized and decoded by rosbags (the library the
 bags are written with, :func:`hipwalk_bringup.bag_io.hipwalk_typestore`):
@@ -23,6 +24,9 @@ showed in the loop's missed deadlines at the batch period
 """
 from __future__ import annotations
 
+import os
+import sys
+import threading
 from typing import Any, Callable
 
 import rclpy
@@ -58,7 +62,45 @@ class Monitor(Node):
                 sub = self._inbox.create_subscription(msg_type, topics.leg_topic(leg, name),
                                                       _never_called, topics.STATE_QOS)
                 self._controller_subs.append((sub, _type_name(msg_type), handler))
-        self.create_timer(take_period_s, self.take_all)
+        self._stop_taking = threading.Event()
+        self._taker = threading.Thread(target=self._take_until_stopped, args=(take_period_s,),
+                                       name="monitor_take", daemon=True)
+        self._taker.start()
+
+    def _take_until_stopped(self, period_s: float) -> None:
+        try:
+            while not self._stop_taking.wait(period_s):
+                self.take_all()
+        except Exception as exc:  # noqa: BLE001 - said, not lost with a daemon thread
+            print(f"bringup: the monitor stopped taking messages: {type(exc).__name__}: {exc}",
+                  file=sys.stderr, flush=True)
+
+    def yield_cpu(self) -> str:
+        """Run the thread that takes the batches under SCHED_IDLE; says what was done.
+
+        On the wall clock a batch is a burst of a few ms on a core the loop
+        needs, and under the normal policy the loop's process waited for it
+        (a scheduler trace: ~1 ms; docs/BENCHMARKS.md). A SCHED_IDLE thread
+        gives way to any normal one, and runs whenever a core has nothing
+        else to do. Only this thread: the rest of bringup (the e-stop call,
+        the DDS threads that receive) keeps the normal policy. It counts
+        only against processes in bringup's session (the kernel's
+        autogroups): bringup's children are (:mod:`hipwalk_bringup.children`).
+        Linux only; elsewhere, or if refused, nothing changes.
+        """
+        if not hasattr(os, "SCHED_IDLE"):
+            return "the monitor's scheduling unchanged (no SCHED_IDLE on this platform)"
+        try:
+            os.sched_setscheduler(self._taker.native_id, os.SCHED_IDLE, os.sched_param(0))
+        except OSError as exc:
+            return f"the monitor's scheduling unchanged ({exc})"
+        return "the monitor takes its batches under SCHED_IDLE"
+
+    def stop_taking(self) -> None:
+        """End the batch thread (then :meth:`take_all` takes what is left)."""
+        self._stop_taking.set()
+        if self._taker.is_alive():
+            self._taker.join()
 
     def take_all(self) -> int:
         """Hand every message the subscriptions hold to the record; returns how many."""
@@ -79,6 +121,7 @@ class Monitor(Node):
         return all(sub.get_publisher_count() > 0 for sub, _, _ in self._controller_subs)
 
     def destroy_node(self) -> None:
+        self.stop_taking()
         self._inbox.destroy_node()
         super().destroy_node()
 

@@ -1,7 +1,12 @@
-"""bringup's monitor decodes the CDR bytes it takes to what rclpy would have built."""
+"""bringup's monitor: decodes the CDR bytes it takes as rclpy would; yields only its batch thread."""
 from __future__ import annotations
 
+import json
 import math
+import os
+import subprocess
+import sys
+import textwrap
 
 import pytest
 from rclpy.serialization import serialize_message
@@ -37,3 +42,34 @@ def test_every_field_decodes_to_the_value_rclpy_serialised(msg_type):
 
 def test_type_name_is_the_ros_2_name():
     assert _type_name(HipTorque) == "hipwalk_msgs/msg/HipTorque"
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
+def test_yield_puts_the_batch_thread_under_sched_idle_and_nothing_else():
+    # In a process of its own: an unprivileged thread cannot leave SCHED_IDLE.
+    script = textwrap.dedent("""
+        import json, os, threading
+        import rclpy
+        from hipwalk_bringup.monitor import Monitor
+        from hipwalk_control.params import load_config
+        rclpy.init(args=[])
+        monitor = Monitor([""], load_config(), 1.0)
+        said = monitor.yield_cpu()
+        taker = [t for t in threading.enumerate() if t.name == "monitor_take"][0]
+        policies = {int(t): os.sched_getscheduler(int(t)) for t in os.listdir("/proc/self/task")}
+        idle = [tid for tid, policy in policies.items() if policy == os.SCHED_IDLE]
+        monitor.stop_taking()
+        alive = taker.is_alive()
+        monitor.destroy_node()
+        rclpy.try_shutdown()
+        print(json.dumps({"said": said, "idle": idle, "taker": taker.native_id,
+                          "threads": len(policies), "alive_after_stop": alive}))
+    """)
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=120, check=True, env=env).stdout
+    result = json.loads(out.strip().splitlines()[-1])
+    assert result["said"] == "the monitor takes its batches under SCHED_IDLE"
+    assert result["idle"] == [result["taker"]]
+    assert result["threads"] > 2  # the main thread and the DDS threads stay normal
+    assert result["alive_after_stop"] is False

@@ -209,11 +209,11 @@ def hold_cpu_wake_latency(latency_us: int = 0, device: str = CPU_LATENCY_DEVICE
     enters an idle state that takes longer than ``latency_us`` to leave. At 0
     an idle CPU polls instead of halting. Measured on this project's 2-core
     VM (the ``haltpoll`` idle driver): a halted vCPU woke late and cold, and
-    the loop spent half its CPU time per period on that; held at 0, one leg's
-    CPU per period went from ~0.48 to ~0.26-0.29 ms per process and the latency p99 from
-    1.36 to 0.88 ms (docs/BENCHMARKS.md, "Changes"). The price: idle CPUs
-    spin, so the host sees them busy. The request ends when the fd is closed,
-    also when the process is killed.
+    the loop spent about 40 % of its CPU time per period on that. Held at 0,
+    one leg's CPU per period went from 0.40-0.48 to 0.24-0.31 ms per process
+    and its latency p99 from 1.09-1.57 to 0.57-0.77 ms (docs/BENCHMARKS.md,
+    "Changes"). The price: idle CPUs spin, so the host sees them busy. The
+    request ends when the fd is closed, also when the process is killed.
 
     Parameters
     ----------
@@ -369,9 +369,10 @@ def run_node(factory: Callable[[], Node | Sequence[Node]], program: str,
     An invalid parameter ends the program with one line on stderr and exit
     code 2; Ctrl-C or SIGTERM ends it quietly with exit code 0, as does a
     node that sets its ``done`` attribute. The exit code is the largest
-    ``exit_code`` attribute of the nodes (0 without one). Before the nodes are
-    destroyed, :func:`flush_publishers` lets the reliable readers catch up
-    (bounded; a topic still unacknowledged is named on stderr).
+    ``exit_code`` attribute of the nodes (0 without one). Once spinning ends,
+    each node's ``stop_publishing()`` is called if it has one; then, before
+    the nodes are destroyed, :func:`flush_publishers` lets the reliable
+    readers catch up (bounded; a topic still unacknowledged is named on stderr).
     """
     stop = StopSignals().install()
     try:
@@ -407,6 +408,10 @@ def run_node(factory: Callable[[], Node | Sequence[Node]], program: str,
             return 2
         freeze_start_up_heap()
         spin_until_stopped(nodes, stop)
+        for node in nodes:
+            # A node with a thread of its own that publishes (the realtime sim) ends it
+            # here: else it publishes on while the flush waits, and into a destroyed node.
+            getattr(node, "stop_publishing", lambda: None)()
         timeout_s = FLUSH_AFTER_SIGNAL_S if stop.is_set() else FLUSH_AFTER_DONE_S
         late = flush_publishers(nodes, timeout_s)
         if late:

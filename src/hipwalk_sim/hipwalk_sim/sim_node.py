@@ -66,6 +66,8 @@ NODE_NAME = "sim"
 DIAGNOSTICS_POLL_S = 0.05
 #: Exit code of a plant failure.
 PLANT_FAILURE_EXIT = 3
+#: How long stopping waits for the realtime loop's last period, s (one period is 1 ms).
+LOOP_JOIN_TIMEOUT_S = 1.0
 
 
 def _descriptor(text: str) -> ParameterDescriptor:
@@ -176,6 +178,7 @@ class SimNode(Node):
         self._k = 0
         self._lock = threading.Lock()
         self._started = False
+        self._loop_thread: threading.Thread | None = None
         self._started_at = 0.0
         self._sent_at = 0.0
         self.create_timer(0.1, self._supervise)
@@ -374,7 +377,8 @@ class SimNode(Node):
             if self._mode == "lockstep":
                 self._publish_samples()
             else:
-                threading.Thread(target=self._realtime_loop, daemon=True).start()
+                self._loop_thread = threading.Thread(target=self._realtime_loop, daemon=True)
+                self._loop_thread.start()
             return
         if self._mode == "lockstep" and time.monotonic() - self._sent_at > self._timeout_s:
             missing = [p.leg or "/" for p in self._legs
@@ -400,13 +404,22 @@ class SimNode(Node):
             delay = next_time - time.monotonic()
             if delay > 0.0:
                 time.sleep(delay)
+                if self.done:
+                    break  # stopped while asleep
             elif delay < -10 * period_s:
                 next_time = time.monotonic()  # fell far behind: do not try to catch up
             self._advance()
 
 
-    def destroy_node(self) -> None:
+    def stop_publishing(self) -> None:
+        """End the realtime loop and wait for it (bounded): nothing is published after this."""
         self.done = True
+        thread = self._loop_thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=LOOP_JOIN_TIMEOUT_S)
+
+    def destroy_node(self) -> None:
+        self.stop_publishing()
         if self._events is not None:
             with self._lock:
                 self._events.close()
