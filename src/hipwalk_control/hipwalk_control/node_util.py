@@ -208,8 +208,9 @@ def hold_cpu_wake_latency(latency_us: int = 0, device: str = CPU_LATENCY_DEVICE
     The kernel's PM QoS request (what ``cyclictest`` does by default): no CPU
     enters an idle state that takes longer than ``latency_us`` to leave. At 0
     an idle CPU polls instead of halting. Measured on this project's 2-core
-    VM (the ``haltpoll`` idle driver): a halted vCPU woke late and cold, and
-    the loop spent about 40 % of its CPU time per period on that. Held at 0,
+    VM (the ``haltpoll`` idle driver): code ran about ten times slower after
+    a vCPU had halted, and the loop spent about 40 % of its CPU time per
+    period on that. Held at 0,
     one leg's CPU per period went from 0.40-0.48 to 0.24-0.31 ms per process
     and its latency p99 from 1.09-1.57 to 0.57-0.77 ms (docs/BENCHMARKS.md,
     "Changes"). The price: idle CPUs spin, so the host sees them busy. The
