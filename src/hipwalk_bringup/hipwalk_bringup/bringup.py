@@ -306,18 +306,19 @@ def main(argv: list[str] | None = None) -> int:
     # The nodes spin in rclpy's C++ EventsExecutor (less than half the CPU per period,
     # and lockstep 1.3-1.4 sim-s per wall-s instead of 0.76-0.83; node_util.make_executor).
     os.environ.setdefault(EXECUTOR_ENV, "events")
+    wall_clock = options.timing in ("realtime", "hardware")  # a loop with deadlines
     try:
         config = load_config(extra_files=options.params_file,
                              overrides={"gait.name": options.gait} if options.gait else None)
         group, legs = build_children(options)
         priority = (config.control.realtime_priority if options.rt_priority is None
                     else options.rt_priority)
-        if options.timing not in ("realtime", "hardware"):
+        if not wall_clock:
             priority = 0
         for child in group.children if priority else ():
             # The loop's processes: on two busy cores the normal scheduler delays them by ms.
             child.extra_env[RT_PRIORITY_ENV] = str(priority)
-        if options.timing in ("realtime", "hardware") and options.cpu_pinning == "auto":
+        if wall_clock and options.cpu_pinning == "auto":
             plan = cpu_plan([child.name for child in group.children],
                             sorted(os.sched_getaffinity(0)))
             for child in group.children:
@@ -345,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
 
     stop_signals = StopSignals().install()  # SIGTERM ends the run like Ctrl-C
     latency_fd = None
-    if options.timing in ("realtime", "hardware") and options.cpu_latency == "auto":
+    if wall_clock and options.cpu_latency == "auto":
         # A halted CPU woke late and cold: ~40 % of the loop's CPU time (node_util).
         latency_fd, said = hold_cpu_wake_latency(0)
         print(f"bringup: {said}", flush=True)
@@ -371,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
     # On the wall clock without SCHED_FIFO, the monitor's batches yield the CPU to the
     # loop once it runs (docs/BENCHMARKS.md, "Changes"); in lockstep the loop waits for
     # nobody's deadline, and a starved listener could overflow its readers' history.
-    yield_cpu = options.timing in ("realtime", "hardware") and not priority
+    yield_cpu = wall_clock and not priority
     watcher = threading.Thread(target=_watch, args=(group, monitor, options, finished, stop,
                                                     recorder, recorded, yield_cpu), daemon=True)
     code = 0
