@@ -1,14 +1,15 @@
 """Bench: the graph on the wall clock (realtime) and in lockstep; latency, jitter, CPU.
 
     python bench/bench_realtime.py                        # realtime, 1 and 2 legs, 30 s each
-    python bench/bench_realtime.py --legs 1 --duration 10 --controllers combined
+    python bench/bench_realtime.py --legs 2 --duration 10 --controllers shared
     python bench/bench_realtime.py --lockstep --duration 20   # lockstep throughput instead
     python bench/bench_realtime.py -p joint_state_divider:=1  # any parameter, to every node
 
 Runs ``bringup --timing realtime`` (the sim node on the wall clock at the
 control rate) with the controllers of each leg as two processes
-(``--controllers separate``) and as bringup's default, one process
-(``combined``), unless ``--controllers`` picks one, and prints, per leg, from the sim node's own timing record
+(``--controllers separate``), one process per leg (``combined``) and
+bringup's default, one process for every leg (``shared``), unless
+``--controllers`` picks one, and prints, per leg, from the sim node's own timing record
 (:class:`hipwalk_sim.timing.LoopTiming`, one process's monotonic clock, so
 no cross-process clock is involved):
 
@@ -42,6 +43,7 @@ import uuid
 from pathlib import Path
 
 from graph_processes import TAG_ENV, tagged
+from hipwalk_bringup.bringup import CONTROLLER_LAYOUTS
 
 ROOT = Path(__file__).resolve().parents[1]
 BRINGUP = ROOT / "install" / "hipwalk_bringup" / "lib" / "hipwalk_bringup" / "bringup"
@@ -209,14 +211,20 @@ def print_result(legs: int, duration_s: float, lockstep: bool, result: dict) -> 
         f"{name} {ms:.3f}" for name, ms in sorted(result["cpu_ms_per_sample"].items())))
 
 
+def default_layouts(legs: int) -> list[str]:
+    """Every ``--controllers`` layout that starts different processes for ``legs``."""
+    return [layout for layout in CONTROLLER_LAYOUTS if legs > 1 or layout != "combined"]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--legs", type=int, choices=(1, 2), action="append",
                         help="legs (repeatable; default 1 and 2)")
     parser.add_argument("--duration", type=float, default=30.0, help="simulated seconds (default 30)")
     parser.add_argument("--lockstep", action="store_true", help="lockstep throughput instead")
-    parser.add_argument("--controllers", choices=("separate", "combined"), action="append",
-                        help="bringup --controllers (repeatable; default separate and combined)")
+    parser.add_argument("--controllers", choices=CONTROLLER_LAYOUTS, action="append",
+                        help="bringup --controllers (repeatable; default each layout, one leg "
+                             "without combined: the same processes as shared)")
     parser.add_argument("--rt-priority", type=int, metavar="N",
                         help="bringup --rt-priority (default: control.realtime_priority)")
     parser.add_argument("--cpu-pinning", choices=("auto", "off"),
@@ -229,7 +237,7 @@ def main() -> int:
     print(f"# bench_realtime: {machine()}, {time.strftime('%Y-%m-%d %H:%M %Z')}")
     print(f"command: python bench/bench_realtime.py {' '.join(sys.argv[1:])}")
     for legs in options.legs or [1, 2]:
-        for controllers in options.controllers or ["separate", "combined"]:
+        for controllers in options.controllers or default_layouts(legs):
             print(f"--- controllers: {controllers}")
             extra = ["--controllers", controllers]
             if options.rt_priority is not None:

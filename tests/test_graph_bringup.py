@@ -83,20 +83,41 @@ def test_bad_parameter_is_refused_at_start_with_its_reason():
 
 
 def _rows(output: str) -> dict[str, str]:
-    return {line.split("|")[1].strip(): line.split("|")[2].strip()
-            for line in output.splitlines() if line.startswith("| ") and line.count("|") == 3}
+    """The metrics table's rows: metric -> its value cells (one per leg), joined by '|'."""
+    rows = {}
+    for line in output.splitlines():
+        if line.startswith("| ") and line.endswith(" |") and not line.startswith("| metric"):
+            # " | " between cells: a metric's name may hold a bar ("|error| at ...").
+            metric, *values = line[2:-2].split(" | ")
+            rows[metric] = "|".join(values)
+    return rows
+
+
+def _metrics(processes, label: str, *argv: str) -> dict[str, str]:
+    bringup = processes.start("hipwalk_bringup", "bringup", "--duration", "2", "--settle", "1",
+                              "--quiet", *argv, label=label)
+    wait_until(lambda: bringup.poll() is not None, 240.0, what=f"the {label} run")
+    output = processes.output(label)
+    assert bringup.returncode == 0, output
+    return _rows(output.split("Tracking metrics", 1)[1])
 
 
 def test_combined_controllers_give_the_same_run_as_separate_processes(processes):
     # Lockstep is deterministic: one process for both controllers of the leg must
     # change nothing but the wiring (same nodes, names, topics and laws).
-    tables = {}
-    for mode in ("combined", "separate"):
-        bringup = processes.start("hipwalk_bringup", "bringup", "--duration", "2", "--settle",
-                                  "1", "--quiet", "--controllers", mode, label=mode)
-        wait_until(lambda: bringup.poll() is not None, 240.0, what=f"the {mode} run")
-        output = processes.output(mode)
-        assert bringup.returncode == 0, output
-        tables[mode] = _rows(output.split("Tracking metrics", 1)[1])
+    tables = {mode: _metrics(processes, mode, "--controllers", mode)
+              for mode in ("combined", "separate")}
     assert tables["combined"]["samples received"] == "2000"
     assert tables["combined"] == tables["separate"]
+
+
+def test_two_legs_in_one_process_give_the_same_run_as_a_process_per_leg(processes):
+    # Same nodes, names, topics and laws, in one process: nothing but the wiring
+    # changes, and the right leg is still the mirrored one.
+    tables = {mode: _metrics(processes, mode, "--legs", "2", "--controllers", mode)
+              for mode in ("shared", "combined")}
+    assert tables["shared"]["samples received"] == "2000|2000"
+    assert tables["shared"] == tables["combined"]
+    positive, negative = (tables["shared"][f"|error| at {sign} peaks (rad)"].split("|")
+                          for sign in ("positive", "negative"))
+    assert positive[1] == negative[0] == "n/a"  # the right leg walks in antiphase

@@ -11,10 +11,12 @@
 Starts the sim node (standing in for the driver; with ``--hardware`` the
 driver node on the Arduino's serial port), and per leg the trajectory and
 the force controller (under /left and /right for two legs, the right leg
-tracking -theta1d): by default both in one ``controllers_node`` process,
-which hands the sample and the torque from one to the other by a call
-(docs/BENCHMARKS.md: less latency and CPU), or with ``--controllers
-separate`` as two processes talking over DDS. On the wall clock (realtime,
+tracking -theta1d): by default every leg's in one ``controllers_node``
+process (``--controllers shared``), each leg's trajectory controller
+handing the sample and the torque to its force controller by a call
+(docs/BENCHMARKS.md: less latency and CPU); ``--controllers combined``
+starts one such process per leg, ``--controllers separate`` two per leg,
+talking over DDS. On the wall clock (realtime,
 ``--hardware``) with ``--rt-priority N`` (or ``control.realtime_priority``;
 default 0: off) the sim or driver and the controllers run under SCHED_FIFO
 priority N, bringup and the recorder at N - 1, and (``--cpu-pinning auto``, the
@@ -54,6 +56,10 @@ from hipwalk_control.node_util import CPUS_ENV, EXECUTOR_ENV, RT_PRIORITY_ENV
 from hipwalk_control.params import GAIT_NAMES, ConfigError, load_config
 
 ROLES = ("trajectory_node", "force_node")
+#: --controllers: one process for every leg, one per leg, two per leg.
+CONTROLLER_LAYOUTS = ("shared", "combined", "separate")
+#: The legs that track -theta1d (two legs: the right one walks in antiphase).
+MIRRORED_LEGS = ("right",)
 STARTUP_TIMEOUT_S = 60.0
 #: How long bringup waits for the e-stop service to answer before stopping the children anyway.
 ESTOP_TIMEOUT_S = 2.0
@@ -73,9 +79,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="simulated seconds to run, then stop and print metrics (0: until Ctrl-C)")
     parser.add_argument("--timing", choices=("lockstep", "realtime"),
                         help="sim timing mode (default lockstep; not with --hardware)")
-    parser.add_argument("--controllers", choices=("separate", "combined"), default="combined",
-                        help="per leg: both controllers in one controllers_node process "
-                             "(default), or trajectory_node and force_node as two processes")
+    parser.add_argument("--controllers", choices=CONTROLLER_LAYOUTS, default="shared",
+                        help="shared (default): one controllers_node process for every leg; "
+                             "combined: one per leg; separate: trajectory_node and force_node "
+                             "as two processes per leg (one leg: shared and combined are the same)")
     parser.add_argument("--hardware", action="store_true",
                         help="run on the Arduino: start the driver node on --port instead of the sim")
     parser.add_argument("--port", help="with --hardware: the Arduino's serial device "
@@ -186,7 +193,7 @@ def build_children(options: argparse.Namespace) -> tuple[ChildGroup, list[str]]:
     else:
         # With a recorder on every hip/sensors, the sim also waits for it (it subscribes those last).
         # hip/sensors subscribers per leg: trajectory_node and force_node, or the
-        # one subscription of controllers_node.
+        # one subscription of controllers_node (the leg's trajectory node).
         sensor_subscribers = 2 if options.controllers == "separate" else 1
         if options.record:
             recorded = {spec.leg for spec in recorded_topics(options) if spec.role == "sensors"}
@@ -197,17 +204,22 @@ def build_children(options: argparse.Namespace) -> tuple[ChildGroup, list[str]]:
                                "-p", f"timing_mode:={options.timing}",
                                "-p", f"duration_s:={options.duration}",
                                "-p", f"min_sensor_subscribers:={sensor_subscribers}"])
+    # The sim's /clock is the time in lockstep.
+    clock = ["-p", "use_sim_time:=true"] if options.timing == "lockstep" else []
+    if options.controllers == "shared" and len(legs) > 1:
+        group.add("controllers_node", [
+            str(executable("hipwalk_control", "controllers_node")), "--legs", *legs,
+            "--mirrored", *MIRRORED_LEGS, "--ros-args", *common, *clock])
+        return group, legs
     roles = ROLES if options.controllers == "separate" else ("controllers_node",)
     for leg in legs:
         for role in roles:
             args = [str(executable("hipwalk_control", role)), "--ros-args", *common]
             if leg:
                 args += ["-r", f"__ns:=/{leg}"]
-            if leg == "right" and role != "force_node":
+            if leg in MIRRORED_LEGS and role != "force_node":
                 args += ["-p", "mirror_gait:=true"]
-            if options.timing == "lockstep":
-                args += ["-p", "use_sim_time:=true"]  # the sim's /clock is the time
-            group.add(f"{leg + '/' if leg else ''}{role}", args)
+            group.add(f"{leg + '/' if leg else ''}{role}", args + clock)
     return group, legs
 
 

@@ -50,10 +50,13 @@ class ForceNode(Node):
         neither; the trajectory controller of the same process hands every
         sample and torque to :meth:`on_sensors` and :meth:`on_torque`
         (``controllers_node``).
+    **node_options
+        Passed to :class:`rclpy.node.Node` (``controllers_node --legs``: the
+        leg's ``namespace``).
     """
 
-    def __init__(self, direct_inputs: bool = False) -> None:
-        super().__init__("force_controller")
+    def __init__(self, direct_inputs: bool = False, **node_options) -> None:
+        super().__init__("force_controller", **node_options)
         self._params = ConfigParameters(self, SECTIONS, apply=self._configure)
         self._configure(self._params.config)
         self._estimator = new_estimator_state()

@@ -54,10 +54,13 @@ class TrajectoryNode(Node):
         The force controller of the same process (``controllers_node``): it
         gets every sample as it arrives and every torque as it is published,
         by a call instead of a second trip through DDS.
+    **node_options
+        Passed to :class:`rclpy.node.Node` (``controllers_node --legs``: the
+        leg's ``namespace`` and its ``mirror_gait`` in ``parameter_overrides``).
     """
 
-    def __init__(self, downstream=None) -> None:
-        super().__init__("trajectory_controller")
+    def __init__(self, downstream=None, **node_options) -> None:
+        super().__init__("trajectory_controller", **node_options)
         self._downstream = downstream
         self.declare_parameter("mirror_gait", False)
         self._mirror = bool(self.get_parameter("mirror_gait").value)
