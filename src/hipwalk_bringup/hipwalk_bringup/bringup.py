@@ -177,7 +177,7 @@ def _recorder_ready(monitor, topics: list[bag_io.TopicSpec]) -> bool:
 
 
 def build_children(options: argparse.Namespace) -> tuple[ChildGroup, list[str]]:
-    legs = [""] if options.legs == 1 else ["left", "right"]
+    legs = bag_io.leg_names(options.legs)
     common: list[str] = []
     for path in options.params_file:
         common += ["--params-file", os.path.abspath(path)]

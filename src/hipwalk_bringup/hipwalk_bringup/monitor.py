@@ -81,8 +81,10 @@ class Monitor(Node):
         On the wall clock a batch is a burst of a few ms on a core the loop
         needs, and under the normal policy the loop's process waited for it
         (a scheduler trace: ~1 ms; docs/BENCHMARKS.md). A SCHED_IDLE thread
-        gives way to any normal one, and runs whenever a core has nothing
-        else to do. Only this thread: the rest of bringup (the e-stop call,
+        mostly gives way to normal ones; not always: under the kernel's EEVDF
+        scheduler it is a low weight, not a lower class, and a loop thread
+        that has just run can wait for it for up to ~1 ms (docs/BENCHMARKS.md,
+        "Where the rest goes"). Only this thread: the rest of bringup (the e-stop call,
         the DDS threads that receive) keeps the normal policy. It counts
         only against processes in bringup's session (the kernel's
         autogroups): bringup's children are (:mod:`hipwalk_bringup.children`).

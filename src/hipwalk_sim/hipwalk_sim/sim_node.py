@@ -410,7 +410,6 @@ class SimNode(Node):
                 next_time = time.monotonic()  # fell far behind: do not try to catch up
             self._advance()
 
-
     def stop_publishing(self) -> None:
         """End the realtime loop and wait for it (bounded): nothing is published after this."""
         self.done = True
