@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import re
 import subprocess
 import sys
@@ -42,24 +41,12 @@ import time
 import uuid
 from pathlib import Path
 
-from graph_processes import TAG_ENV, tagged
+from graph_processes import TAG_ENV, cpu_ticks, machine, tagged
 from hipwalk_bringup.bringup import CONTROLLER_LAYOUTS
 
 ROOT = Path(__file__).resolve().parents[1]
 BRINGUP = ROOT / "install" / "hipwalk_bringup" / "lib" / "hipwalk_bringup" / "bringup"
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
-
-
-def machine() -> str:
-    model = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{os.cpu_count()} cores, {model or platform.processor()}, Python {platform.python_version()}"
 
 
 def _cpu_s(pid: int) -> float | None:
@@ -130,15 +117,6 @@ class CpuWatch(threading.Thread):
                 for pid, (_, c1) in self.last.items()}
 
 
-def _cpu_ticks() -> tuple[int, int]:
-    """(steal, total) jiffies of the machine since boot (/proc/stat's first line)."""
-    try:
-        fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    except (OSError, ValueError):
-        return 0, 0
-    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
-
-
 def run(legs: int, duration_s: float, lockstep: bool, params: list[str],
         extra: list[str] | None = None) -> dict:
     tag = uuid.uuid4().hex
@@ -152,7 +130,7 @@ def run(legs: int, duration_s: float, lockstep: bool, params: list[str],
         watch = CpuWatch(tag)
         watch.start()
         load = os.getloadavg()[0]
-        steal_0, total_0 = _cpu_ticks()
+        steal_0, total_0 = cpu_ticks()
         process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                    text=True, env={**os.environ, TAG_ENV: tag})
         output = []
@@ -161,7 +139,7 @@ def run(legs: int, duration_s: float, lockstep: bool, params: list[str],
             if "controllers found: simulating" in line:
                 watch.mark()  # CPU from here on is the run's, not start-up's
         process.wait(timeout=60)
-        steal_1, total_1 = _cpu_ticks()
+        steal_1, total_1 = cpu_ticks()
         watch.stop.set()
         watch.join()
         text = "".join(output)

@@ -3,6 +3,8 @@
     python bench/bench_soak.py                  # 10 minutes, two legs, realtime, recording
     python bench/bench_soak.py --minutes 1      # a short check of the bench itself
     python bench/bench_soak.py --keep bags/     # keep the bag (default: a temporary folder)
+    python bench/bench_soak.py --rt-priority 0  # the loop under the normal scheduler
+    python bench/bench_soak.py --controllers combined   # a controller process per leg
 
 Runs ``bringup --legs 2 --timing realtime --record`` for the duration and prints
 
@@ -33,6 +35,7 @@ import uuid
 from pathlib import Path
 
 from graph_processes import TAG_ENV, tagged
+from hipwalk_bringup.bringup import CONTROLLER_LAYOUTS
 
 import numpy as np
 
@@ -104,7 +107,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--warmup", type=float, default=30.0,
                         help="RSS growth is counted from this many seconds into the run")
     parser.add_argument("--keep", help="record the bag here and keep it (default: temporary)")
+    parser.add_argument("--rt-priority", type=int, metavar="N",
+                        help="bringup --rt-priority N (default: bringup's, from gains.yaml)")
+    parser.add_argument("--controllers", choices=CONTROLLER_LAYOUTS,
+                        help="bringup --controllers (default: bringup's)")
     options = parser.parse_args(argv)
+    if options.rt_priority is not None and not 0 <= options.rt_priority <= 99:
+        parser.error(f"--rt-priority must be 0..99, got {options.rt_priority}")
+    passed = ([] if options.rt_priority is None
+              else ["--rt-priority", str(options.rt_priority)])
+    passed += [] if options.controllers is None else ["--controllers", options.controllers]
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     tag = uuid.uuid4().hex
     folder = Path(options.keep) if options.keep else Path(tempfile.mkdtemp(prefix="hipwalk_soak_"))
@@ -115,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     log = open(folder / f"soak_{tag[:8]}.log", "w", encoding="utf-8")
     bringup = subprocess.Popen(
         [str(BRINGUP), "--legs", "2", "--timing", "realtime", "--duration", f"{duration_s:g}",
-         "--quiet", "--record", str(folder), "--bag-name", bag.name],
+         "--quiet", "--record", str(folder), "--bag-name", bag.name, *passed],
         stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
         env={**os.environ, TAG_ENV: tag}, start_new_session=True)
     samples: dict[str, list[tuple[float, float]]] = {}
@@ -142,7 +154,8 @@ def main(argv: list[str] | None = None) -> int:
         probe.spin(1.0)
         probe.close()
         log.close()
-    print(f"\n# Soak: {options.minutes:g} min, two legs, realtime, recording "
+    print(f"\n# Soak: {options.minutes:g} min, two legs, realtime, recording"
+          f"{''.join(f' {arg}' for arg in passed)} "
           f"(bringup exit code {bringup.returncode}; log {log.name})\n")
     print("## Memory (MiB): VmRSS, and RssAnon (the heap, where a leak shows)\n")
     print("| process | RSS after warm-up | end | slope (MiB/min) | anon after warm-up | end | "

@@ -1,6 +1,8 @@
 """What the benches share: find the processes of one bringup run by an environment tag."""
 from __future__ import annotations
 
+import os
+import platform
 from pathlib import Path
 
 #: Environment variable a bench sets on bringup (its children inherit it).
@@ -24,3 +26,25 @@ def tagged(tag: str) -> dict[int, str]:
         ns = next((part.split("__ns:=")[1] for part in cmd if "__ns:=" in part), "").strip("/")
         found[int(entry.name)] = f"{ns + '/' if ns else ''}{Path(program).name}"
     return found
+
+
+def machine() -> str:
+    """Cores, CPU model and Python version, for the first line of a bench's output."""
+    model = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{os.cpu_count()} cores, {model or platform.processor()}, Python {platform.python_version()}"
+
+
+def cpu_ticks() -> tuple[int, int]:
+    """(steal, total) jiffies of the machine since boot (/proc/stat's first line)."""
+    try:
+        fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])

@@ -14,7 +14,7 @@ import subprocess
 import time
 import uuid
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 ROOT = Path(__file__).resolve().parents[1]
 INSTALL = ROOT / "install"
@@ -40,12 +40,13 @@ class Processes:
         self._process_marks: dict[int, str] = {}  # pid -> the mark of that one's tree
 
     def start(self, package: str, name: str, *args: str, label: str | None = None,
-              env: dict | None = None) -> subprocess.Popen:
+              env: dict | None = None, prefix: Sequence[str] = ()) -> subprocess.Popen:
+        """Start an installed executable; ``prefix``: a command that runs it (``setpriv ...``)."""
         label = label or name
         log = open(self.log_dir / f"{label}.log", "w", encoding="utf-8")
         process_mark = uuid.uuid4().hex
         process = subprocess.Popen(
-            [str(executable(package, name)), *args],
+            [*prefix, str(executable(package, name)), *args],
             stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
             env={**os.environ, **(env or {}), GROUP_MARK: self.mark, PROCESS_MARK: process_mark},
             start_new_session=True,  # its own process group: a signal reaches its children

@@ -35,7 +35,8 @@ PERIOD_MS = CONFIG.control.period_s * 1e3
 # A hip torque the force controller is asked for that its F_d limit (limits.force_n)
 # clips and the valve cannot follow (the force node itself does not clip torque).
 STEP_TORQUE_NM = 2.0 * CONFIG.limits.hip_torque_nm
-RT_PRIORITY = 50  # bringup --rt-priority of the recorded realtime run
+#: bringup's SCHED_FIFO priority of a run on the wall clock (gains.yaml), where permitted.
+RT_PRIORITY = CONFIG.control.realtime_priority
 
 
 def read_events(path) -> list[dict]:
@@ -366,13 +367,12 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
 
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
     bringup = processes.start("hipwalk_bringup", "bringup", "--quiet", "--timing", "realtime",
-                              "--record", str(tmp_path), "--bag-name", "killed",
-                              "--rt-priority", str(RT_PRIORITY))
+                              "--record", str(tmp_path), "--bag-name", "killed")
     mcap_files = lambda: list((tmp_path / "killed").glob("*.mcap"))  # noqa: E731
     wait_until(lambda: mcap_files() and mcap_files()[0].stat().st_size > 2 * 2 ** 20, 180.0,
                ros_node.spin_once, "two chunks written")
-    # With --rt-priority the loop's processes run under SCHED_FIFO, bringup and the
-    # recorder one priority below.
+    # By default the loop's processes run under SCHED_FIFO, bringup and the recorder
+    # one priority below.
     policies = {}
     for pid in processes.tree(bringup):
         program = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[1].decode()
@@ -423,6 +423,55 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
           f"{torques[-1]}; the probe had heard up to {heard}: lost the last {lost_samples} "
           f"samples ({lost_samples / samples_per_mib:.2f} chunks of 1 MiB); reading stopped: "
           f"{report['stopped']}")
+
+
+def _thread_policies(pids: list[int]) -> dict[str, set[int]]:
+    """Python program name -> the scheduling policies of its threads, for the live ``pids``."""
+    policies: dict[str, set[int]] = {}
+    for pid in pids:
+        try:
+            command = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            if "python" not in Path(command[0].decode()).name:
+                continue  # not yet exec'd by its launcher (setpriv)
+            program = command[1].decode()
+            found = {os.sched_getscheduler(int(task.name))
+                     for task in Path(f"/proc/{pid}/task").iterdir()}
+        except (OSError, IndexError):
+            continue  # gone meanwhile
+        policies.setdefault(Path(program).name, set()).update(found)
+    return policies
+
+
+def test_without_the_right_to_sched_fifo_bringup_says_so_once_and_runs_normally(processes):
+    """No CAP_SYS_NICE (setpriv drops it; this machine's rtprio limit is 0 for all).
+
+    bringup's default SCHED_FIFO is refused: bringup says so once, no child
+    tries, every process runs under the normal scheduler, the monitor's
+    batch thread yields (SCHED_IDLE) as with ``--rt-priority 0``, and the run
+    ends normally.
+    """
+    assert RT_PRIORITY > 0  # the default asks for SCHED_FIFO
+    no_sys_nice = ("setpriv", "--bounding-set", "-sys_nice", "--inh-caps", "-sys_nice", "--")
+    bringup = processes.start("hipwalk_bringup", "bringup", "--timing", "realtime",
+                              "--duration", "8", prefix=no_sys_nice)
+    seen: dict[str, set[int]] = {}
+
+    def yielded() -> bool:
+        for program, found in _thread_policies(processes.tree(bringup)).items():
+            seen.setdefault(program, set()).update(found)
+        return os.SCHED_IDLE in seen.get("bringup", set()) or bringup.poll() is not None
+
+    wait_until(yielded, 120.0, what="bringup's monitor under SCHED_IDLE")
+    seen_running = {program: set(found) for program, found in seen.items()}
+    assert bringup.wait(timeout=120.0) == 0, processes.output("bringup")
+    out = processes.output("bringup")
+    assert out.count("not permitted") == 1, out
+    assert (f"bringup: SCHED_FIFO priority {RT_PRIORITY - 1} not permitted" in out
+            and "and so do the sim or driver and the controllers" in out), out
+    assert "the monitor takes its batches under SCHED_IDLE" in out, out
+    assert seen_running == {"bringup": {os.SCHED_OTHER, os.SCHED_IDLE},
+                            "sim_node": {os.SCHED_OTHER},
+                            "controllers_node": {os.SCHED_OTHER}}, seen_running
 
 
 def test_driver_estop_latches_the_arduinos_valves_safe_until_reset(processes, ros_node, tmp_path):

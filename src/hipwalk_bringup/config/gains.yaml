@@ -36,8 +36,9 @@
     control:
       rate_hz: 1000.0                 # control rate, Hz (one sensor sample and one command per period)
       sensor_timeout_s: 0.1           # controllers: no fresh sensor sample for this long is sensor loss (stop commanding), s
-      # Needs root, CAP_SYS_NICE or an rtprio limit; without, the nodes say so and run on.
-      realtime_priority: 0            # bringup --timing realtime / --hardware: SCHED_FIFO priority of the sim or driver and the controllers (0: normal scheduler; docs/BENCHMARKS.md says why 0)
+      # Needs root, CAP_SYS_NICE or an rtprio limit; without, bringup says so and runs on
+      # under the normal scheduler. bringup and the recorder run one below.
+      realtime_priority: 50           # bringup --timing realtime / --hardware: SCHED_FIFO priority of the sim or driver and the controllers (0: normal scheduler; docs/BENCHMARKS.md, "Current figures")
     limits:
       # Commands saturate here; saturation shows in HipTorque/ForceState. The valve
       # command saturates at +-actuator.spool_max_m (force law, plant) and at

@@ -17,15 +17,17 @@ handing the sample and the torque to its force controller by a call
 (docs/BENCHMARKS.md: less latency and CPU); ``--controllers combined``
 starts one such process per leg, ``--controllers separate`` two per leg,
 talking over DDS. On the wall clock (realtime,
-``--hardware``) with ``--rt-priority N`` (or ``control.realtime_priority``;
-default 0: off) the sim or driver and the controllers run under SCHED_FIFO
-priority N, bringup and the recorder at N - 1, and (``--cpu-pinning auto``, the
+``--hardware``) the sim or driver and the controllers run under SCHED_FIFO
+priority N (``--rt-priority N`` or ``control.realtime_priority``, 50 by
+default; 0: the normal scheduler), bringup and the recorder at N - 1, where
+permitted (root, CAP_SYS_NICE or an rtprio limit; if not, bringup says so
+once and the run goes on as with 0), and (``--cpu-pinning auto``, the
 default) with a CPU for each, the sim or driver and each controller process
 run pinned to a CPU of their own; there (``--cpu-latency auto``, the
 default, where permitted) every CPU's wake-up latency is held at 0 us while
 the run lasts, and once every child runs the thread of bringup's monitor
-that takes its batches yields to them (SCHED_IDLE, unless
-``--rt-priority``). Parameters (``--params-file``, ``-p``) are forwarded
+that takes its batches yields to them (SCHED_IDLE, unless under
+SCHED_FIFO). Parameters (``--params-file``, ``-p``) are forwarded
 to every child. While the run goes on it prints progress; at the
 end (duration reached) it prints the tracking metrics of each leg, computed
 from the messages it received. On hardware the Arduino's clock is the time
@@ -327,9 +329,6 @@ def main(argv: list[str] | None = None) -> int:
                     else options.rt_priority)
         if not wall_clock:
             priority = 0
-        for child in group.children if priority else ():
-            # The loop's processes: on two busy cores the normal scheduler delays them by ms.
-            child.extra_env[RT_PRIORITY_ENV] = str(priority)
         if wall_clock and options.cpu_pinning == "auto":
             plan = cpu_plan([child.name for child in group.children],
                             sorted(os.sched_getaffinity(0)))
@@ -366,8 +365,20 @@ def main(argv: list[str] | None = None) -> int:
         # One below the loop for bringup's monitor and the recorder (a child: it
         # inherits this): the loop preempts them, but whatever else runs on the
         # machine does not starve them of the messages they must keep up with.
-        print(f"bringup: {set_realtime_priority(max(1, priority - 1))} for bringup and the "
-              f"recorder, {priority} for the sim or driver and the controllers", flush=True)
+        said = set_realtime_priority(max(1, priority - 1))
+        if os.sched_getscheduler(0) == os.SCHED_FIFO:
+            print(f"bringup: {said} for bringup and the recorder, {priority} for the sim or "
+                  f"driver and the controllers", flush=True)
+            for child in group.children:
+                # The loop's processes: on two busy cores the normal scheduler delays
+                # them by ms (docs/BENCHMARKS.md).
+                child.extra_env[RT_PRIORITY_ENV] = str(priority)
+        else:
+            # Not permitted here (no CAP_SYS_NICE, no rtprio limit): said once, and the
+            # run goes on as with --rt-priority 0, the monitor's batches yielding.
+            print(f"bringup: {said}, and so do the sim or driver and the controllers",
+                  flush=True)
+            priority = 0
     rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     monitor = Monitor(legs, config, options.settle,
                       time_axis="stamp" if options.hardware else "sequence")
@@ -381,7 +392,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{'until Ctrl-C' if options.duration == 0 else f'{options.duration:g} s'}", flush=True)
     finished = Future()
     stop = threading.Event()
-    # On the wall clock without SCHED_FIFO, the monitor's batches yield the CPU to the
+    # On the wall clock under the normal scheduler, the monitor's batches yield the CPU to the
     # loop once it runs (docs/BENCHMARKS.md, "Changes"); in lockstep the loop waits for
     # nobody's deadline, and a starved listener could overflow its readers' history.
     yield_cpu = wall_clock and not priority
