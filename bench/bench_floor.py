@@ -26,8 +26,9 @@ bookkeeping but nothing of ROS:
 
 It prints, per scheduler, the missed share, the latency percentiles, how
 late the sim's sleeps ended (the timer and the host, before any of the
-loop's own work), the longest gap, and the hypervisor's CPU steal. A
-missed share here is one no Python graph on this machine can beat.
+loop's own work; the longest is the longest stall), how many ended more
+than a period late, and the hypervisor's CPU steal. A Python graph of
+this shape on this machine is not expected to miss fewer than this.
 Nothing is asserted. Run with the workspace sourced
 (``source scripts/env.sh``) and nothing else running.
 """
@@ -189,8 +190,8 @@ def main() -> int:
     signal.signal(signal.SIGINT, signal.default_int_handler)
     print(f"# bench_floor: {machine()}, {time.strftime('%Y-%m-%d %H:%M %Z')}")
     print(f"# {options.duration:g} s per run at {options.rate:g} Hz, {options.legs} leg(s), "
-          f"answer work "
-          f"{options.work_ms:g} ms, {'sim on CPU 0, answer on CPU 1' if pinning else 'unpinned'}")
+          f"answer work {options.work_ms:g} ms, "
+          f"{'sim on CPU 0, answer on CPU 1' if pinning else 'unpinned'}")
     fd = None
     if options.cpu_latency == "auto":
         fd, held = hold_cpu_wake_latency(0)
@@ -203,7 +204,7 @@ def main() -> int:
         for priority in priorities:
             load = os.getloadavg()[0]
             per_leg, r = run(options.duration, 1.0 / options.rate, options.legs, priority,
-                          options.work_ms * 1e-3, pinning)
+                             options.work_ms * 1e-3, pinning)
             if r["child_status"]:
                 print(f"answering process ended with status {int(r['child_status'])}",
                       file=sys.stderr)
