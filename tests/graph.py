@@ -130,6 +130,18 @@ def marked_processes(key: str, value: str) -> list[int]:
     return pids
 
 
+def python_program(pid: int) -> str | None:
+    """The file name of the script a Python process runs (``sim_node``); None if the
+    process is gone or not (yet) Python (a launcher such as ``setpriv`` before its exec)."""
+    try:
+        command = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return None
+    if len(command) < 2 or "python" not in Path(command[0].decode(errors="replace")).name:
+        return None
+    return Path(command[1].decode(errors="replace")).name
+
+
 def _cmdline(pid: int) -> str:
     try:
         return (Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")

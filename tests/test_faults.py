@@ -25,7 +25,7 @@ from hipwalk_control import topics
 from hipwalk_control.params import driver_section, load_config
 from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand
 
-from graph import call_until_answered, wait_until
+from graph import call_until_answered, python_program, wait_until
 from test_graph_lockstep import Recorder
 
 CONFIG = load_config()
@@ -375,9 +375,8 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
     # one priority below.
     policies = {}
     for pid in processes.tree(bringup):
-        program = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[1].decode()
-        policies[Path(program).name] = (os.sched_getscheduler(pid),
-                                        os.sched_getparam(pid).sched_priority)
+        policies[python_program(pid)] = (os.sched_getscheduler(pid),
+                                          os.sched_getparam(pid).sched_priority)
     loop = RT_PRIORITY
     if os.geteuid() == 0:  # root: permitted
         expected = {"bringup": (os.SCHED_FIFO, loop - 1), "record": (os.SCHED_FIFO, loop - 1),
@@ -390,8 +389,7 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
     cpus = sorted(os.sched_getaffinity(0))
     affinity = {}
     for pid in processes.tree(bringup):
-        program = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[1].decode()
-        affinity[Path(program).name] = sorted(os.sched_getaffinity(pid))
+        affinity[python_program(pid)] = sorted(os.sched_getaffinity(pid))
     if len(cpus) >= 2:
         assert affinity == {"bringup": cpus, "record": cpus, "sim_node": [cpus[0]],
                             "controllers_node": [cpus[1]]}, affinity
@@ -429,16 +427,15 @@ def _thread_policies(pids: list[int]) -> dict[str, set[int]]:
     """Python program name -> the scheduling policies of its threads, for the live ``pids``."""
     policies: dict[str, set[int]] = {}
     for pid in pids:
+        program = python_program(pid)
+        if program is None:
+            continue  # gone, or not yet exec'd by its launcher (setpriv)
         try:
-            command = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-            if "python" not in Path(command[0].decode()).name:
-                continue  # not yet exec'd by its launcher (setpriv)
-            program = command[1].decode()
             found = {os.sched_getscheduler(int(task.name))
                      for task in Path(f"/proc/{pid}/task").iterdir()}
-        except (OSError, IndexError):
+        except OSError:
             continue  # gone meanwhile
-        policies.setdefault(Path(program).name, set()).update(found)
+        policies.setdefault(program, set()).update(found)
     return policies
 
 
@@ -462,16 +459,15 @@ def test_without_the_right_to_sched_fifo_bringup_says_so_once_and_runs_normally(
         return os.SCHED_IDLE in seen.get("bringup", set()) or bringup.poll() is not None
 
     wait_until(yielded, 120.0, what="bringup's monitor under SCHED_IDLE")
-    seen_running = {program: set(found) for program, found in seen.items()}
     assert bringup.wait(timeout=120.0) == 0, processes.output("bringup")
     out = processes.output("bringup")
     assert out.count("not permitted") == 1, out
     assert (f"bringup: SCHED_FIFO priority {RT_PRIORITY - 1} not permitted" in out
             and "and so do the sim or driver and the controllers" in out), out
     assert "the monitor takes its batches under SCHED_IDLE" in out, out
-    assert seen_running == {"bringup": {os.SCHED_OTHER, os.SCHED_IDLE},
-                            "sim_node": {os.SCHED_OTHER},
-                            "controllers_node": {os.SCHED_OTHER}}, seen_running
+    assert seen == {"bringup": {os.SCHED_OTHER, os.SCHED_IDLE},
+                    "sim_node": {os.SCHED_OTHER},
+                    "controllers_node": {os.SCHED_OTHER}}, seen
 
 
 def test_driver_estop_latches_the_arduinos_valves_safe_until_reset(processes, ros_node, tmp_path):
