@@ -43,7 +43,11 @@ class Processes:
               env: dict | None = None, prefix: Sequence[str] = ()) -> subprocess.Popen:
         """Start an installed executable; ``prefix``: a command that runs it (``setpriv ...``)."""
         label = label or name
-        log = open(self.log_dir / f"{label}.log", "w", encoding="utf-8")
+        # Appended: a process started again under the same label (a restarted
+        # controller) keeps the log of the one before it, each run under its own header.
+        log = open(self.log_dir / f"{label}.log", "a", encoding="utf-8")
+        log.write(f"=== {label}: {' '.join([*prefix, name, *args])}\n")
+        log.flush()
         process_mark = uuid.uuid4().hex
         process = subprocess.Popen(
             [*prefix, str(executable(package, name)), *args],

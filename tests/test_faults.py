@@ -92,13 +92,14 @@ def test_sim_refuses_bad_commands_and_latches_the_estop(processes, ros_node, tmp
                    ros_node.spin_once, "the e-stop on /diagnostics")
         assert call(ros_node, "/sim/reset").success
         reset_at = max(s.sequence for s in received)
+        reported = len(diagnostics)
         wait_until(lambda: max(s.sequence for s in received) > reset_at + 20, 30.0,
                    ros_node.spin_once, "20 samples after the reset")
         assert not call(ros_node, "/sim/reset").success  # nothing latched any more
         # Diagnostics come at their own rate (not per sample): wait for the one after
         # the reset, while this test keeps answering.
         wait_until(lambda: any(d["name"] == "sim: hip valve" and d["state"] == "commanded"
-                               for d in diagnostics), 10.0, ros_node.spin_once,
+                               for d in diagnostics[reported:]), 10.0, ros_node.spin_once,
                    "the valve commanded again on /diagnostics")
     finally:
         for subscription in subscriptions:
@@ -109,8 +110,11 @@ def test_sim_refuses_bad_commands_and_latches_the_estop(processes, ros_node, tmp
     by_k = [(e["k"], e["event"], e["reason"]) for e in events]
     # NaN at sample 5: that period safe, the next command valid again.
     assert (5, "safe", "non-finite") in by_k and (6, "active", "commanded") in by_k, by_k
-    # 1000 A is a valid number: applied, saturated at the spool travel (no event, no failure).
+    # 1000 A is a valid number: applied, clamped to driver.current_max_a (no event, no
+    # failure), and the valve's diagnostics say so with the count.
     assert not [e for e in events if e["k"] == 10]
+    assert any(d["name"] == "sim: hip valve" and d["level"] >= 1 and d["clamped"] == "1"
+               and "1 command(s) outside" in d["message"] for d in diagnostics), diagnostics
     assert "plant failure" not in processes.output("sim_node")
     assert "is not finite: refused" in processes.output("sim_node")
     # The e-stop held the valve safe while commands kept coming, until the reset.
@@ -178,7 +182,7 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
             # busy moment can cost it samples the force node gets).
             deadline = time.monotonic() + 30.0
             while (paced or k in (nan_sensor, nan_torque)) and (
-                    answered(k) is None or (k == nan_sensor and f"non-finite sensor sample {k} "
+                    answered(k) is None or (k == nan_sensor and f"unusable sensor sample {k} "
                                             not in processes.output("trajectory_node"))):
                 assert time.monotonic() < deadline, f"sample {k} never answered"
                 sensors.publish(sample)
@@ -318,9 +322,15 @@ def test_killed_controller_makes_the_valve_safe_within_the_watchdog(processes, r
         processes.running.remove((victim, process))
         restart_ns = time.monotonic_ns()
         processes.start("hipwalk_control", victim, label=victim)
-        wait_until(lambda: any(e["event"] == "active" and e["monotonic_ns"] > restart_ns
-                               for e in read_events(events_path)), 120.0, ros_node.spin_once,
-                   f"commands again from the restarted {victim}")
+        try:
+            wait_until(lambda: any(e["event"] == "active" and e["monotonic_ns"] > restart_ns
+                                   for e in read_events(events_path)), 120.0,
+                       ros_node.spin_once, f"commands again from the restarted {victim}")
+        except AssertionError as error:
+            # Each node says what it has received while it waits: keep it in the failure.
+            logs = "\n".join(f"--- {label}.log (end):\n" + processes.output(label)[-4000:]
+                              for label in ("force_node", "trajectory_node", "sim_node"))
+            raise AssertionError(f"{error}\n{logs}") from None
     ros_node.destroy_subscription(torque.subscription)
     print("\n" + "\n".join(figures))
 
@@ -359,9 +369,10 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
                                                                               ros_node, tmp_path):
     """kill -9 of bringup, sim, controllers and recorder: every chunk on disk reads back.
 
-    Realtime (the wall clock fills chunks fast). rosbags holds the open chunk
-    in memory and writes it whole when it closes (1 MiB), so what SIGKILL
-    loses is that chunk and the writer's queue: a bounded tail.
+    Realtime (the wall clock fills chunks fast). The writer holds the open chunk
+    in memory and writes it whole when it closes (at 1 MiB or 0.5 s,
+    bag_io.CHUNK_PERIOD_S), so what SIGKILL loses is that chunk and the
+    writer's queue: a bounded tail.
     """
     from hipwalk_bringup import bag_io
 
@@ -393,7 +404,9 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
     if len(cpus) >= 2:
         assert affinity == {"bringup": cpus, "record": cpus, "sim_node": [cpus[0]],
                             "controllers_node": [cpus[1]]}, affinity
-    for pid in processes.tree(bringup):
+    # The children first: killed after bringup, they would get its parent-death
+    # SIGTERM and close the bag (that path is tests/test_bringup_sigkill.py's).
+    for pid in sorted(processes.tree(bringup), key=lambda pid: pid == bringup.pid):
         os.kill(pid, signal.SIGKILL)
     wait_until(lambda: not processes.tree(bringup), 10.0, what="every process gone")
     deadline = time.monotonic() + 1.0

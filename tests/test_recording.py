@@ -23,11 +23,12 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
+from hipwalk_bringup import bag_io
 from hipwalk_bringup.leg_metrics import KNEE_RELEASE_RAD
 from hipwalk_control.params import load_config
 from hipwalk_msgs.msg import ForceState, HipTorque
 
-from graph import Processes, executable, wait_until
+from graph import Processes, executable, python_program, wait_until
 from test_graph_lockstep import Recorder
 
 DURATION_S = 1.5
@@ -288,3 +289,87 @@ def test_an_existing_or_unwritable_bag_folder_is_refused_before_the_run(tmp_path
                                    [str(tmp_path), "--name", "taken"])],
                                 capture_output=True, text=True, timeout=60)
         assert result.returncode == 2 and reason in result.stderr, result.stderr
+
+
+#: The topics of one leg's recording (bag_io.graph_topics of recorder.topic_table).
+ONE_LEG_TOPICS = {f"/{name}" for name in LEG_TOPICS} | {"/clock"}
+
+
+def _record_pid(processes, bringup) -> int:
+    (pid,) = [pid for pid in processes.tree(bringup) if python_program(pid) == "record"]
+    return pid
+
+
+def test_a_recorder_killed_with_sigkill_leaves_its_definitions_and_all_but_its_open_chunk(
+        processes, ros_node, tmp_path):
+    """kill -9 of a recorder: at its start, mid-run, and after a pause of the graph.
+
+    What is on disk is read back with bag_io.read_bag (the record-by-record
+    reader of an unfinished bag). Loss is judged in messages, from the bags
+    and what this test heard, never on the wall clock: a recorder killed
+    mid-run loses its open chunk (at most bag_io.CHUNK_PERIOD_S of messages)
+    and its queue; one killed after a pause of the graph longer than that
+    has everything on disk.
+    """
+    # 1. At its start: header, schemas and channels are on disk before any message.
+    early = processes.start("hipwalk_bringup", "record", str(tmp_path), "--name", "early",
+                            label="early")
+    wait_until(lambda: "record: recording" in processes.output("early"), 60.0,
+               what="the recorder recording")
+    os.kill(early.pid, signal.SIGKILL)
+    early.wait(timeout=60)
+    bag = bag_io.read_bag(tmp_path / "early")
+    assert set(bag.topics) == ONE_LEG_TOPICS, bag.topics
+    assert bag.topics["/hip/torque"].msgtype == "hipwalk_msgs/msg/HipTorque"
+    assert bag.metadata["recovered"]["lost_bytes"] == 0, bag.metadata
+
+    # 2. Mid-run: a second recorder beside bringup's, killed while messages flow.
+    torque = Recorder(ros_node, HipTorque, "/hip/torque")
+    bringup = processes.start("hipwalk_bringup", "bringup", "--quiet", "--record", str(tmp_path),
+                              "--bag-name", "paused")  # lockstep, until stopped
+    wait_until(lambda: len(torque.messages) > 200, 120.0, ros_node.spin_once, "the graph running")
+    flowing = processes.start("hipwalk_bringup", "record", str(tmp_path), "--name", "flowing",
+                              label="flowing")
+    wait_until(lambda: "record: messages arrive on all" in processes.output("flowing"), 60.0,
+               ros_node.spin_once, "the second recorder hearing every topic")
+    seen = max(torque.messages)
+    wait_until(lambda: max(torque.messages) > seen + 3000, 120.0, ros_node.spin_once,
+               "3000 samples more")
+    os.kill(flowing.pid, signal.SIGKILL)
+    heard_at_kill = max(torque.messages)  # the newest this test had heard (it may lag)
+    flowing.wait(timeout=60)
+    bag = bag_io.read_bag(tmp_path / "flowing")
+    recovered = bag.metadata["recovered"]
+    kept = bag.topics["/hip/torque"]
+    sequences = [m.sequence for m in kept.messages]
+    assert recovered["chunks"] >= 2 and sequences == sorted(set(sequences)), recovered
+    per_chunk = len(sequences) / recovered["chunks"]
+    lost = heard_at_kill - sequences[-1]
+    # The open chunk and the queue: a chunk's worth, rarely two (measured in samples
+    # per chunk from this very bag, so a slower machine's smaller chunks count as such).
+    assert lost <= 3 * per_chunk, (lost, per_chunk, recovered)
+    rate = (sequences[-1] - sequences[0]) / ((kept.times_ns[-1] - kept.times_ns[0]) * 1e-9)
+    print(f"\nrecorder killed mid-run: {recovered['messages']} messages in {recovered['chunks']} "
+          f"chunks ({per_chunk:.0f} samples per chunk); lost the last {lost} samples this "
+          f"test had heard, {lost / rate:.2f} s at the run's {rate:.0f} samples/s")
+
+    # 3. After a pause: the sim stopped, nothing new comes; within a chunk period
+    # everything bringup's recorder received is on disk, and a SIGKILL loses nothing.
+    sims = processes.tree(bringup, named="sim_node")
+    assert len(sims) == 1
+    os.kill(sims[0], signal.SIGSTOP)
+    try:
+        def on_disk() -> bool:
+            ros_node.spin_once(timeout_sec=0.05)
+            messages = bag_io.read_bag(tmp_path / "paused", ["/hip/torque"]).topics["/hip/torque"]
+            return set(torque.messages) <= {m.sequence for m in messages.messages}
+        wait_until(on_disk, 60.0, what="what the paused graph sent on disk")
+        heard = set(torque.messages)
+        os.kill(_record_pid(processes, bringup), signal.SIGKILL)
+    finally:
+        os.kill(sims[0], signal.SIGCONT)
+    bringup.wait(timeout=60)  # the recorder died: bringup stops the run
+    ros_node.destroy_subscription(torque.subscription)
+    bag = bag_io.read_bag(tmp_path / "paused")
+    assert bag.metadata["recovered"]["lost_bytes"] == 0, bag.metadata
+    assert heard <= {m.sequence for m in bag.topics["/hip/torque"].messages}

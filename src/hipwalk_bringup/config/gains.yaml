@@ -39,9 +39,13 @@
       # Needs root, CAP_SYS_NICE or an rtprio limit; without, bringup says so and runs on
       # under the normal scheduler. bringup and the recorder run one below.
       realtime_priority: 50           # bringup --timing realtime / --hardware: SCHED_FIFO priority of the sim or driver and the controllers (0: normal scheduler; docs/BENCHMARKS.md, "Current figures")
+      # rclpy does not say which publisher sent a message: while anything but the leg's
+      # force controller publishes its valve command, the sim and the driver say so (WARN on
+      # /diagnostics, naming it); refuse also holds that valve safe until it has gone.
+      foreign_valve_commands: report  # sim and driver, another publisher of a leg's valve command: report | refuse
     limits:
       # Commands saturate here; saturation shows in HipTorque/ForceState. The valve
       # command saturates at +-actuator.spool_max_m (force law, plant) and at
-      # driver.current_min_a .. current_max_a (driver).
+      # driver.current_min_a .. current_max_a (driver and sim, counted on /diagnostics).
       hip_torque_nm: 6.0              # |tau| limit of the trajectory controller, N m
       force_n: 120.0                  # |Fd| limit of the force controller, N (6 bar on 16 mm is ~100 N)

@@ -1,4 +1,7 @@
-# Plant simulator and sensing (SI units). What the controllers do not know.
+# Plant simulator and sensing (SI units). What the controllers do not know, except
+# the sensors' ranges: a sample outside them (by more than one ADC count) cannot come
+# from the sensors, and the controllers answer it with the valve's safe state
+# (hipwalk_control.safety.sample_limits). On a rig, set them to its sensors'.
 /**:
   ros__parameters:
     sim:

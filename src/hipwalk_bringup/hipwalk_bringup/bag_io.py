@@ -22,16 +22,22 @@ What an interrupted recording leaves
 ------------------------------------
 SIGINT or SIGTERM: the recorder finishes normally (queue written, MCAP
 summary and footer, ``metadata.yaml``): a complete bag of everything
-received. SIGKILL (or a power cut) cannot be caught: the folder then holds
-the ``.mcap`` without summary, footer and ``metadata.yaml``. Its header,
-schemas, channels and every chunk already closed (rosbags closes a chunk
-each 1 MiB of messages, about a second of a two-leg run) are intact and
-readable record by record (``mcap`` non-seeking reader, ``mcap recover``,
-or ``ros2 bag reindex`` to rebuild ``metadata.yaml``); the open chunk and
-the queue are lost. :func:`read_bag` reads such a bag that way
-(:func:`read_unfinished`: the mcap library's non-seeking reader, every
-complete chunk) and says what it recovered and how many bytes of the file's
-tail (the open chunk) it could not (``metadata["recovered"]``).
+received. SIGKILL cannot be caught: the folder then holds the ``.mcap``
+without summary, footer and ``metadata.yaml``. Its header, schemas and
+channels are in the file before the first message is taken
+(:meth:`BagWriter.start`), and every chunk is handed to the OS as soon as it
+is closed, at 1 MiB or when its first message is :data:`CHUNK_PERIOD_S`
+(0.5 s) old, whichever comes first: all of it is intact and readable record
+by record (``mcap`` non-seeking reader, ``mcap recover``, or ``ros2 bag
+reindex`` to rebuild ``metadata.yaml``). Lost are the open chunk (at most
+the last 0.5 s of messages written) and the writer's queue (messages taken,
+not yet written; normally none). A power cut also loses what the OS had not
+yet written to the disk (nothing is fsync'ed). :func:`read_bag` reads such a
+bag that way (:func:`read_unfinished`: the mcap library's non-seeking
+reader, every complete chunk) and says what it recovered and how many bytes
+of the file's tail (a record cut short) it could not
+(``metadata["recovered"]``); a bag whose metadata.yaml survived but whose
+``.mcap`` was cut is read the same way.
 """
 from __future__ import annotations
 
@@ -40,14 +46,14 @@ import dataclasses
 import datetime as _dt
 import json
 import os
+import struct
 import tempfile
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
-import yaml
 
 #: Message types of hipwalk_msgs (their .msg files are registered in the type store).
 HIPWALK_TYPES = ("hipwalk_msgs/msg/ForceState", "hipwalk_msgs/msg/HipSensors",
@@ -397,6 +403,11 @@ class ReceptionStats:
 # Writing
 # ----------------------------------------------------------------------------
 
+#: The longest a written message stays in the open chunk (in this process's memory)
+#: before the chunk is closed and handed to the OS, s: what a SIGKILL can lose, with the queue.
+CHUNK_PERIOD_S = 0.5
+
+
 class BagWriter:
     """A rosbag2 (version 9, MCAP) writer fed through a queue by any thread.
 
@@ -404,21 +415,47 @@ class BagWriter:
     writing); a writer thread empties it into rosbags' MCAP writer. :meth:`close`
     writes what is queued, the MCAP summary and footer and ``metadata.yaml``.
 
+    What survives a SIGKILL: :meth:`start` writes the MCAP header, schemas
+    and channels to the file and flushes them to the OS before any message
+    is taken; the writer thread closes the open chunk when it reaches
+    rosbags' 1 MiB or when it is ``chunk_period_s`` old, whichever comes
+    first, and flushes every closed chunk to the OS at once. rosbags keeps
+    the open chunk in memory and closes it by size only, and held the
+    schemas and channels in it too, so a recorder killed in its first
+    second left an empty file.
+
     Parameters
     ----------
     path : str or Path
         The bag folder (must not exist; see :func:`check_target`).
     store
         Type store (:func:`hipwalk_typestore`).
+    chunk_period_s : float
+        The longest a written message waits in the open chunk, s (:data:`CHUNK_PERIOD_S`).
+    clock : callable
+        Seconds, for ``chunk_period_s`` (``time.monotonic``; a test passes its own).
     """
 
-    def __init__(self, path: str | Path, store=None) -> None:
+    def __init__(self, path: str | Path, store=None, chunk_period_s: float = CHUNK_PERIOD_S,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         from rosbags.rosbag2 import StoragePlugin, Writer
 
+        if not chunk_period_s > 0.0:
+            raise ValueError(f"chunk_period_s must be > 0, got {chunk_period_s!r}")
         self.path = check_target(path)
         self._store = store if store is not None else hipwalk_typestore()
         self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         self._writer.open()
+        self._storage = self._writer.storage  # rosbags' McapWriter: its file, open chunk, chunks
+        if not all(hasattr(self._storage, name) for name in ("bio", "chunk", "chunks",
+                                                             "close_chunk")):
+            self._writer.abort()
+            raise RuntimeError("rosbags' MCAP writer has no bio/chunk/chunks/close_chunk: the "
+                               "pinned rosbags version changed it")
+        self._chunk_period_s = float(chunk_period_s)
+        self._clock = clock
+        self._chunk_opened = 0.0  # clock() when the open chunk took its first message
+        self._chunks_flushed = 0
         self._connections: list = []
         self.counts: list[int] = []
         self._queue: collections.deque = collections.deque()
@@ -452,9 +489,37 @@ class BagWriter:
         self._writer.set_custom_data(key, value)
 
     def start(self) -> None:
-        """Start the writer thread."""
+        """Write header, schemas and channels to the file, flushed to the OS; start the writer thread.
+
+        Call it once every topic is added and before the first :meth:`put`.
+        """
+        self._write_definitions()
         self._thread = threading.Thread(target=self._run, name="bag-writer", daemon=True)
         self._thread.start()
+
+    def _write_definitions(self) -> None:
+        """Move the schema and channel records out of rosbags' open chunk into the file.
+
+        The MCAP format allows them outside chunks (the summary written at
+        close lists them again); outside, they are on disk from the start.
+        """
+        chunk = self._storage.chunk
+        if chunk.msgs:
+            raise RuntimeError("messages written before start")
+        records = chunk.bio.getvalue()
+        chunk.bio.seek(0)
+        chunk.bio.truncate()
+        self._storage.bio.write(records)
+        self._storage.bio.flush()
+
+    def _sync_chunks(self) -> None:
+        """Close the open chunk once it is ``chunk_period_s`` old; flush each closed chunk."""
+        storage = self._storage
+        if storage.chunk.msgs and self._clock() - self._chunk_opened >= self._chunk_period_s:
+            storage.close_chunk()
+        if len(storage.chunks) != self._chunks_flushed:  # closed here or by rosbags (1 MiB)
+            storage.bio.flush()
+            self._chunks_flushed = len(storage.chunks)
 
     def put(self, index: int, timestamp_ns: int, data: bytes) -> None:
         """Queue one message (CDR bytes) of topic ``index`` received at ``timestamp_ns``."""
@@ -469,6 +534,7 @@ class BagWriter:
         connections = self._connections
         counts = self.counts
         write = self._writer.write
+        storage = self._storage
         try:
             while True:
                 try:
@@ -476,10 +542,14 @@ class BagWriter:
                 except IndexError:
                     if self._closing.is_set():
                         return
+                    self._sync_chunks()  # also while nothing comes: the tail reaches the disk
                     time.sleep(0.002)
                     continue
+                if not storage.chunk.msgs:
+                    self._chunk_opened = self._clock()
                 write(connections[index], timestamp_ns, data)
                 counts[index] += 1
+                self._sync_chunks()
                 if len(queue) > self.max_queued:
                     self.max_queued = len(queue)
         except BaseException as exc:  # disk full, ...: kept for the recorder to report
@@ -598,8 +668,9 @@ def read_metadata(path: str | Path) -> dict:
     if not meta_path.is_file():
         raise FileNotFoundError(f"{path}: no metadata.yaml (not a rosbag2 bag, or its recording "
                                 "was killed: see `ros2 bag reindex`)")
-    with open(meta_path, encoding="utf-8") as stream:
-        document = yaml.safe_load(stream)
+    from hipwalk_control.params import read_yaml
+
+    document = read_yaml(meta_path)  # ConfigError (a ValueError): not UTF-8, not YAML
     if not isinstance(document, dict) or "rosbag2_bagfile_information" not in document:
         raise ValueError(f"{meta_path}: not a rosbag2 metadata file")
     return document["rosbag2_bagfile_information"]
@@ -622,8 +693,8 @@ def read_unfinished(path: str | Path, topics: Iterable[str] | None = None) -> Ba
         Topics to decode (default: all).
     """
     from mcap.exceptions import McapError
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
+    from mcap.records import Channel, Chunk, Message, Schema
+    from mcap.stream_reader import StreamReader, breakup_chunk
 
     path = Path(path)
     files = [path] if path.is_file() else sorted(path.glob("*.mcap"))
@@ -636,33 +707,47 @@ def read_unfinished(path: str | Path, topics: Iterable[str] | None = None) -> Ba
     channels: dict[int, TopicData] = {}
     data: dict[str, TopicData] = {}
     messages = 0
+    chunks = 0
     decoded_bytes = 0
     stopped = "end of file"
     size = files[0].stat().st_size
     with open(files[0], "rb") as stream:
-        reader = StreamReader(stream, validate_crcs=True)
+        reader = StreamReader(stream, emit_chunks=True, validate_crcs=True)
         try:
-            for record in reader.records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record.name
-                elif isinstance(record, Channel):
-                    msgtype = schemas.get(record.schema_id, "")
-                    channels[record.id] = data.setdefault(record.topic,
-                                                          TopicData(record.topic, msgtype))
-                elif isinstance(record, Message):
-                    topic = channels.get(record.channel_id)
-                    if topic is None:
-                        continue
-                    messages += 1
-                    if (wanted is None or topic.name in wanted) \
-                            and topic.msgtype in store.fielddefs:
-                        topic.times_ns.append(record.log_time)
-                        topic.messages.append(store.deserialize_cdr(record.data, topic.msgtype))
+            for outer in reader.records:
+                if isinstance(outer, Chunk):  # complete, or the reader had raised
+                    chunks += 1
+                    inner = breakup_chunk(outer, validate_crc=True)
+                else:
+                    inner = [outer]
+                for record in inner:
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record.name
+                    elif isinstance(record, Channel):
+                        msgtype = schemas.get(record.schema_id, "")
+                        channels[record.id] = data.setdefault(record.topic,
+                                                              TopicData(record.topic, msgtype))
+                    elif isinstance(record, Message):
+                        topic = channels.get(record.channel_id)
+                        if topic is None:
+                            continue
+                        messages += 1
+                        if (wanted is None or topic.name in wanted) \
+                                and topic.msgtype in store.fielddefs:
+                            topic.times_ns.append(record.log_time)
+                            topic.messages.append(store.deserialize_cdr(record.data,
+                                                                        topic.msgtype))
                 decoded_bytes = stream.tell()
-        except (McapError, EOFError, ValueError) as exc:
+            decoded_bytes = stream.tell()  # the footer's closing magic is no record
+        # A record cut short: the mcap library raises these, or struct.error when the
+        # cut falls inside a length field.
+        except (McapError, EOFError, ValueError, struct.error) as exc:
             stopped = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-    recovered = {"messages": messages, "file_bytes": size, "decoded_bytes": decoded_bytes,
-                 "lost_bytes": size - decoded_bytes, "stopped": stopped}
+    if decoded_bytes == size:
+        stopped = "end of file"  # the reader asked for a next record at a record's end
+    recovered = {"messages": messages, "chunks": chunks, "file_bytes": size,
+                 "decoded_bytes": decoded_bytes, "lost_bytes": size - decoded_bytes,
+                 "stopped": stopped}
     return Bag(folder, {"recovered": recovered}, data)
 
 
@@ -672,14 +757,36 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> Bag:
     Uses rosbags' reader and the type store of :func:`hipwalk_typestore`;
     topics of types it cannot decode are listed with no messages. A bag
     without metadata.yaml (its recording was killed) is read by
-    :func:`read_unfinished`.
-    """
-    from rosbags.rosbag2 import Reader
+    :func:`read_unfinished`, and so is a bag whose ``.mcap`` rosbags cannot
+    read (cut short: no footer, no summary), with its metadata.yaml; then
+    ``metadata["recovered"]`` says what was read and what was cut.
 
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        One line: not a bag, or one that cannot be read at all.
+    """
     path = Path(path)
     if path.is_dir() and not (path / "metadata.yaml").exists() and any(path.glob("*.mcap")):
         return read_unfinished(path, topics)
     metadata = read_metadata(path)
+    from rosbags.rosbag2 import ReaderError
+
+    try:
+        return _read_complete(path, metadata, topics)
+    # The file is damaged (rosbags reads a cut length with ord(b'') too: TypeError).
+    except (ReaderError, struct.error, EOFError, ValueError, TypeError) as exc:
+        if len(list(path.glob("*.mcap"))) != 1:
+            raise ValueError(f"{path}: cannot read the bag ({type(exc).__name__}: {exc})") from None
+        unfinished = read_unfinished(path, topics)
+        return Bag(path, {**metadata, "recovered": unfinished.metadata["recovered"]},
+                   unfinished.topics)
+
+
+def _read_complete(path: Path, metadata: dict, topics: Iterable[str] | None) -> Bag:
+    """A closed bag read with rosbags' (indexed) reader."""
+    from rosbags.rosbag2 import Reader
+
     store = hipwalk_typestore()
     wanted = None if topics is None else set(topics)
     data: dict[str, TopicData] = {}

@@ -36,7 +36,11 @@ sample), and the driver's exit at the end of the duration ends the run. Ctrl-C (
 a few seconds, and first calls the sim's (or the driver's) latching
 ``estop`` service, so the valves are in their safe state before anything
 stops; if a child dies, bringup does the same, stops the rest and exits
-non-zero naming it. DDS discovery stays on this machine unless ``--network`` is given.
+non-zero naming it; if bringup itself dies (even by SIGKILL), every child gets
+SIGTERM from the kernel at once and stops as on Ctrl-C, the recorder closing
+its bag (:mod:`hipwalk_bringup.children`). The configuration every node will
+build (``--params-file``, ``-p``) is checked before any starts: a bad file or
+value is one line and exit code 2. DDS discovery stays on this machine unless ``--network`` is given.
 With ``--record DIR`` the recorder (:mod:`hipwalk_bringup.recorder`) is
 started first and stopped last, so the bag holds every message of the run;
 an existing or unwritable bag folder is refused before anything starts.
@@ -51,11 +55,11 @@ import threading
 import time
 
 
-from hipwalk_bringup import bag_io
+from hipwalk_bringup import bag_io, cli
 from hipwalk_bringup.children import ChildGroup, executable
 from hipwalk_driver.bringup_support import driver_command, legs_parameter
 from hipwalk_control.node_util import CPUS_ENV, EXECUTOR_ENV, RT_PRIORITY_ENV
-from hipwalk_control.params import GAIT_NAMES, ConfigError, load_config
+from hipwalk_control.params import GAIT_NAMES, ConfigError, load_config, parameter_overrides
 
 ROLES = ("trajectory_node", "force_node")
 #: --controllers: one process for every leg, one per leg, two per leg.
@@ -74,7 +78,7 @@ RECORDER_STOP_TIMEOUT_S = 60.0
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="bringup", description=__doc__.splitlines()[0])
+    parser = cli.ArgumentParser(prog="bringup", description=__doc__.splitlines()[0])
     parser.add_argument("--legs", type=int, choices=(1, 2), default=1, help="number of legs (default 1)")
     parser.add_argument("--gait", choices=GAIT_NAMES, help="gait (default: gaits.yaml's gait.name)")
     parser.add_argument("--duration", type=float, default=0.0,
@@ -119,6 +123,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     options = parser.parse_args(argv)
     if not (math.isfinite(options.duration) and options.duration >= 0.0):
         parser.error("--duration must be >= 0")
+    if not (math.isfinite(options.settle) and options.settle >= 0.0):
+        parser.error("--settle must be >= 0")  # as report refuses it
     if options.rt_priority is not None and not 0 <= options.rt_priority <= 99:
         parser.error("--rt-priority must be 0..99")
     for path in options.params_file:
@@ -269,6 +275,14 @@ def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, st
         time.sleep(0.05)
     if stop.is_set():
         return
+    exited = first_exited()
+    if exited is not None:
+        # Refused at start (an invalid parameter): the sim or driver is not started
+        # only to be stopped in the middle of its imports.
+        print(f"bringup: {exited.name} exited with code {exited.poll()}; stopping the rest",
+              file=sys.stderr, flush=True)
+        finished.set_result(1)
+        return
     source.start()
     if yield_cpu:
         print(f"bringup: {monitor.yield_cpu()}: the loop's processes come first", flush=True)
@@ -322,8 +336,13 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault(EXECUTOR_ENV, "events")
     wall_clock = options.timing in ("realtime", "hardware")  # a loop with deadlines
     try:
-        config = load_config(extra_files=options.params_file,
-                             overrides={"gait.name": options.gait} if options.gait else None)
+        # The configuration every node will build, checked before any starts: the
+        # parameter files and the -p values of configuration keys, read as rcl reads
+        # them (params.parameter_overrides), then --gait (forwarded last: it wins).
+        overrides = parameter_overrides(options.param)
+        if options.gait:
+            overrides["gait.name"] = options.gait
+        config = load_config(extra_files=options.params_file, overrides=overrides)
         group, legs = build_children(options)
         priority = (config.control.realtime_priority if options.rt_priority is None
                     else options.rt_priority)

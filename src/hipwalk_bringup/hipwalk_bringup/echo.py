@@ -10,7 +10,6 @@ publishers alike.
 """
 from __future__ import annotations
 
-import argparse
 import importlib
 import sys
 import time
@@ -20,6 +19,7 @@ import yaml
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from hipwalk_bringup import cli
 from hipwalk_control.node_util import run_node
 
 
@@ -82,7 +82,7 @@ class EchoNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="echo", description=__doc__.splitlines()[0])
+    parser = cli.ArgumentParser(prog="echo", description=__doc__.splitlines()[0])
     parser.add_argument("topic", help="topic name, e.g. /hip/force")
     parser.add_argument("--type", dest="type_name", help="message type, e.g. hipwalk_msgs/msg/ForceState")
     parser.add_argument("--count", type=int, default=0, help="exit after this many messages (0: run until Ctrl-C)")

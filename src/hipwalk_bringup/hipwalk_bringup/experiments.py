@@ -19,17 +19,16 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import math
-import subprocess
 import sys
 from pathlib import Path
 
-from hipwalk_bringup import bag_io
+from hipwalk_bringup import bag_io, cli
 
 GAITS = ("stroll", "average", "brisk")
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="experiments", description=__doc__.splitlines()[0])
+    parser = cli.ArgumentParser(prog="experiments", description=__doc__.splitlines()[0])
     parser.add_argument("--out", help="output folder (default out/experiments/<date>)")
     parser.add_argument("--gaits", nargs="+", choices=("stroll", "average", "brisk", "custom"),
                         default=list(GAITS), help="gaits to run, in order (default: the paper's three)")
@@ -59,7 +58,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     options = parse_args(sys.argv[1:] if argv is None else argv)
-    from hipwalk_bringup.children import executable
+    from hipwalk_bringup.children import executable, start_process
     from hipwalk_bringup.report import load_run, metrics_table, run_robustness, write_report
 
     started = _dt.datetime.now()
@@ -85,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
             command += ["--params-file", item]
         for item in options.param:
             command += ["-p", item]
-        child = subprocess.Popen(command)
+        child = start_process(command)  # killed with experiments, bringup stops its graph
         try:
             status = child.wait()
         except KeyboardInterrupt:

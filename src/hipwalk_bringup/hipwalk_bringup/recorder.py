@@ -36,9 +36,11 @@ Not losing messages:
   its memory. ``bringup --record`` gives the profile to every node.
 
 SIGINT or SIGTERM, at any moment: the recorder takes what is still queued in
-DDS, writes it and closes the bag (MCAP summary and footer, metadata.yaml).
-What SIGKILL leaves is described in :mod:`hipwalk_bringup.bag_io`. An
-existing or unwritable bag folder is refused before anything starts.
+DDS, writes it and closes the bag (MCAP summary and footer, metadata.yaml);
+started by bringup, it gets SIGTERM also when bringup is killed. What SIGKILL
+leaves (everything written but the last 0.5 s at most) is described in
+:mod:`hipwalk_bringup.bag_io`. An existing or unwritable bag folder is
+refused before anything starts.
 """
 from __future__ import annotations
 
@@ -50,8 +52,9 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from hipwalk_bringup import bag_io
-from hipwalk_control.params import GAIT_NAMES, SECTIONS, ConfigError, flatten, load_config
+from hipwalk_bringup import bag_io, cli
+from hipwalk_control.params import (GAIT_NAMES, ConfigError, flatten, load_config,
+                                    parameter_overrides)
 
 if TYPE_CHECKING:
     from hipwalk_control.node_util import StopSignals
@@ -80,7 +83,7 @@ def topic_table() -> tuple[list[tuple[str, str, bool, int]], list[tuple[str, str
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="record", description=__doc__.splitlines()[0])
+    parser = cli.ArgumentParser(prog="record", description=__doc__.splitlines()[0])
     parser.add_argument("folder", nargs="?", default=".",
                         help="folder the bag is created in (default: the current one)")
     parser.add_argument("--name", help="bag folder name (default <date>_<gait>_<legs>leg)")
@@ -110,14 +113,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def run_config(options: argparse.Namespace):
     """The run's configuration: YAML, parameter files, -p values of configuration keys, gait."""
-    import yaml
-
-    overrides = {}
-    sections = set(SECTIONS) | {"gait", "gaits"}
-    for item in options.param:
-        name, sep, value = item.partition(":=")
-        if sep and name.split(".", 1)[0] in sections and "." in name:
-            overrides[name] = yaml.safe_load(value)
+    overrides = parameter_overrides(options.param)  # valued as the nodes get them
     if options.gait:
         overrides["gait.name"] = options.gait
     return load_config(extra_files=options.params_file, overrides=overrides)

@@ -34,7 +34,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from hipwalk_bringup import bag_io
+from hipwalk_bringup import bag_io, cli
 # bringup's record of the messages, metrics and table rows, reused as they are.
 from hipwalk_bringup.leg_metrics import TABLE_ROWS, RunRecord
 from hipwalk_control import params as P
@@ -146,6 +146,10 @@ class Run:
     topics: dict[str, dict[str, Any]] = field(default_factory=dict)
     topic_legs: dict[str, str | None] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    #: What reading left out of a bag that was not closed (one sentence; '' for a closed one)
+    #: and whether bytes of its file were cut (a damaged file: ``report`` exits 2).
+    damage: str = ""
+    cut: bool = False
 
     def column(self, leg: str, many: bool) -> str:
         """Column title of a leg: the run's label, with the leg for two legs."""
@@ -158,6 +162,37 @@ class Run:
 def time_axis_of(bag: bag_io.Bag) -> str:
     """``"stamp"`` for a run on the Arduino (its sequence is its counter), else ``"sequence"``."""
     return "stamp" if bag.custom_data.get("hipwalk.timing") == "hardware" else "sequence"
+
+
+def bag_damage(bag: bag_io.Bag) -> tuple[str, bool]:
+    """What reading ``bag`` left out, in one sentence, and whether its file was cut.
+
+    ('', False) for a closed bag. A bag read record by record
+    (:func:`hipwalk_bringup.bag_io.read_unfinished`) is either one whose
+    recording was killed (no metadata.yaml, the file ends after a complete
+    chunk: nothing on disk is cut, what the recorder held in memory is not in
+    it) or a cut file (a record cut short, or a metadata.yaml whose MCAP lost
+    its summary).
+    """
+    recovered = bag.metadata.get("recovered")
+    if recovered is None:
+        return "", False
+    expected = bag.metadata.get("message_count")  # metadata.yaml's, when there is one
+    chunks = recovered.get("chunks", 0)
+    read = (f"read {recovered['messages']}" + (f" of {expected}" if expected is not None else "")
+            + f" messages ({chunks} complete chunk{'' if chunks == 1 else 's'}, "
+            f"{recovered['decoded_bytes']} of {recovered['file_bytes']} bytes)")
+    if not bag.topics:
+        return (f"{bag.path}: nothing readable in its .mcap: no channel in its "
+                f"{recovered['file_bytes']} bytes ({recovered['stopped']})"), True
+    if recovered["lost_bytes"] or recovered["stopped"] != "end of file":
+        return (f"{bag.path}: the .mcap is cut short: {read}; its last {recovered['lost_bytes']} "
+                f"bytes are a record cut short ({recovered['stopped']})"), True
+    if expected is not None:
+        return (f"{bag.path}: the .mcap is cut short: {read}; its summary and footer are "
+                f"missing"), True
+    return (f"{bag.path}: its recording was killed (no metadata.yaml, no MCAP summary): {read}; "
+            f"what the recorder had not yet written is not in it"), False
 
 
 def load_run(path: str | Path, label: str | None = None, settle_s: float = 2.0,
@@ -175,6 +210,9 @@ def load_run(path: str | Path, label: str | None = None, settle_s: float = 2.0,
     if ignored:
         run.notes.append(f"configuration keys of the bag unknown today (ignored): "
                          f"{', '.join(ignored)}")
+    run.damage, run.cut = bag_damage(bag)
+    if run.damage:
+        run.notes.append(run.damage)
     record = RunRecord(legs, config.control.period_s, time_axis_of(bag))
     for leg in legs:
         topics = by_leg.get(leg, {})
@@ -539,7 +577,7 @@ def write_report(runs: Sequence[Run], out: Path, figures: bool = True,
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="report", description=__doc__.splitlines()[0])
+    parser = cli.ArgumentParser(prog="report", description=__doc__.splitlines()[0])
     parser.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 bag folder(s)")
     parser.add_argument("--out", help="output folder (default BAG_report, or comparison_report "
                                       "beside the first of several bags)")
@@ -580,6 +618,14 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError, P.ConfigError) as exc:
         print(f"report: {exc}", file=sys.stderr)
         return 2
+    # A damaged bag is reported from what could be read, and said once; the exit code tells.
+    code = 0
+    for run in runs:
+        if run.cut:
+            print(f"report: {run.damage}", file=sys.stderr, flush=True)
+            code = 2
+        elif run.damage:
+            print(f"report: {run.damage}", flush=True)
     labels = [run.label for run in runs]
     if len(set(labels)) < len(labels):  # repeated gaits: the bag names tell the runs apart
         for i, run in enumerate(runs):
@@ -601,7 +647,7 @@ def main(argv: list[str] | None = None) -> int:
 
         print(markdown_table(study))
     print(f"report: wrote {len(written)} files to {out}")
-    return 0
+    return code
 
 
 if __name__ == "__main__":

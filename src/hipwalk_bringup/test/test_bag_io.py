@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -198,6 +199,78 @@ def test_unknown_types_and_killed_recordings_are_refused_or_recovered(tmp_path):
         recovered = bag_io.read_bag(tmp_path / "bag")
         assert recovered.metadata["recovered"]["messages"] == 0
     writer.close()
+
+
+def _within(predicate, timeout_s: float = 60.0) -> None:
+    """Poll ``predicate`` until it holds; AssertionError after ``timeout_s`` (a generous bound)."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.01)
+
+
+def test_what_a_sigkill_leaves_definitions_at_once_messages_after_a_chunk_period(tmp_path):
+    """The file as the OS holds it, read while the writer runs, is what a SIGKILL leaves.
+
+    The writer's clock is this test's: the chunk is closed when its first
+    message is ``CHUNK_PERIOD_S`` old on it, whatever the machine's load.
+    """
+    now = [0.0]
+    path = tmp_path / "live"
+    writer = bag_io.BagWriter(path, clock=lambda: now[0])
+    torque = writer.add_topic(bag_io.TopicSpec("/hip/torque", "hipwalk_msgs/msg/HipTorque",
+                                               True, 1000, ""))
+    writer.add_topic(bag_io.TopicSpec("/clock", "rosgraph_msgs/msg/Clock", True, 1))
+    writer.start()
+    try:
+        # Before the first message: header, schemas and channels are on disk.
+        bag = bag_io.read_unfinished(path)
+        assert {name: t.msgtype for name, t in bag.topics.items()} == {
+            "/hip/torque": "hipwalk_msgs/msg/HipTorque", "/clock": "rosgraph_msgs/msg/Clock"}
+        assert bag.metadata["recovered"]["messages"] == 0
+        assert bag.metadata["recovered"]["lost_bytes"] == 0
+        for k in range(100):
+            writer.put(torque, k * 1_000_000, cdr_samples.hip_torque(
+                k * 1_000_000, k, torque=0.0, theta1d=0, theta1=0, error=0, dtheta1=0,
+                theta2=0, s=0, phi=0.5, gain=1))
+        _within(lambda: writer.counts == [100, 0])
+        # Written into the open chunk, far below 1 MiB, and not yet a period old.
+        assert bag_io.read_unfinished(path).metadata["recovered"]["messages"] == 0
+        now[0] += bag_io.CHUNK_PERIOD_S
+        _within(lambda: bag_io.read_unfinished(path).metadata["recovered"]["messages"] == 100)
+        bag = bag_io.read_unfinished(path)
+        assert [m.sequence for m in bag.topics["/hip/torque"].messages] == list(range(100))
+        assert bag.metadata["recovered"]["chunks"] == 1
+        assert bag.metadata["recovered"]["lost_bytes"] == 0
+    finally:
+        writer.close()
+    assert bag_io.read_bag(path).metadata["message_count"] == 100  # closed as ever
+
+
+def test_a_cut_bag_is_read_up_to_the_cut_with_or_without_its_metadata(tmp_path):
+    path = tmp_path / "whole"
+    _write_bag(path, 12000)  # chunks of 1 MiB: four, the cut falls after the second
+    mcap = (path / "whole.mcap").read_bytes()
+    for keep_metadata in (True, False):
+        cut = tmp_path / f"cut_{keep_metadata}"
+        cut.mkdir()
+        (cut / "whole.mcap").write_bytes(mcap[:len(mcap) // 2])
+        if keep_metadata:
+            (cut / "metadata.yaml").write_bytes((path / "metadata.yaml").read_bytes())
+        bag = bag_io.read_bag(cut)
+        recovered = bag.metadata["recovered"]
+        assert 0 < recovered["messages"] < 3 * 12000 and recovered["lost_bytes"] > 0, recovered
+        assert ("message_count" in bag.metadata) == keep_metadata
+        sequences = [m.sequence for m in bag.topics["/hip/sensors"].messages]
+        assert sequences == list(range(len(sequences)))  # everything before the cut
+    tiny = tmp_path / "tiny"
+    tiny.mkdir()
+    for keep_metadata in (False, True):
+        if keep_metadata:
+            (tiny / "metadata.yaml").write_bytes((path / "metadata.yaml").read_bytes())
+        for size in range(40):  # cut inside the header or a length field: no exception
+            (tiny / "whole.mcap").write_bytes(mcap[:size])
+            assert bag_io.read_bag(tiny).metadata["recovered"]["messages"] == 0
 
 
 def test_read_bag_decodes_roles_and_legs(tmp_path):

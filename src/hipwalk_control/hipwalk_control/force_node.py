@@ -8,10 +8,15 @@ on ``hip/valve_command`` and the force controller's state on ``hip/force``.
 Sensor sample and torque are paired by their sequence number, so the force
 law always uses the very sample the torque was computed from.
 
-Fail-safe: a sensor sample or a hip torque with a non-finite value, and a
-non-finite output of the force law, are answered with the safe command
-(``enable`` false, spool centred) and a log line naming the source; the
-estimator then starts afresh. When no fresh sample came for
+Fail-safe: a sensor sample the controller cannot use (a non-finite value,
+or one outside its sensor's range or the lever geometry:
+:func:`hipwalk_control.safety.unusable_sample`), a hip torque with a
+non-finite value, and a non-finite output of the force law, are answered
+with the safe command (``enable`` false, spool centred) and a log line
+naming the source (throttled); the estimator then starts afresh. An
+unexpected exception in a callback is answered the same way and logged with
+its traceback (:class:`hipwalk_control.node_util.CallbackGuard`); the node
+runs on. When no fresh sample came for
 ``control.sensor_timeout_s`` (wall clock; not under ``use_sim_time``, where
 the sim's clock stops with its samples) the node publishes the safe command
 once, says so once, and commands again when samples return (after a gap
@@ -30,14 +35,13 @@ from hipwalk_control import safety, topics
 from hipwalk_control.cascade import force_step
 from hipwalk_control.estimator import new_estimator_state
 from hipwalk_control.geometry import piston_position
-from hipwalk_control.node_util import run_node, samples_elapsed, stamp_ns
+from hipwalk_control.node_util import CallbackGuard, run_node, samples_elapsed, stamp_ns
 from hipwalk_control.params import Config, kernel_params
 from hipwalk_control.ros_params import ConfigParameters
 from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand
 
-SECTIONS = ("actuator", "force", "control", "limits", "estimator")
-# Samples kept while their torque is on its way (a few periods are plenty).
-PAIRING_WINDOW = 32
+SECTIONS = ("actuator", "force", "control", "limits", "estimator", "sensors")
+SAMPLES, TORQUES = "sensor samples", "hip torques"  # the inputs, as the start report names them
 
 
 class ForceNode(Node):
@@ -56,7 +60,7 @@ class ForceNode(Node):
     """
 
     def __init__(self, direct_inputs: bool = False, **node_options) -> None:
-        super().__init__("force_controller", **node_options)
+        super().__init__(topics.VALVE_COMMAND_WRITER, **node_options)
         self._params = ConfigParameters(self, SECTIONS, apply=self._configure)
         self._configure(self._params.config)
         self._estimator = new_estimator_state()
@@ -76,14 +80,24 @@ class ForceNode(Node):
         self._valve = self.create_publisher(ValveCommand, topics.VALVE_COMMAND,
                                              topics.COMMAND_PUBLISHER_QOS)
         self._state = self.create_publisher(ForceState, topics.FORCE, topics.STATE_QOS)
+        # Every input passes the guard, also when handed over by a call (controllers_node).
+        self._guard = CallbackGuard(self)
+        self.on_sensors = self._guard.wrap(self.on_sensors, self._answer_failed)
+        self.on_torque = self._guard.wrap(self.on_torque, self._answer_failed)
         if not direct_inputs:
             self.create_subscription(HipSensors, topics.SENSORS, self.on_sensors,
                                      topics.SENSOR_QOS)
-            self.create_subscription(HipTorque, topics.TORQUE, self.on_torque, topics.COMMAND_QOS)
+            self.create_subscription(HipTorque, topics.TORQUE, self.on_torque,
+                                     topics.TORQUE_READER_QOS)
         self._watch = safety.SensorWatch(self._config.control.sensor_timeout_s)
+        # Until the first step: what has arrived, said within a second and every second.
+        self._start_watch = safety.StartWatch((SAMPLES, TORQUES), time.monotonic())
+        self._start_timer = self.create_timer(0.25, self._guard.wrap(self._report_start),
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._last_sample: HipSensors | None = None
         if not self.get_parameter("use_sim_time").value:
-            self.create_timer(self._config.control.sensor_timeout_s / 4.0, self._check_sensors,
+            self.create_timer(self._config.control.sensor_timeout_s / 4.0,
+                              self._guard.wrap(self._check_sensors),
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"waiting for sensor samples on {self.resolve_topic_name(topics.SENSORS)} and hip "
@@ -97,13 +111,14 @@ class ForceNode(Node):
         if hasattr(self, "_watch"):
             self._watch.timeout_s = config.control.sensor_timeout_s
         self._period_ns = round(1e9 / config.control.rate_hz)
+        self._limits = safety.sample_limits(config)
         self._kernel_args = (config.limits.force_n, kernel_params(config.force),
                              kernel_params(config.estimator), kernel_params(config.actuator))
 
     @staticmethod
     def _remember(store: collections.OrderedDict, key: int, value: object) -> None:
         store[key] = value
-        while len(store) > PAIRING_WINDOW:
+        while len(store) > topics.PAIRING_WINDOW:
             store.popitem(last=False)
 
     def _safe(self, header, sequence: int, answer: bool = True) -> None:
@@ -118,6 +133,14 @@ class ForceNode(Node):
             self._last_command = command
         self._valve.publish(command)
 
+    def _answer_failed(self, msg: HipSensors | HipTorque) -> None:
+        """What an input whose callback raised gets (CallbackGuard): its sample answered
+        with the safe state, the estimator restarted."""
+        self._estimator[:] = 0.0
+        self._samples.pop(msg.sequence, None)
+        self._torques.pop(msg.sequence, None)
+        self._safe(msg.header, msg.sequence)
+
     def _check_sensors(self) -> None:
         if self._watch.check(time.monotonic()):
             self.get_logger().warning(
@@ -128,14 +151,26 @@ class ForceNode(Node):
             if self._last_sample is not None:
                 self._safe(self._last_sample.header, self._last_sample.sequence, answer=False)
 
+    def _report_start(self) -> None:
+        line = self._start_watch.report(time.monotonic())
+        if line is not None:
+            self.get_logger().warning(
+                f"{line} (on {self.resolve_topic_name(topics.SENSORS)} and "
+                f"{self.resolve_topic_name(topics.TORQUE)})")
+        elif self._start_watch.started:
+            self._start_timer.cancel()
+
     def on_sensors(self, msg: HipSensors) -> None:
         """Take a sensor sample (the ``hip/sensors`` callback)."""
-        bad = safety.non_finite_sample(msg)
+        if not self._started:
+            self._start_watch.received(SAMPLES, msg.sequence)
+        bad = safety.unusable_sample(msg, self._limits)
         if bad is not None:
             self.get_logger().error(
-                f"non-finite sensor sample {msg.sequence} on "
+                f"unusable sensor sample {msg.sequence} on "
                 f"{self.resolve_topic_name(topics.SENSORS)}: {bad}: valve commanded to its "
-                f"safe state", throttle_duration_sec=1.0)
+                f"safe state, estimator restarted", throttle_duration_sec=1.0)
+            self._estimator[:] = 0.0
             self._torques.pop(msg.sequence, None)
             self._safe(msg.header, msg.sequence)
             return
@@ -144,6 +179,8 @@ class ForceNode(Node):
 
     def on_torque(self, msg: HipTorque) -> None:
         """Take a hip torque (the ``hip/torque`` callback)."""
+        if not self._started:
+            self._start_watch.received(TORQUES, msg.sequence)
         if not math.isfinite(msg.hip_torque_nm):
             self.get_logger().error(
                 f"non-finite hip torque {msg.hip_torque_nm!r} for sample {msg.sequence} on "
@@ -168,7 +205,7 @@ class ForceNode(Node):
                 self._valve.publish(self._last_command)
             return
         if not self._started:
-            self._started = True
+            self._started = self._start_watch.started = True
             self.get_logger().info("first sample and torque paired: commanding the valve")
         self._last_ns = now_ns
         self._last_sample = sample

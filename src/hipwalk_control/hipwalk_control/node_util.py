@@ -4,13 +4,15 @@ Kept here so that each node file holds only its own wiring.
 """
 from __future__ import annotations
 
+import functools
 import gc
 import os
 import signal
 import sys
 import threading
 import time
-from typing import Callable, Mapping, Sequence
+import traceback
+from typing import Any, Callable, Mapping, Sequence
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -20,6 +22,7 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.node import Node
 from rclpy.task import Future
 
+from hipwalk_control import safety
 from hipwalk_control.params import ConfigError
 
 
@@ -38,6 +41,118 @@ def samples_elapsed(gap_ns: int, period_ns: int) -> int:
     return max(1, round(gap_ns / period_ns))
 
 
+#: Least time between two log lines of a node's unexpected callback errors, s.
+CALLBACK_ERROR_LOG_PERIOD_S = 1.0
+
+
+class CallbackGuard:
+    """The last line of defence of a node's callbacks: no exception from one ends the node.
+
+    An exception raised in a callback leaves rclpy's executor, and the node's
+    process ends with it (a piston position outside the lever geometry once
+    ended the controllers so). :meth:`wrap` gives a callback that catches
+    any ``Exception``, calls ``fallback`` with the same arguments (a
+    controller answers that input with the valve's safe state), and logs it
+    with its traceback: the first one, then at most one line per
+    :data:`CALLBACK_ERROR_LOG_PERIOD_S` with the count so far. The node runs on.
+
+    Parameters
+    ----------
+    node : Node
+        Whose logger says it.
+    """
+
+    def __init__(self, node: Node) -> None:
+        self._logger = node.get_logger()
+        self.errors = 0
+
+    def wrap(self, callback: Callable[..., Any],
+             fallback: Callable[..., Any] | None = None) -> Callable[..., Any]:
+        """``callback`` guarded; ``fallback(*args)`` answers the input it failed on."""
+        @functools.wraps(callback)  # the same signature: rclpy inspects it
+        def guarded(*args: Any) -> Any:
+            try:
+                return callback(*args)
+            except Exception:  # noqa: BLE001 - the point: nothing a node receives ends it
+                self._failed(callback, fallback, args)
+                return None
+
+        return guarded
+
+    def _failed(self, callback: Callable[..., Any], fallback: Callable[..., Any] | None,
+                args: tuple) -> None:
+        trace = traceback.format_exc()
+        self.errors += 1
+        answer = ""
+        if fallback is not None:
+            try:
+                fallback(*args)
+                answer = ", answered with the safe state"
+            except Exception as exc:  # noqa: BLE001 - as above
+                answer = f", and its fallback failed too ({type(exc).__name__}: {exc})"
+        name = getattr(callback, "__qualname__", repr(callback))
+        self._logger.error(
+            f"unexpected error in {name} ({self.errors} so far){answer}; the node runs on\n"
+            f"{trace.rstrip()}", throttle_duration_sec=CALLBACK_ERROR_LOG_PERIOD_S)
+
+
+#: What the graph says of a publisher whose node it does not know yet.
+_UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+
+
+def _node_of(info) -> str:
+    """The fully qualified node name of a publisher's ``TopicEndpointInfo``."""
+    if info.node_name == _UNKNOWN_NODE:
+        # Its node's name comes later in discovery than the publisher itself.
+        return "(a node not yet named)"
+    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+
+
+class WriterWatch:
+    """The unexpected publishers of a leg's valve command, as its subscriber sees them.
+
+    The rule is :func:`hipwalk_control.safety.unexpected_writers`. Asking the
+    graph (``get_publishers_info_by_topic``) costs about 50 us, so
+    :meth:`unexpected`, called per command, asks only when the subscription's
+    count of matched publishers has changed (a publisher can reach it only
+    once matched); :meth:`refresh`, on a timer, asks anyway (a node's name
+    can arrive after its publisher in discovery: until then it is
+    unexpected, even the leg's own controller, restarted).
+
+    Parameters
+    ----------
+    node : Node
+        The subscribing node.
+    subscription : Subscription
+        The valve command subscription of one leg.
+    expected : str
+        The leg's force controller, fully qualified
+        (:func:`hipwalk_control.topics.valve_command_writer`).
+    """
+
+    def __init__(self, node: Node, subscription, expected: str) -> None:
+        self._node = node
+        self._subscription = subscription
+        self._expected = expected
+        self._matched = -1
+        self.foreign: list[str] = []
+
+    def unexpected(self) -> list[str]:
+        """The unexpected publishers now (fully qualified node names; empty: none)."""
+        if self._subscription.get_publisher_count() != self._matched:
+            self.refresh()
+        return self.foreign
+
+    def refresh(self) -> list[str]:
+        """Ask the graph again; the unexpected publishers."""
+        matched = self._subscription.get_publisher_count()
+        infos = self._node.get_publishers_info_by_topic(self._subscription.topic_name)
+        self.foreign = safety.unexpected_writers(map(_node_of, infos), self._expected)
+        # The graph may hear of a publisher after it matched: until it has, ask again.
+        self._matched = matched if len(infos) >= matched else -1
+        return self.foreign
+
+
 class StopSignals:
     """SIGINT and SIGTERM set a flag; they never raise.
 
@@ -52,10 +167,17 @@ class StopSignals:
     def __init__(self) -> None:
         self.event = threading.Event()
         self.reason = ""  # name of the first signal, e.g. "SIGINT"
+        self._signalled = False
 
     def __call__(self, signum: int, frame: object) -> None:  # noqa: ARG002
-        if not self.event.is_set():
-            self.reason = signal.Signals(signum).name
+        # Only the first signal counts. A second one can come while the first one's
+        # handler is inside Event.set(), holding its lock (the parent-death signal
+        # comes again as each thread of a dying bringup ends): run in the same thread,
+        # its own set() would wait for that lock for ever.
+        if self._signalled:
+            return
+        self._signalled = True
+        self.reason = signal.Signals(signum).name
         self.event.set()
 
     def install(self) -> "StopSignals":

@@ -14,8 +14,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import os
+import re
+import sys
 from dataclasses import dataclass, field, fields
+from fractions import Fraction
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -26,6 +30,10 @@ LEG_MODELS = ("physical", "paper")
 #: Trajectory controllers: the paper's SMC (eqs 19-28) and the knee-stop-aware
 #: hybrid of hipwalk_control.hybrid_smc.
 CONTROLLERS = ("paper", "hybrid")
+#: What the sim and the driver do with a leg's valve commands while a publisher
+#: other than its force controller writes them (hipwalk_control.safety.unexpected_writers):
+#: report it (WARN on /diagnostics, commands applied) or refuse every command (valve safe).
+FOREIGN_VALVE_COMMANDS = ("report", "refuse")
 
 
 class ConfigError(ValueError):
@@ -35,6 +43,12 @@ class ConfigError(ValueError):
 def _require(condition: bool, message: str) -> None:
     if not condition:
         raise ConfigError(message)
+
+
+def _mapping(value: Any, section: str) -> Mapping[str, Any]:
+    _require(isinstance(value, Mapping), f"section {section!r}: expected a mapping of keys, "
+                                         f"got {value!r}")
+    return value
 
 
 #: Section -> fields the dataclasses require to be >= 0 (filled as they validate;
@@ -52,7 +66,8 @@ def _positive(obj: Any, *names: str) -> None:
     _record_non_negative(obj, names)
     for name in names:
         value = getattr(obj, name)
-        _require(math.isfinite(value) and value > 0.0,
+        # A number first: math.isfinite('abc') would raise a TypeError without the field's name.
+        _require(isinstance(value, numbers.Real) and math.isfinite(value) and value > 0.0,
                  f"{type(obj).__name__}.{name} must be > 0, got {value!r}")
 
 
@@ -60,7 +75,7 @@ def _non_negative(obj: Any, *names: str) -> None:
     _record_non_negative(obj, names)
     for name in names:
         value = getattr(obj, name)
-        _require(math.isfinite(value) and value >= 0.0,
+        _require(isinstance(value, numbers.Real) and math.isfinite(value) and value >= 0.0,
                  f"{type(obj).__name__}.{name} must be >= 0, got {value!r}")
 
 
@@ -228,11 +243,15 @@ class ControlParams:
     ``realtime_priority``: SCHED_FIFO priority (1..99, 0: the normal
     scheduler) bringup gives the sim or driver and the controllers of a run
     on the wall clock (:func:`hipwalk_control.node_util.set_realtime_priority`).
+    ``foreign_valve_commands``: one of :data:`FOREIGN_VALVE_COMMANDS`, what
+    the sim and the driver do while an unexpected publisher writes a leg's
+    valve command.
     """
 
     rate_hz: float
     sensor_timeout_s: float
     realtime_priority: int
+    foreign_valve_commands: str
 
     def __post_init__(self) -> None:
         _positive(self, "rate_hz", "sensor_timeout_s")
@@ -241,6 +260,9 @@ class ControlParams:
                  and 0 <= self.realtime_priority <= 99,
                  f"ControlParams.realtime_priority must be an integer in 0..99, got "
                  f"{self.realtime_priority!r}")
+        _require(self.foreign_valve_commands in FOREIGN_VALVE_COMMANDS,
+                 f"ControlParams.foreign_valve_commands must be one of "
+                 f"{', '.join(FOREIGN_VALVE_COMMANDS)}, got {self.foreign_valve_commands!r}")
 
     @property
     def period_s(self) -> float:
@@ -422,6 +444,7 @@ DRIVER_FILE = "driver.yaml"
 
 def build_section(cls: type, values: Mapping[str, Any], section: str) -> Any:
     """Build dataclass ``cls`` from ``values``; unknown or missing keys raise ConfigError."""
+    _mapping(values, section)
     # Derived fields (Gait.fourier) are computed, never YAML keys.
     names = {f.name for f in fields(cls)
              if f.init and f.name != "named" and not f.metadata.get("derived")}
@@ -450,16 +473,42 @@ def _ros_parameters(document: Any, path: Path) -> Mapping[str, Any]:
     for node_name, body in document.items():
         _require(isinstance(body, dict) and "ros__parameters" in body,
                  f"{path}: node entry {node_name!r} has no ros__parameters")
+        _require(isinstance(body["ros__parameters"], dict),
+                 f"{path}: the ros__parameters of {node_name!r} are not a mapping")
         merged.update(body["ros__parameters"])
     return merged
+
+
+def read_yaml(path: str | Path) -> Any:
+    """The YAML document of the file ``path``.
+
+    Raises
+    ------
+    ConfigError
+        One line: the file is not UTF-8 text, is not valid YAML (where and
+        why), or cannot be read (FileNotFoundError is raised as it is).
+    """
+    try:
+        with open(path, encoding="utf-8") as stream:
+            return yaml.safe_load(stream)
+    except FileNotFoundError:
+        raise
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{path}: not valid YAML{where}: {problem}") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read it ({exc.strerror or exc})") from None
 
 
 def load_sections(paths: list[Path]) -> dict[str, Any]:
     """Merge the ``ros__parameters`` of several parameter files into one dict of sections."""
     sections: dict[str, Any] = {}
     for path in paths:
-        with open(path, encoding="utf-8") as stream:
-            document = yaml.safe_load(stream)
+        document = read_yaml(path)
         for key, value in _ros_parameters(document, path).items():
             if isinstance(value, dict) and isinstance(sections.get(key), dict):
                 sections[key] = {**sections[key], **value}
@@ -475,8 +524,11 @@ def config_from_sections(sections: Mapping[str, Any]) -> Config:
         _require(name in sections, f"missing configuration section {name!r}")
         built[name] = build_section(cls, sections[name], name)
     _require("gait" in sections and "gaits" in sections, "missing section 'gait' or 'gaits'")
+    for name in ("gait", "gaits"):
+        _mapping(sections[name], name)
     named = {
-        gait_name: build_section(Gait, {"name": gait_name, **body}, f"gaits.{gait_name}")
+        gait_name: build_section(Gait, {"name": gait_name, **_mapping(body, f"gaits.{gait_name}")},
+                                 f"gaits.{gait_name}")
         for gait_name, body in sections["gaits"].items() if gait_name != "passive"
     }
     passive = None
@@ -557,6 +609,158 @@ def apply_override(sections: dict[str, Any], dotted: str, value: Any) -> None:
         node = node[key]
     _require(isinstance(node, dict) and keys[-1] in node, f"unknown parameter {dotted!r}")
     node[keys[-1]] = value
+
+
+# --- Command-line values (-p NAME:=VALUE) --------------------------------
+# rcl (ROS 2's C client library) reads a -p value as YAML, but types a plain
+# scalar by its own rules, not by YAML's: "1e3", "nan" and "inf" are doubles,
+# "010" is octal, "y" is true, "1_000", "null" and "~" are strings, and an
+# overflowing number is a string. A node's parameter is what rcl made of it, so
+# bringup's check before it starts anything must read the value the same way.
+
+_RCL_TRUE = frozenset(("Y", "y", "yes", "Yes", "YES", "true", "True", "TRUE", "on", "On", "ON"))
+_RCL_FALSE = frozenset(("N", "n", "no", "No", "NO", "false", "False", "FALSE", "off", "Off",
+                        "OFF"))
+#: C's strtoll(value, 0): decimal, 0x hexadecimal, 0 octal.
+_C_INTEGER = re.compile(r"[+-]?(0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)")
+#: C's strtod: decimal, hexadecimal (0x1.8p3), inf, infinity, nan, nan(chars).
+_C_DOUBLE = re.compile(r"[+-]?((\d+\.?\d*|\.\d+)([eE][+-]?\d+)?"
+                       r"|0[xX]([0-9a-fA-F]+\.?[0-9a-fA-F]*|\.[0-9a-fA-F]+)([pP][+-]?\d+)?"
+                       r"|inf(inity)?|nan(\([0-9A-Za-z_]*\))?)", re.IGNORECASE)
+#: YAML's own spellings of infinity and NaN, which rcl accepts besides strtod's.
+_YAML_SPECIAL = {f"{sign}.{word}": value for sign, factor in (("", 1.0), ("+", 1.0), ("-", -1.0))
+                 for word, value in (("inf", factor * math.inf), ("Inf", factor * math.inf),
+                                     ("INF", factor * math.inf))}
+_YAML_SPECIAL.update({".nan": math.nan, ".NaN": math.nan, ".NAN": math.nan})
+
+
+def _rcl_scalar(text: str) -> bool | int | float | str:
+    """A plain scalar typed as rcl types it: bool, int64, double, else the string itself."""
+    if text in _RCL_TRUE:
+        return True
+    if text in _RCL_FALSE:
+        return False
+    if _C_INTEGER.fullmatch(text):
+        digits = text.lstrip("+-")
+        base = 16 if digits[:2] in ("0x", "0X") else 8 if digits.startswith("0") else 10
+        value = int(digits, base) * (-1 if text.startswith("-") else 1)
+        if -2 ** 63 <= value < 2 ** 63:
+            return value  # else strtoll overflows and rcl tries a double
+    if text in _YAML_SPECIAL:
+        return _YAML_SPECIAL[text]
+    if _C_DOUBLE.fullmatch(text) and "_" not in text:
+        body = text.lstrip("+-")
+        if body[:3].lower() in ("inf", "nan"):
+            return float(text) if body[:3].lower() == "inf" else math.nan
+        exact = _exact_value(text)
+        try:
+            value = float(exact)
+        except OverflowError:
+            return text
+        # strtod reports overflow, and an underflow that is not exact (ERANGE): rcl
+        # then keeps the string.
+        if math.isinf(value) or (abs(value) < sys.float_info.min and Fraction(value) != exact):
+            return text
+        return value
+    return text
+
+
+def _exact_value(text: str) -> Fraction:
+    """The exact number a decimal or hexadecimal (``0x1.8p3``) floating literal writes."""
+    body = text.lstrip("+-")
+    sign = -1 if text.startswith("-") else 1
+    if body[:2] not in ("0x", "0X"):
+        return sign * Fraction(body)
+    mantissa, _, exponent = body[2:].lower().partition("p")
+    whole, _, fraction = mantissa.partition(".")
+    digits = int(whole + fraction or "0", 16)
+    return sign * Fraction(digits, 16 ** len(fraction)) * Fraction(2) ** int(exponent or "0")
+
+
+class _RclValueLoader(yaml.SafeLoader):
+    """Composes a -p value; a plain scalar keeps the tag ``!plain`` (typed by :func:`_rcl_scalar`)."""
+
+    def resolve(self, kind, value, implicit):  # noqa: D102 - PyYAML's hook
+        if kind is yaml.ScalarNode and implicit[0]:
+            return "!plain"
+        return super().resolve(kind, value, implicit)
+
+
+def _rcl_node_value(node: yaml.Node, where: str) -> Any:
+    if isinstance(node, yaml.ScalarNode):
+        explicit_string = node.tag == "tag:yaml.org,2002:str" and node.style is None  # !!str 5
+        if node.style in ("'", '"') or explicit_string:
+            return node.value
+        _require(node.value != "", f"{where}: no value")
+        return _rcl_scalar(node.value)
+    if isinstance(node, yaml.SequenceNode):
+        _require(len(node.value) > 0, f"{where}: no value (an empty list)")
+        _require(all(isinstance(item, yaml.ScalarNode) for item in node.value),
+                 f"{where}: a list of lists is not a parameter value")
+        items = [_rcl_node_value(item, where) for item in node.value]
+        _require(len({type(item) for item in items}) == 1,
+                 f"{where}: the items of a list must be of one type (bool, integer, double "
+                 f"or string), got {items!r}")
+        return items
+    raise ConfigError(f"{where}: a mapping is not a parameter value")
+
+
+def ros_parameter_value(text: str, where: str = "value") -> Any:
+    """The value a node gets for ``-p name:=text``, as rcl reads it.
+
+    Parameters
+    ----------
+    text : str
+        What follows ``:=``.
+    where : str
+        Names the value in an error (e.g. ``-p trajectory.lambda_per_s:=abc``).
+
+    Returns
+    -------
+    bool, int, float, str or list
+        A quoted scalar is a string; a plain one is typed by rcl's rules
+        (see above); a list holds items of one type.
+
+    Raises
+    ------
+    ConfigError
+        One line: rcl refuses the value (not YAML, empty, a mapping, a list
+        of mixed types).
+    """
+    try:
+        node = yaml.compose(text, Loader=_RclValueLoader)
+    except yaml.YAMLError as exc:
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{where}: not a valid value ({problem})") from None
+    _require(node is not None, f"{where}: no value")
+    return _rcl_node_value(node, where)
+
+
+#: The first part of a configuration parameter's name (``trajectory.lambda_per_s``).
+CONFIG_PREFIXES = frozenset(SECTIONS) | {"gait", "gaits"}
+
+
+def parameter_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
+    """The configuration keys among ``-p NAME:=VALUE`` items, valued as a node gets them.
+
+    Items that name no configuration key (``use_sim_time``, ``timing_mode``,
+    ``driver.port``) are a node's own and left out; pass the result to
+    :func:`load_config` as ``overrides`` to validate the configuration the
+    nodes will build.
+
+    Raises
+    ------
+    ConfigError
+        One line: an item without ``:=``, or a value rcl would refuse
+        (:func:`ros_parameter_value`).
+    """
+    overrides: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition(":=")
+        _require(bool(sep) and bool(name), f"-p {item}: expected NAME:=VALUE")
+        if "." in name and name.split(".", 1)[0] in CONFIG_PREFIXES:
+            overrides[name] = ros_parameter_value(text, f"-p {item}")
+    return overrides
 
 
 def replace(obj: Any, **changes: Any) -> Any:

@@ -17,7 +17,10 @@ QoS choices (see README, "Topics"):
 * Commands (hip torque, valve command): **reliable, keep last 1, volatile**
   on the reading side. Reliable so that a command is not silently dropped on
   a loaded machine, depth 1 so that a command never queues behind a stale
-  one: a slow reader gets the newest value, never an old backlog.
+  one: a slow reader gets the newest value, never an old backlog. The one
+  exception is the force node's torque reader (``TORQUE_READER_QOS``, keep
+  last ``PAIRING_WINDOW``): a torque is useful only with its own sample, so
+  the force node must see every one to pair it.
 * The valve command's writer keeps the last 1000 (``COMMAND_PUBLISHER_QOS``)
   and the lockstep sim reads it so (``LOCKSTEP_COMMAND_QOS``): the force node
   can send a second command for a sample it has answered (the safe state, when
@@ -45,6 +48,9 @@ FORCE = "hip/force"
 VALVE_COMMAND = "hip/valve_command"
 CLOCK = "/clock"
 DIAGNOSTICS = "/diagnostics"
+#: The node that publishes a leg's valve command (force_node, in the leg's namespace):
+#: the sim and the driver report any other publisher of it (hipwalk_control.safety).
+VALVE_COMMAND_WRITER = "force_controller"
 
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -62,6 +68,16 @@ COMMAND_PUBLISHER_QOS = STATE_QOS
 #: The lockstep sim's valve command reader: the answer to a sample is the first
 #: command for it, never replaced by one sent after it.
 LOCKSTEP_COMMAND_QOS = STATE_QOS
+#: Samples a force node keeps while their torque is on its way (a few periods are plenty).
+PAIRING_WINDOW = 32
+#: The force node's hip torque reader: reliable, as deep as its pairing window. The
+#: torque for sample N can only pair with sample N; with depth 1 a force node that
+#: takes its messages a period late finds torque N already replaced by N + 1 each
+#: time, and never pairs (tests/test_pairing.py). Deep, it gets every torque and
+#: answers each sample it took, however late it runs.
+TORQUE_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PAIRING_WINDOW,
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.VOLATILE)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
@@ -70,3 +86,8 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 def leg_topic(leg: str, name: str) -> str:
     """Topic ``name`` of leg ``leg`` ('' for the un-namespaced single leg)."""
     return f"/{leg}/{name}" if leg else f"/{name}"
+
+
+def valve_command_writer(leg: str) -> str:
+    """The fully qualified name of leg ``leg``'s force controller ('' for the single leg)."""
+    return leg_topic(leg, VALVE_COMMAND_WRITER)

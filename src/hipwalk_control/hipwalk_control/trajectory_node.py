@@ -16,8 +16,14 @@ changed at run time. The first switch to ``passive`` in a process computes
 its limit cycle (about a second, then cached on disk) inside the parameter
 change.
 
-Fail-safe: a sample with a non-finite value is not used (logged, naming the
-field; the force node answers it with the valve's safe state). A non-finite
+Fail-safe: a sample the controller cannot use (a non-finite value, or one
+outside its sensor's range or the lever geometry:
+:func:`hipwalk_control.safety.unusable_sample`) is not used (logged,
+naming the field and value, throttled; the force node answers it with the
+valve's safe state) and the estimator starts afresh. An unexpected
+exception in a callback is logged with its traceback
+(:class:`hipwalk_control.node_util.CallbackGuard`) and that sample answered
+with a NaN torque (the valve goes safe); the node runs on. A non-finite
 torque from the law (logged) is published as NaN, so the force node answers
 that sample with the safe state too, and the estimator starts afresh. When
 no fresh sample came for ``control.sensor_timeout_s`` (wall clock; not under
@@ -37,12 +43,13 @@ from hipwalk_control import safety, topics
 from hipwalk_control.cascade import new_trajectory_state, trajectory_step
 from hipwalk_control.gaits import gait_kernel_args, gait_range, matching_phase
 from hipwalk_control.geometry import check_working_range, piston_position
-from hipwalk_control.node_util import run_node, samples_elapsed, stamp_ns
+from hipwalk_control.node_util import CallbackGuard, run_node, samples_elapsed, stamp_ns
 from hipwalk_control.params import Config, kernel_params
 from hipwalk_control.ros_params import ConfigParameters
 from hipwalk_msgs.msg import HipSensors, HipTorque
 
-SECTIONS = ("robot", "actuator", "trajectory", "control", "limits", "gait", "gaits", "estimator")
+SECTIONS = ("robot", "actuator", "trajectory", "control", "limits", "gait", "gaits", "estimator",
+            "sensors")
 
 
 class TrajectoryNode(Node):
@@ -77,10 +84,18 @@ class TrajectoryNode(Node):
         trajectory_step(new_trajectory_state(), 0.0, piston_position(0.0, self._kernel_args[-1]),
                         0.0, 3e5, 3e5, self._config.control.period_s, *self._kernel_args)
         self._publisher = self.create_publisher(HipTorque, topics.TORQUE, topics.STATE_QOS)
-        self.create_subscription(HipSensors, topics.SENSORS, self._on_sensors, topics.SENSOR_QOS)
+        self._guard = CallbackGuard(self)
+        self.create_subscription(HipSensors, topics.SENSORS,
+                                 self._guard.wrap(self._on_sensors, self._answer_failed),
+                                 topics.SENSOR_QOS)
         self._watch = safety.SensorWatch(self._config.control.sensor_timeout_s)
+        # Until the first sample: what has arrived, said within a second and every second.
+        self._start_watch = safety.StartWatch(("sensor samples",), time.monotonic())
+        self._start_timer = self.create_timer(0.25, self._guard.wrap(self._report_start),
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         if not self.get_parameter("use_sim_time").value:
-            self.create_timer(self._config.control.sensor_timeout_s / 4.0, self._check_sensors,
+            self.create_timer(self._config.control.sensor_timeout_s / 4.0,
+                              self._guard.wrap(self._check_sensors),
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"{self._config.trajectory.controller} controller, gait {self._gait.name} "
@@ -107,6 +122,7 @@ class TrajectoryNode(Node):
             self._t0_ns = self._last_ns - round(new_phase / new_gait.omega_radps * 1e9)
         self._gait = new_gait
         self._config = config
+        self._limits = safety.sample_limits(config)
         if hasattr(self, "_watch"):
             self._watch.timeout_s = config.control.sensor_timeout_s
         self._period_ns = round(1e9 / config.control.rate_hz)
@@ -126,19 +142,45 @@ class TrajectoryNode(Node):
             self._downstream.on_torque(answer)  # first: the valve command is the deadline
         self._publisher.publish(answer)
 
+    def _report_start(self) -> None:
+        line = self._start_watch.report(time.monotonic())
+        if line is not None:
+            self.get_logger().warning(f"{line} (on {self.resolve_topic_name(topics.SENSORS)})")
+        elif self._start_watch.started:
+            self._start_timer.cancel()
+
+    def _answer_failed(self, msg: HipSensors) -> None:
+        """What a sample whose callback raised gets (CallbackGuard): a NaN torque, so that
+        the force controller answers it with the safe state; the estimator restarted."""
+        self._estimator[:] = 0.0
+        out = self._answer
+        out.header = msg.header
+        out.sequence = msg.sequence
+        out.theta2_rad = msg.knee_angle_rad
+        for name in ("hip_torque_nm", "theta1_desired_rad", "theta1_rad", "theta1_error_rad",
+                     "dtheta1_radps", "s_radps", "switching_gain_nm"):
+            setattr(out, name, math.nan)  # nothing is known of this sample
+        self._last_answer = out
+        self._publish(out)
+
     def _on_sensors(self, msg: HipSensors) -> None:
+        if self._t0_ns is None:
+            self._start_watch.received("sensor samples", msg.sequence)
         if self._downstream is not None:
             self._downstream.on_sensors(msg)  # first: its answer needs the sample
-        bad = safety.non_finite_sample(msg)
+        bad = safety.unusable_sample(msg, self._limits)
         if bad is not None:
             self.get_logger().error(
-                f"non-finite sensor sample {msg.sequence} on "
+                f"unusable sensor sample {msg.sequence} on "
                 f"{self.resolve_topic_name(topics.SENSORS)}: {bad}: not used (the force "
-                f"controller holds the valve safe)", throttle_duration_sec=1.0)
+                f"controller holds the valve safe), estimator restarted",
+                throttle_duration_sec=1.0)
+            self._estimator[:] = 0.0
             return
         now_ns = stamp_ns(msg.header.stamp)
         if self._t0_ns is None:
             self._t0_ns = now_ns
+            self._start_watch.started = True
             self.get_logger().info("first sensor sample received: tracking")
         gap_ns = self._period_ns if self._last_ns is None else now_ns - self._last_ns
         if gap_ns <= 0:

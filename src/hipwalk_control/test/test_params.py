@@ -29,6 +29,7 @@ def test_the_shipped_configuration_loads_with_table_1_values():
     ("actuator.rod_m", 0.02, "rod_m must be smaller than bore_m"),
     ("force.kv_npers", float("nan"), "kv_npers must be > 0"),
     ("sensors.adc_bits", 0, "adc_bits"),
+    ("control.foreign_valve_commands", "ignore", "foreign_valve_commands must be one of report"),
 ])
 def test_invalid_values_are_refused_with_their_reason(dotted, value, words):
     with pytest.raises(P.ConfigError, match=words.replace("(", r"\(")):

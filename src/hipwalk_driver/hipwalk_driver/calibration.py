@@ -24,6 +24,7 @@ from typing import Any, Mapping
 
 from hipwalk_control import params as P
 from hipwalk_control.params import ConfigError
+from hipwalk_control.safety import limit_current
 
 from hipwalk_driver import codec
 
@@ -214,7 +215,8 @@ class DriverConfig:
 
 
 def sanitize_current(current_a: float, config: DriverConfig) -> tuple[float | None, str]:
-    """A valve current made safe to send.
+    """A valve current made safe to send (:func:`hipwalk_control.safety.limit_current`,
+    the sim's rule too).
 
     Returns
     -------
@@ -223,13 +225,7 @@ def sanitize_current(current_a: float, config: DriverConfig) -> tuple[float | No
         safe state), the current clamped to ``[current_min_a, current_max_a]``
         with ``'clamped'``, or the current unchanged with ``''``.
     """
-    if not isinstance(current_a, (int, float)) or not math.isfinite(current_a):
-        return None, "non-finite"
-    if current_a < config.current_min_a:
-        return config.current_min_a, "clamped"
-    if current_a > config.current_max_a:
-        return config.current_max_a, "clamped"
-    return float(current_a), ""
+    return limit_current(current_a, config.current_min_a, config.current_max_a)
 
 
 def required_bit_rate(n_legs: int, rate_hz: float) -> float:

@@ -14,7 +14,12 @@ Arduino's slot i and ``driver.calibration.leg<i>``). Per leg:
   ``enable``) and sends each command to the Arduino at once; a NaN or
   infinite current is never sent (the leg goes to its safe state, logged),
   an out-of-range one is clamped to ``driver.current_min_a .. current_max_a``
-  (logged);
+  (logged, counted, the valve's diagnostics WARN with the count; the rule
+  is :func:`hipwalk_control.safety.limit_current`, the sim's too); a
+  publisher of the valve command other than the leg's force controller is
+  reported (WARN naming it, logged) and, with
+  ``control.foreign_valve_commands: refuse``, every command of that leg is
+  refused while it publishes (the leg sent to its safe state instead);
 
 and publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray: the serial
 link and each valve, OK/WARN/ERROR, with the counters).
@@ -46,6 +51,7 @@ the port is back, without a restart. Stamps: see :mod:`hipwalk_driver.link`.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -55,9 +61,9 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from hipwalk_control import params as P
-from hipwalk_control import topics
+from hipwalk_control import safety, topics
 from hipwalk_control.geometry import theta1_from_piston
-from hipwalk_control.node_util import run_node, to_stamp
+from hipwalk_control.node_util import WriterWatch, run_node, to_stamp
 from hipwalk_control.params import Config, ConfigError, kernel_params
 from hipwalk_control.ros_params import ConfigParameters
 from hipwalk_driver import calibration as cal
@@ -132,6 +138,10 @@ class LegPort:
         self.sensors = None
         self.joints = None
         self.commands = None
+        self.writers: WriterWatch | None = None  # the unexpected publishers of its commands
+        self.reported_foreign: list[str] = []  # as last logged
+        self.clamped = 0  # commands clamped
+        self.reported_clamped = 0  # clamped at the last diagnostics
 
 
 class DriverNode(LifecycleNode):
@@ -255,6 +265,8 @@ class DriverNode(LifecycleNode):
                 port.commands = self.create_subscription(
                     ValveCommand, topics.leg_topic(port.leg, topics.VALVE_COMMAND),
                     lambda msg, i=index: self._on_command(i, msg), topics.COMMAND_QOS)
+                port.writers = WriterWatch(self, port.commands,
+                                           topics.valve_command_writer(port.leg))
             self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                       topics.STATE_QOS)
             self._link = SerialLink(self._driver.config, len(self._legs), self._period_us,
@@ -322,6 +334,7 @@ class DriverNode(LifecycleNode):
                 if entity is not None:
                     destroy(entity)
                     setattr(port, attr, None)
+            port.writers = None
         if self._diagnostics is not None:
             self.destroy_publisher(self._diagnostics)
             self._diagnostics = None
@@ -409,8 +422,21 @@ class DriverNode(LifecycleNode):
     def _on_command(self, leg: int, msg: ValveCommand) -> None:
         if not self._active or self._link is None or self._estopped:
             return
+        port = self._ports[leg]
+        name = port.leg or "hip"
+        foreign = port.writers.unexpected() if port.writers is not None else []
+        if foreign and self._params.config.control.foreign_valve_commands == "refuse":
+            # Not forwarded: the leg to its safe state (rclpy does not say which publisher
+            # sent this one, so none of them is trusted while they all publish).
+            self._link.command(leg, self._safe_currents[leg], False, msg.sequence)
+            self.get_logger().warning(
+                f"{name}: valve command (sample {msg.sequence}) refused: {', '.join(foreign)} "
+                f"publish(es) this leg's valve command too (control.foreign_valve_commands: "
+                f"refuse); the valve is held safe", throttle_duration_sec=1.0)
+            return
         problem = self._link.command(leg, msg.valve_current_a, bool(msg.enable), msg.sequence)
-        name = self._ports[leg].leg or "hip"
+        if problem == safety.CLAMPED:
+            port.clamped += 1
         if problem == "non-finite":
             self.get_logger().error(
                 f"{name}: valve current {msg.valve_current_a!r} A is not finite: not sent, the "
@@ -423,16 +449,59 @@ class DriverNode(LifecycleNode):
                 throttle_duration_sec=1.0)
 
     # --- diagnostics --------------------------------------------------------------------
+    def _check_writers(self) -> bool:
+        """Ask the graph for each leg's unexpected publishers; True if that changed (logged)."""
+        changed = False
+        for port in self._ports:
+            if port.writers is None:
+                continue
+            foreign = port.writers.refresh()  # also when they send nothing (yet)
+            if foreign != port.reported_foreign:
+                changed = True
+                if foreign:
+                    self.get_logger().warning(
+                        f"{port.leg or 'hip'}: unexpected publisher(s) of "
+                        f"{port.commands.topic_name}: {', '.join(foreign)} (expected only "
+                        f"{topics.valve_command_writer(port.leg)}; control.foreign_valve_"
+                        f"commands: {self._params.config.control.foreign_valve_commands})")
+            port.reported_foreign = foreign
+        return changed
+
+    def _with_command_warnings(self, reports: list) -> list:
+        """The valve reports with the commands clamped since the last report and the
+        unexpected publishers added (WARN if any: :func:`hipwalk_control.safety.command_warnings`)."""
+        config = self._driver.config
+        refusing = self._params.config.control.foreign_valve_commands == "refuse"
+        by_name = {f"{NODE_NAME}: {port.leg or 'hip'} valve": port for port in self._ports}
+        out = []
+        for report in reports:
+            port = by_name.get(report.name)
+            if port is not None:
+                clamped, port.reported_clamped = (port.clamped - port.reported_clamped,
+                                                  port.clamped)
+                warnings = safety.command_warnings(clamped, config.current_min_a,
+                                                   config.current_max_a, port.reported_foreign,
+                                                   refusing)
+                report = dataclasses.replace(
+                    report, level=max(report.level, 1) if warnings else report.level,
+                    message="; ".join([report.message, *warnings]),
+                    values=(*report.values, ("commands_clamped", str(port.clamped)),
+                            ("clamped_since_last_report", str(clamped)),
+                            ("unexpected_publishers", ", ".join(port.reported_foreign) or "none")))
+            out.append(report)
+        return out
+
     def _publish_diagnostics(self) -> None:
         if self._link is None or self._diagnostics is None:
             return
         snapshot = self._link.snapshot()
         due = snapshot.monotonic_s - self._last_report_at >= self._driver.config.diagnostics_period_s
-        if not due and snapshot.state == self._last_state:
+        if not self._check_writers() and not due and snapshot.state == self._last_state:
             return
         self._last_state = snapshot.state
         reports = diagnose(snapshot, self._last_report, self._driver.config, self._legs,
                            self._active, NODE_NAME, estopped=self._estopped)
+        reports = self._with_command_warnings(reports)
         self._last_report, self._last_report_at = snapshot, snapshot.monotonic_s
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()

@@ -10,7 +10,12 @@ explicit states (:class:`LinkState`)::
 
 * Every valid sensor frame becomes a :class:`Sample` (SI values through the
   calibration, a ROS-time stamp, the published sequence) handed to
-  ``on_sample`` in the reader thread.
+  ``on_sample`` in the reader thread, unless it is refused: a duplicate
+  (the previous frame's ``seq`` and ``t_us`` again), a stale frame (``seq``
+  going back while the Arduino says it is configured: not a restart), or a
+  frame with an ADC count outside ``0 .. 2^adc_bits - 1`` (no sensor
+  reading, so no sample; its header still counts). Each is counted, and
+  logged at most once per :data:`LOG_THROTTLE_S`.
 * After every (re)open, and whenever a frame says the Arduino is not
   configured (it was reset), the :class:`~hipwalk_driver.codec.ConfigFrame`
   (watchdog, period, safe set-points and limits per leg) is sent.
@@ -21,6 +26,17 @@ explicit states (:class:`LinkState`)::
 * Counters (CRC failures, framing errors, sequence gaps, late frames,
   stalls, reconnects, refused commands, ...) feed :func:`diagnose`, which
   gives OK/WARN/ERROR reports for ``/diagnostics``.
+
+Sequence numbers (:meth:`SerialLink._sequence_verdict`): the Arduino's
+``seq`` counts +1 per frame from 0 at its reset, modulo 2^32. A step of
+1 is the next frame; a step forward (modulo 2^32, less than 2^31) is a gap
+of lost frames; a restart is recognised by the Arduino's own signal, a
+frame without STATUS_CONFIGURED whose ``seq`` does not follow, after
+configured frames (or going back); anything else that does not follow is
+stale. The published sequence is ``seq`` plus an epoch offset, modulo 2^32
+as ``HipSensors.sequence`` (uint32): +1 per frame, wrapping from 2^32 - 1
+to 0 like the Arduino's own counter; at a restart it continues at the last
+published + 1.
 
 Time stamps (:class:`ArduinoClock`): the Arduino's 32-bit microsecond clock
 is unwrapped (differences modulo 2^32) and mapped onto ROS time with an
@@ -45,11 +61,19 @@ import serial
 
 from hipwalk_control import safety
 from hipwalk_driver import codec
-from hipwalk_driver.calibration import DriverConfig, sanitize_current
+from hipwalk_driver.calibration import SENSORS, DriverConfig, sanitize_current
 
 _U32 = 0xFFFFFFFF
+#: A sequence step (modulo 2^32) this large or larger goes back, a smaller one forward.
+_HALF = 1 << 31
 #: A frame that says "not configured" triggers a ConfigFrame at most this often (s).
 CONFIG_RETRY_S = 0.05
+#: A log line about refused frames (they can come at the frame rate) at most this often (s).
+LOG_THROTTLE_S = 1.0
+#: Consecutive stale frames counting up by one from each other that make the link
+#: follow them (0.1 s at 1 kHz): the Arduino restarted and was configured again
+#: before a frame of its unconfigured start got through (see _sequence_verdict).
+RESYNC_FRAMES = 100
 
 OK, WARN, ERROR = 0, 1, 2  # the levels of diagnostic_msgs/DiagnosticStatus
 
@@ -108,24 +132,54 @@ class ArduinoClock:
         return rx_ns - stamp_ns - (self.min_delay_ns or 0)
 
 
+class LogThrottle:
+    """At most one log line per ``period_s`` for a message that can repeat at the frame rate.
+
+    The first occurrence is logged at once; later ones within ``period_s`` of
+    the last line are only counted, and the next line says how many there were.
+    """
+
+    def __init__(self, period_s: float = LOG_THROTTLE_S) -> None:
+        self._period_s = period_s
+        self._last_s: float | None = None
+        self._quiet = 0
+
+    def due(self, now_s: float) -> int | None:
+        """None: stay quiet (counted); else log now, after this many quiet occurrences."""
+        if self._last_s is not None and 0.0 <= now_s - self._last_s < self._period_s:
+            self._quiet += 1
+            return None
+        self._last_s = now_s
+        quiet, self._quiet = self._quiet, 0
+        return quiet
+
+
+def _more(quiet: int) -> str:
+    """The suffix of a throttled line: how many occurrences were not logged."""
+    return f" ({quiet} more since the last such line)" if quiet else ""
+
+
 @dataclass
 class LinkCounters:
     """Cumulative counters of one link (since the driver started)."""
 
-    frames: int = 0                 # valid sensor frames
+    frames: int = 0                 # sensor frames published as samples
     crc_failures: int = 0
     framing_errors: int = 0         # COBS, length, version or type errors
     bytes_discarded: int = 0
     wrong_frames: int = 0           # valid frames of the wrong kind or leg count
     sequence_gaps: int = 0          # gaps in the sequence (each one or more lost frames)
-    frames_lost: int = 0            # frames missing in those gaps
+    frames_lost: int = 0            # frames missing in those gaps (seq steps modulo 2^32)
+    duplicate_frames: int = 0       # the previous frame's seq and t_us again: dropped
+    stale_frames: int = 0           # seq not following while configured (not a restart): dropped
+    adc_out_of_range: int = 0       # frames with an ADC count above 2^adc_bits - 1: not published
     late_frames: int = 0
     overruns: int = 0               # frames with the Arduino's OVERRUN flag
     stalls: int = 0
     disconnects: int = 0            # port lost (unplugged, read/write error)
     reconnects: int = 0             # port opened again after a loss
     open_failures: int = 0
-    arduino_resets: int = 0         # the Arduino restarted (sequence went back / unconfigured again)
+    arduino_resets: int = 0         # the Arduino restarted (unconfigured again, seq not following)
     configs_sent: int = 0
     commands_sent: int = 0
     commands_invalid: int = 0       # NaN/inf current: leg sent to its safe state instead
@@ -159,13 +213,17 @@ class SerialLink:
         ``log(level, message)`` with level 'info', 'warn' or 'error'.
     serial_factory : callable
         Opens the port (``serial.Serial``-like); for tests.
+    monotonic : callable
+        The link's own clock (s) for its timeouts, backoff, retries and log
+        throttling; default ``time.monotonic``; for tests.
     """
 
     def __init__(self, config: DriverConfig, n_legs: int, period_us: int,
                  safe_current_a: list[float], on_sample: Callable[[Sample], None],
                  now_ns: Callable[[], int] = time.time_ns,
                  log: Callable[[str, str], None] | None = None,
-                 serial_factory: Callable[..., serial.Serial] | None = None) -> None:
+                 serial_factory: Callable[..., serial.Serial] | None = None,
+                 monotonic: Callable[[], float] = time.monotonic) -> None:
         if not 1 <= n_legs <= len(config.calibration):
             raise ValueError(f"{n_legs} legs but driver.calibration has {len(config.calibration)} "
                              f"slot(s)")
@@ -173,6 +231,7 @@ class SerialLink:
         self.period_us = period_us
         self._on_sample = on_sample
         self._now_ns = now_ns
+        self._monotonic = monotonic
         self._log = log or (lambda level, message: None)
         self._serial_factory = serial_factory or self._open_serial
         self._lock = threading.RLock()       # counters, state, command set-points
@@ -194,10 +253,17 @@ class SerialLink:
         self._config_sent_at = -1.0
         self._epoch_base = 0
         self._last_arduino_seq: int | None = None
+        self._last_t_us: int | None = None
+        self._last_configured = False     # the last accepted frame had STATUS_CONFIGURED
+        self._stale_run = 0               # consecutive stale frames, each +1 from the one before
+        self._stale_run_seq = 0
         self._last_published: int | None = None
+        self.last_refused = ""            # the last out-of-range ADC count, for diagnostics
+        self._throttles = {kind: LogThrottle() for kind in
+                           ("restart", "duplicate", "stale", "adc")}
         self._last_stamp_ns = 0
-        self._last_valid_at = time.monotonic()
-        self._opened_at = time.monotonic()
+        self._last_valid_at = self._monotonic()
+        self._opened_at = self._monotonic()
         self._retry_s = 0.0
         self._next_retry_at = 0.0
         self._ever_opened = False
@@ -205,7 +271,7 @@ class SerialLink:
         self._last_watchdog_mask = 0
         self._enabled = [False] * n_legs
         self._command_current = [None] * n_legs   # last current sent per leg (A), None: safe
-        self._command_at = [None] * n_legs        # time.monotonic() of the last fresh command
+        self._command_at = [None] * n_legs        # link clock (s) of the last fresh command
         self.reconfigure(config, safe_current_a)
 
     # --- configuration --------------------------------------------------------------
@@ -315,7 +381,7 @@ class SerialLink:
         return data
 
     def _try_open(self) -> bool:
-        now = time.monotonic()
+        now = self._monotonic()
         if now < self._next_retry_at:
             self._stop.wait(min(0.05, self._next_retry_at - now))
             return False
@@ -329,7 +395,7 @@ class SerialLink:
                 first = self._retry_s == 0.0
                 self._retry_s = (config.reconnect_initial_s if first
                                  else min(config.reconnect_max_s, 2.0 * self._retry_s))
-                self._next_retry_at = time.monotonic() + self._retry_s
+                self._next_retry_at = self._monotonic() + self._retry_s
                 message = str(exc)
                 changed = message != self.last_error
                 self.last_error = message
@@ -345,7 +411,7 @@ class SerialLink:
             self._clock.reset()
             self._last_arduino_rx_errors = None
             self.state = LinkState.WAITING
-            self._opened_at = self._last_valid_at = time.monotonic()
+            self._opened_at = self._last_valid_at = self._monotonic()
             self._config_sent_generation = -1  # send the configuration again
             if self._ever_opened:
                 self.counters.reconnects += 1
@@ -364,7 +430,7 @@ class SerialLink:
             self.last_error = str(exc)
             self.state = LinkState.DISCONNECTED
             self._retry_s = self.config.reconnect_initial_s
-            self._next_retry_at = time.monotonic() + self._retry_s
+            self._next_retry_at = self._monotonic() + self._retry_s
         self._close()
         self._log("error", f"port {self.config.port} lost: {exc}; the Arduino's watchdog makes "
                            f"the valves safe; reopening (backoff from "
@@ -411,58 +477,159 @@ class SerialLink:
                 if first:
                     self._log("error", f"sample consumer failed: {exc!r} (counted, not repeated)")
 
+    def _sequence_verdict(self, frame: codec.SensorFrame) -> str:
+        """What ``frame`` is to the stream, by its ``seq`` and status (lock held).
+
+        'first' (no frame before), 'next' (+1), 'gap' (forward by more: frames
+        lost), 'resumed' (forward, the first frame after the port was opened
+        again: the outage's frames are not counted as lost), 'restart',
+        'duplicate' (the last accepted frame's ``seq`` and ``t_us`` again) or
+        'stale'. Steps are modulo 2^32 (the counter wraps); one of 2^31 or more
+        goes back.
+
+        A restart is recognised by the Arduino's own signal: after a reset
+        STATUS_CONFIGURED is clear and ``seq`` starts again at 0. So a frame
+        without the flag whose ``seq`` does not follow is a restart if the
+        frame before it was configured or its ``seq`` went back (forward, after
+        unconfigured frames: frames lost before the configuration took). While
+        the Arduino says it is configured, a ``seq`` that does not follow is no
+        restart: stale (a replayed or stuck buffer), dropped. Two exceptions,
+        for a configured frame that goes back: the first frame after the port
+        was opened again (the input was flushed at the opening, so it cannot
+        be stale, and the configuration sent then may have reached a restarted
+        Arduino before its first frame did), and :data:`RESYNC_FRAMES` stale
+        frames in a row each +1 from the one before (the Arduino was configured
+        again before any of its unconfigured frames got through, e.g. by a
+        changed configuration sent while it restarted): both are restarts.
+        """
+        last = self._last_arduino_seq
+        if last is None:
+            return "first"
+        step = (frame.seq - last) & _U32
+        if step == 0 and frame.t_us == self._last_t_us:
+            return "duplicate"
+        if step == 1:
+            return "next"
+        back = step == 0 or step >= _HALF
+        if not frame.status & codec.STATUS_CONFIGURED:
+            if self._last_configured or back:
+                return "restart"
+        elif back and self.state != LinkState.WAITING:
+            if self._stale_run and frame.seq == (self._stale_run_seq + 1) & _U32:
+                self._stale_run += 1
+            else:
+                self._stale_run = 1
+            self._stale_run_seq = frame.seq
+            return "restart" if self._stale_run >= RESYNC_FRAMES else "stale"
+        elif back:
+            return "restart"
+        return "resumed" if self.state == LinkState.WAITING else "gap"
+
+    @staticmethod
+    def _out_of_range(frame: codec.SensorFrame, adc_bits: int) -> str:
+        """'' if every ADC count of ``frame`` is in 0 .. 2^adc_bits - 1, else the first one
+        that is not (a count the ADC cannot give: no sensor reading, never converted)."""
+        top = (1 << adc_bits) - 1
+        if max(map(max, frame.legs)) <= top:
+            return ""
+        for i, counts in enumerate(frame.legs):
+            for name, count in zip(SENSORS, counts):
+                if count > top:
+                    return f"leg {i} {name} count {count} outside the {adc_bits}-bit ADC " \
+                           f"range 0..{top}"
+        return ""  # (not reached)
+
     def _accept(self, frame: codec.SensorFrame, rx_ns: int) -> Sample | None:
         config = self.config
+        lines: list[tuple[str, str]] = []  # logged once the lock is released
+        published: tuple[int, int] | None = None  # (sequence, stamp) of a sample
         with self._lock:
+            now_s = self._monotonic()
             last = self._last_arduino_seq
-            # A serial stream never reorders: a sequence that does not increase
-            # means the Arduino restarted (its counter starts at 0 again).
-            if last is not None and frame.seq <= last:
-                # The Arduino restarted: new epoch, published sequence keeps increasing.
-                self.counters.arduino_resets += 1
-                self._clock.reset()
-                self._epoch_base = (self._last_published or 0) + 1 - frame.seq
-                self._last_arduino_rx_errors = None
-                self._log("warn", f"the Arduino restarted (sequence {last} -> {frame.seq}): "
-                                  f"stamps re-anchored, configuration sent again")
-                self._config_sent_generation = -1
-            elif last is not None and frame.seq != last + 1 and self.state != LinkState.WAITING:
-                self.counters.sequence_gaps += 1
-                self.counters.frames_lost += frame.seq - last - 1
-            self._last_arduino_seq = frame.seq
-            stamp = self._clock.stamp(frame.t_us, rx_ns, self._last_stamp_ns + 1)
-            if stamp <= self._last_stamp_ns:
-                stamp = self._last_stamp_ns + 1  # (an Arduino clock that went backwards)
-            self._last_stamp_ns = stamp
-            if self._clock.lateness_ns(stamp, rx_ns) > config.late_frame_ms * 1e6:
-                self.counters.late_frames += 1
-            if frame.status & codec.STATUS_OVERRUN:
-                self.counters.overruns += 1
-            tripped = frame.watchdog_mask & ~self._last_watchdog_mask
-            self.counters.watchdog_trips += bin(tripped & ((1 << self.n_legs) - 1)).count("1")
-            self._last_watchdog_mask = frame.watchdog_mask
-            if self._last_arduino_rx_errors is not None:
-                self.counters.arduino_rx_errors += (frame.rx_errors
-                                                    - self._last_arduino_rx_errors) & 0xFFFF
-            self._last_arduino_rx_errors = frame.rx_errors
-            self.counters.frames += 1
-            if self.state != LinkState.STREAMING:
-                if self.state == LinkState.STALLED:
-                    gap_ms = (time.monotonic() - self._last_valid_at) * 1e3
-                    self._log("info", f"stream resumed after {gap_ms:.0f} ms without frames")
-                self.state = LinkState.STREAMING
-            self._last_valid_at = time.monotonic()
-            self.last_frame = frame
-            sequence = (self._epoch_base + frame.seq) & _U32
-            self._last_published = sequence
-            needs_config = not frame.status & codec.STATUS_CONFIGURED
+            verdict = self._sequence_verdict(frame)
+            if verdict in ("duplicate", "stale"):
+                if verdict == "duplicate":
+                    self.counters.duplicate_frames += 1
+                    what = f"a duplicate sensor frame (sequence {frame.seq} and t_us again)"
+                else:
+                    self.counters.stale_frames += 1
+                    what = (f"a stale sensor frame (sequence {frame.seq} after {last} from a "
+                            f"configured Arduino: not a restart)")
+                quiet = self._throttles[verdict].due(now_s)
+                if quiet is not None:
+                    lines.append(("warn", f"dropped {what}{_more(quiet)}"))
+                needs_config = False
+            else:
+                self._stale_run = 0
+                configured = bool(frame.status & codec.STATUS_CONFIGURED)
+                if verdict == "restart":
+                    # New epoch: the published sequence goes on from the last one.
+                    self.counters.arduino_resets += 1
+                    self._clock.reset()
+                    self._epoch_base = ((self._last_published or 0) + 1 - frame.seq) & _U32
+                    self._last_arduino_rx_errors = None
+                    quiet = self._throttles["restart"].due(now_s)
+                    if quiet is not None:
+                        how = "configured" if configured else "not configured: configuring it"
+                        lines.append(("warn", f"the Arduino restarted (sequence {last} -> "
+                                              f"{frame.seq}, {how}): stamps re-anchored, the "
+                                              f"published sequence goes on{_more(quiet)}"))
+                elif verdict == "gap":
+                    self.counters.sequence_gaps += 1
+                    self.counters.frames_lost += (frame.seq - last - 1) & _U32
+                self._last_arduino_seq = frame.seq
+                self._last_t_us = frame.t_us
+                self._last_configured = configured
+                stamp = self._clock.stamp(frame.t_us, rx_ns, self._last_stamp_ns + 1)
+                if stamp <= self._last_stamp_ns:
+                    stamp = self._last_stamp_ns + 1  # (an Arduino clock that went backwards)
+                self._last_stamp_ns = stamp
+                if self._clock.lateness_ns(stamp, rx_ns) > config.late_frame_ms * 1e6:
+                    self.counters.late_frames += 1
+                if frame.status & codec.STATUS_OVERRUN:
+                    self.counters.overruns += 1
+                tripped = frame.watchdog_mask & ~self._last_watchdog_mask
+                self.counters.watchdog_trips += bin(tripped & ((1 << self.n_legs) - 1)).count("1")
+                self._last_watchdog_mask = frame.watchdog_mask
+                if self._last_arduino_rx_errors is not None:
+                    self.counters.arduino_rx_errors += (frame.rx_errors
+                                                        - self._last_arduino_rx_errors) & 0xFFFF
+                self._last_arduino_rx_errors = frame.rx_errors
+                if self.state != LinkState.STREAMING:
+                    if self.state == LinkState.STALLED:
+                        gap_ms = (now_s - self._last_valid_at) * 1e3
+                        lines.append(("info", f"stream resumed after {gap_ms:.0f} ms without "
+                                              f"frames"))
+                    self.state = LinkState.STREAMING
+                # A frame with an impossible count still tells the Arduino's state (its
+                # CRC is right): the link streams, but the frame is no sample.
+                self._last_valid_at = now_s
+                self.last_frame = frame
+                sequence = (self._epoch_base + frame.seq) & _U32
+                self._last_published = sequence
+                needs_config = not configured
+                refused = self._out_of_range(frame, config.adc_bits)
+                if refused:
+                    self.counters.adc_out_of_range += 1
+                    self.last_refused = refused
+                    quiet = self._throttles["adc"].due(now_s)
+                    if quiet is not None:
+                        lines.append(("error", f"sensor frame {frame.seq} refused, not published: "
+                                               f"{refused}{_more(quiet)}"))
+                else:
+                    self.counters.frames += 1
+                    published = sequence, stamp
+        for level, line in lines:
+            self._log(level, line)
         if needs_config:
             self._send_config(retry=True)
+        if published is None:
+            return None
         legs = tuple(config.calibration[i].to_si(counts) for i, counts in enumerate(frame.legs))
-        return Sample(sequence, stamp, legs, frame, rx_ns)
+        return Sample(published[0], published[1], legs, frame, rx_ns)
 
     def _supervise(self) -> None:
-        now = time.monotonic()
+        now = self._monotonic()
         with self._lock:
             if self.state in (LinkState.WAITING, LinkState.STREAMING) and \
                     now - self._last_valid_at > self.config.stall_timeout_ms * 1e-3:
@@ -529,7 +696,7 @@ class SerialLink:
                 raise serial.SerialTimeoutException("Write timeout")
 
     def _send_config(self, retry: bool = False) -> None:
-        now = time.monotonic()
+        now = self._monotonic()
         with self._lock:
             if retry and now - self._config_sent_at < CONFIG_RETRY_S:
                 return
@@ -574,7 +741,7 @@ class SerialLink:
             self._enabled[leg] = bool(enable)
             self._command_current[leg] = value if enable else None
             if enable:
-                self._command_at[leg] = time.monotonic()
+                self._command_at[leg] = self._monotonic()
             frame = self._command_frame(fresh_mask=(1 << leg) if enable else 0,
                                         sequence=sequence, config=config)
         unsent = self._write(codec.encode(frame))
@@ -617,11 +784,11 @@ class SerialLink:
     def snapshot(self) -> "LinkSnapshot":
         """A consistent copy of the state and counters (for diagnostics)."""
         with self._lock:
-            now = time.monotonic()
+            now = self._monotonic()
             return LinkSnapshot(
                 state=self.state, port=self.config.port, baud=self.config.baud,
                 counters=replace(self.counters), last_error=self.last_error,
-                last_frame=self.last_frame,
+                last_frame=self.last_frame, last_refused=self.last_refused,
                 since_valid_ms=(now - self._last_valid_at) * 1e3,
                 retry_s=self._retry_s,
                 enabled=tuple(self._enabled),
@@ -648,6 +815,7 @@ class LinkSnapshot:
     command_age_ms: tuple[float | None, ...]
     clock_offset_ms: float | None
     monotonic_s: float = 0.0
+    last_refused: str = ""          # the last out-of-range ADC count (SerialLink.last_refused)
 
 
 @dataclass(frozen=True)
@@ -667,12 +835,14 @@ def diagnose(now: LinkSnapshot, before: LinkSnapshot | None, config: DriverConfi
 
     Levels: ERROR when no sensor data flows (port closed or lost, stream
     stalled, the Arduino refusing its configuration, frames of the wrong leg
-    count); WARN when, within the window since ``before``, frames were
-    corrupted (CRC or framing), lost (sequence gaps), late (more than
-    ``late_warn_fraction``), or the Arduino reported refused frames or missed
-    samples; OK otherwise. A valve is WARN when the driver is active but the
-    Arduino holds it safe (watchdog expired, or its commands were NaN/inf),
-    ERROR while the e-stop is latched (``estopped``).
+    count, every frame of the window refused for an out-of-range ADC count);
+    WARN when, within the window since ``before``, frames were corrupted (CRC
+    or framing), lost (sequence gaps), late (more than
+    ``late_warn_fraction``), refused for an out-of-range ADC count, dropped as
+    duplicates or stale, or the Arduino reported refused frames or missed
+    samples or restarted; OK otherwise. A valve is WARN when the driver is
+    active but the Arduino holds it safe (watchdog expired, or its commands
+    were NaN/inf), ERROR while the e-stop is latched (``estopped``).
     """
     c = now.counters
     w = {f.name: getattr(c, f.name) - (getattr(before.counters, f.name) if before else 0)
@@ -697,8 +867,20 @@ def diagnose(now: LinkSnapshot, before: LinkSnapshot | None, config: DriverConfi
             and not frame.status & codec.STATUS_CONFIGURED:
         level = ERROR
         problems.append("the Arduino is not configured (configuration refused?)")
+    if w["adc_out_of_range"] and not w["frames"] and now.state == LinkState.STREAMING:
+        level = ERROR
+        problems.append(f"no sample published: {w['adc_out_of_range']} frame(s) refused, ADC "
+                        f"count out of range ({now.last_refused})")
     window_frames = max(1, w["frames"])
     warn_parts = []
+    if w["adc_out_of_range"] and (w["frames"] or now.state != LinkState.STREAMING):
+        warn_parts.append(f"{w['adc_out_of_range']} frame(s) refused, ADC count out of range "
+                          f"({now.last_refused})")
+    if w["duplicate_frames"] or w["stale_frames"]:
+        warn_parts.append(f"{w['duplicate_frames']} duplicate and {w['stale_frames']} stale "
+                          f"frame(s) dropped")
+    if w["arduino_resets"]:
+        warn_parts.append(f"the Arduino restarted {w['arduino_resets']} time(s)")
     if w["crc_failures"] or w["framing_errors"]:
         warn_parts.append(f"{w['crc_failures']} CRC failure(s), {w['framing_errors']} framing "
                           f"error(s)")
@@ -719,7 +901,11 @@ def diagnose(now: LinkSnapshot, before: LinkSnapshot | None, config: DriverConfi
     values = [("state", now.state.value), ("port", now.port), ("baud", str(now.baud))]
     values += [(f.name, str(getattr(c, f.name))) for f in fields(LinkCounters)]
     values += [(f"window_{k}", str(w[k])) for k in ("frames", "crc_failures", "framing_errors",
-                                                    "frames_lost", "late_frames")]
+                                                    "frames_lost", "late_frames",
+                                                    "duplicate_frames", "stale_frames",
+                                                    "adc_out_of_range", "arduino_resets")]
+    if now.last_refused:
+        values.append(("last_adc_out_of_range", now.last_refused))
     values.append(("ms_since_last_valid_frame", f"{now.since_valid_ms:.1f}"))
     if now.clock_offset_ms is not None:
         # Least (receive - stamp) seen: drifts when the Arduino's crystal and the host clock differ.

@@ -5,6 +5,10 @@ order; each test starts from a clean, streaming link. Realtime: the checks
 are robust properties (counters move, states are reached); the one timing
 that is asserted is the failsafe's bound, on the emulator's own clock
 (exact) and on the wall clock (with a stated margin).
+
+The rules for each received frame (sequence numbers, restarts, duplicates,
+ADC range) are tested below on frames built with the codec, fed to a link
+on a scripted port, step by step on a clock of the test's own (``Stream``).
 """
 from __future__ import annotations
 
@@ -21,7 +25,8 @@ from hipwalk_control.params import load_config
 from hipwalk_driver import codec
 from hipwalk_driver.calibration import load_driver_config
 from hipwalk_driver.emulator import ArduinoEmulator
-from hipwalk_driver.link import ERROR, OK, WARN, ArduinoClock, LinkState, SerialLink, diagnose
+from hipwalk_driver.link import (CONFIG_RETRY_S, ERROR, OK, RESYNC_FRAMES, WARN, ArduinoClock,
+                                 LinkState, SerialLink, diagnose)
 
 CENTRE_A = 0.012
 
@@ -313,3 +318,285 @@ def test_a_port_without_room_is_a_write_timeout():
             SerialLink._write_all(port, b"\x01" * 64)
     finally:
         port.close()
+
+
+# --- The received stream, frame by frame (no emulator, no thread) -----------------------
+
+GOOD_COUNTS = (512, 512, 512, 512)
+
+
+def sensor_frame(seq: int, configured: bool = True, t_us: int | None = None,
+                 legs: tuple = (GOOD_COUNTS,)) -> codec.SensorFrame:
+    """A frame as the Arduino sends it: ``t_us`` one period per sample from its reset."""
+    return codec.SensorFrame(seq=seq & 0xFFFFFFFF,
+                             t_us=(seq * 1000 if t_us is None else t_us) & 0xFFFFFFFF,
+                             status=codec.STATUS_CONFIGURED if configured else 0, safe_mask=1,
+                             watchdog_mask=0, rx_errors=0, cmd_seq=0, legs=legs)
+
+
+class ScriptedPort:
+    """The part of a pyserial port the link uses: each read returns the next scripted chunk."""
+
+    timeout = 0.0
+    in_waiting = 0
+
+    def __init__(self) -> None:
+        self.chunks: list[bytes] = []
+        self.sent = bytearray()
+        self.unplugged = False
+
+    def reset_input_buffer(self) -> None:
+        self.chunks.clear()
+
+    def read(self, size: int) -> bytes:
+        if self.unplugged:
+            raise serial.SerialException("device disconnected")
+        return self.chunks.pop(0) if self.chunks else b""
+
+    def write(self, data: bytes) -> int:
+        self.sent += data
+        return len(data)
+
+    def close(self) -> None:
+        pass
+
+
+class Stream:
+    """A SerialLink driven step by step on a scripted port and a clock of its own.
+
+    Each frame fed is one reader step 1 ms after the previous one (the link's
+    monotonic clock and ROS time both), so the log throttling and the
+    configuration retries are judged on this clock, never on the machine's.
+    """
+
+    def __init__(self, n_legs: int = 1) -> None:
+        self.t_s = 1000.0
+        self.driver = dataclasses.replace(load_driver_config(), port="/dev/scripted",
+                                          stall_timeout_ms=60_000.0)
+        self.ports: list[ScriptedPort] = []
+        self.samples = []
+        self.logs: list[tuple[str, str]] = []
+        self.link = SerialLink(self.driver, n_legs, 1000, [CENTRE_A] * n_legs, self.samples.append,
+                               now_ns=lambda: round(self.t_s * 1e9),
+                               log=lambda level, message: self.logs.append((level, message)),
+                               serial_factory=self._open, monotonic=lambda: self.t_s)
+        self.link._step()  # opens the port and sends the configuration
+        assert self.link.state == LinkState.WAITING and self.configs_sent() == 1
+
+    def _open(self, port: str, baud: int) -> ScriptedPort:
+        self.ports.append(ScriptedPort())
+        return self.ports[-1]
+
+    def feed(self, *frames: codec.SensorFrame) -> None:
+        for frame in frames:
+            self.t_s += 0.001
+            self.ports[-1].chunks.append(codec.encode(frame))
+            self.link._step()
+
+    def wait(self, seconds: float) -> None:
+        self.t_s += seconds
+
+    def unplug_and_reopen(self) -> None:
+        """The port fails on the next read; it is opened again after the backoff."""
+        self.ports[-1].unplugged = True
+        self.link._step()
+        assert self.link.state == LinkState.DISCONNECTED
+        self.wait(self.driver.reconnect_max_s)
+        self.link._step()
+        assert self.link.state == LinkState.WAITING and len(self.ports) >= 2
+
+    def sent(self) -> list:
+        frames = []
+        for port in self.ports:
+            frames += codec.FrameDecoder(skip_partial=False).feed(bytes(port.sent))
+        return frames
+
+    def configs_sent(self) -> int:
+        return sum(isinstance(f, codec.ConfigFrame) for f in self.sent())
+
+    def sequences(self) -> list[int]:
+        return [s.sequence for s in self.samples]
+
+    def lines(self, level: str, text: str) -> list[str]:
+        return [m for lv, m in self.logs if lv == level and text in m]
+
+
+def test_a_frame_with_an_adc_count_outside_the_range_is_counted_and_never_a_sample():
+    stream = Stream()
+    top = (1 << stream.driver.adc_bits) - 1  # 1023
+    before = stream.link.snapshot()
+    stream.feed(*(sensor_frame(k) for k in range(5)))
+    stream.feed(sensor_frame(5, legs=((65535, 512, 512, 512),)),
+                sensor_frame(6, legs=((512, 512, 512, top + 1),)),
+                sensor_frame(7, legs=((top, top, top, top),)),  # the top of the range is valid
+                sensor_frame(8))
+    assert stream.sequences() == [0, 1, 2, 3, 4, 7, 8]
+    calibration = stream.driver.calibration[0]
+    highest = calibration.to_si((top, top, top, top))
+    assert all(value <= limit for s in stream.samples for value, limit in zip(s.legs[0], highest))
+    c = stream.link.counters
+    assert (c.adc_out_of_range, c.frames) == (2, 7)
+    # The refused frames' headers count: no sequence gap, the link streams.
+    assert (c.sequence_gaps, c.frames_lost, c.arduino_resets) == (0, 0, 0)
+    assert stream.link.state == LinkState.STREAMING
+    refused = stream.lines("error", "refused, not published")
+    assert len(refused) == 1 and "leg 0 chamber_1_pressure count 65535 outside the 10-bit ADC " \
+                                 "range 0..1023" in refused[0], stream.logs
+    reports = diagnose(stream.link.snapshot(), before, stream.driver, [""], True)
+    values = dict(reports[0].values)
+    assert reports[0].level == WARN, reports[0].message
+    assert "2 frame(s) refused, ADC count out of range (leg 0 knee_angle count 1024" \
+           in reports[0].message, reports[0].message
+    assert (values["adc_out_of_range"], values["window_adc_out_of_range"]) == ("2", "2")
+    # Nothing but refused frames in a window: no sensor data flows, ERROR.
+    before = stream.link.snapshot()
+    stream.wait(2.0)
+    stream.feed(*(sensor_frame(k, legs=((512, 512, 4095, 512),)) for k in range(9, 20)))
+    assert stream.sequences()[-1] == 8
+    reports = diagnose(stream.link.snapshot(), before, stream.driver, [""], True)
+    assert reports[0].level == ERROR and "no sample published: 11 frame(s) refused" \
+        in reports[0].message, reports[0].message
+    # One line per LOG_THROTTLE_S, saying how many were not logged.
+    refused = stream.lines("error", "refused, not published")
+    assert len(refused) == 2 and "(1 more since the last such line)" in refused[1], refused
+    stream.feed(sensor_frame(20))
+    assert stream.sequences()[-1] == 20 and stream.link.counters.sequence_gaps == 0
+
+
+def test_repeated_frames_are_dropped_and_counted_without_a_restart_or_a_configuration():
+    stream = Stream()
+    stream.feed(*(sensor_frame(k) for k in range(10, 15)))
+    before = stream.link.snapshot()
+    stream.feed(*(sensor_frame(14) for _ in range(226)))
+    stream.feed(sensor_frame(15))
+    assert stream.sequences() == list(range(10, 16))
+    c = stream.link.counters
+    assert (c.duplicate_frames, c.arduino_resets, c.sequence_gaps, c.frames) == (226, 0, 0, 6)
+    assert stream.configs_sent() == 1  # the one at the opening
+    assert not stream.lines("warn", "restarted")
+    dropped = stream.lines("warn", "duplicate")
+    assert dropped == ["dropped a duplicate sensor frame (sequence 14 and t_us again)"]
+    reports = diagnose(stream.link.snapshot(), before, stream.driver, [""], True)
+    assert reports[0].level == WARN and "226 duplicate and 0 stale frame(s) dropped" \
+        in reports[0].message, reports[0].message
+    assert dict(reports[0].values)["window_duplicate_frames"] == "226"
+    # A duplicate of an unconfigured frame is no restart either.
+    stream.wait(2.0)
+    stream.feed(sensor_frame(16, configured=False), sensor_frame(16, configured=False))
+    assert stream.sequences()[-1] == 16 and stream.link.counters.arduino_resets == 0
+    assert stream.lines("warn", "duplicate")[-1].endswith("(225 more since the last such line)")
+
+
+def test_a_sequence_going_back_while_configured_is_stale_not_a_restart():
+    stream = Stream()
+    stream.feed(*(sensor_frame(k) for k in range(4000, 4005)))
+    # Back, and far "forward" in raw numbers (4294967283 - 4004 is 4013 back modulo 2^32).
+    stream.feed(sensor_frame(500), sensor_frame(0), sensor_frame(4004, t_us=7),
+                sensor_frame((1 << 32) - 13))
+    stream.feed(sensor_frame(4005), sensor_frame(4007))
+    assert stream.sequences() == [4000, 4001, 4002, 4003, 4004, 4005, 4007]
+    c = stream.link.counters
+    assert (c.stale_frames, c.arduino_resets, c.sequence_gaps, c.frames_lost) == (4, 0, 1, 1)
+    assert stream.configs_sent() == 1
+    assert len(stream.lines("warn", "stale")) == 1 and not stream.lines("warn", "restarted")
+
+
+def test_a_restart_is_the_arduinos_signal_configured_cleared_and_the_sequence_goes_on():
+    stream = Stream()
+    stream.feed(*(sensor_frame(k) for k in range(100, 105)))
+    stream.wait(1.0)  # long after the configuration of the opening
+    last_stamp = stream.samples[-1].stamp_ns
+    before = stream.link.snapshot()
+    # The Arduino resets: seq and t_us from 0, not configured until the driver's
+    # configuration arrives (two frames later).
+    stream.feed(sensor_frame(0, configured=False), sensor_frame(1, configured=False),
+                sensor_frame(2), sensor_frame(3))
+    assert stream.sequences() == list(range(100, 109))
+    assert stream.samples[5].stamp_ns > last_stamp  # stamps re-anchored, still increasing
+    assert stream.samples[8].stamp_ns - stream.samples[5].stamp_ns == 3_000_000
+    c = stream.link.counters
+    assert (c.arduino_resets, c.sequence_gaps, c.stale_frames, c.duplicate_frames) == (1, 0, 0, 0)
+    # One configuration for the restart (the second unconfigured frame came within
+    # CONFIG_RETRY_S of it).
+    assert stream.configs_sent() == 2
+    restarted = stream.lines("warn", "restarted")
+    assert restarted == ["the Arduino restarted (sequence 104 -> 0, not configured: configuring "
+                         "it): stamps re-anchored, the published sequence goes on"]
+    report = diagnose(stream.link.snapshot(), before, stream.driver, [""], True)[0]
+    assert report.level == WARN and report.message == "the Arduino restarted 1 time(s)", \
+        report.message
+    # Commands answer the published sequence with the Arduino's own.
+    assert stream.link.command(0, CENTRE_A, True, 107) == ""
+    assert [f.seq for f in stream.sent() if isinstance(f, codec.CommandFrame)] == [2]
+    # Unconfigured frames after unconfigured ones: a gap forward is frames lost, going
+    # back is another restart (the Arduino reset before it was configured).
+    fresh = Stream()
+    fresh.feed(sensor_frame(0, configured=False), sensor_frame(1, configured=False),
+               sensor_frame(5, configured=False))
+    assert (fresh.link.counters.arduino_resets, fresh.link.counters.frames_lost) == (0, 3)
+    fresh.feed(sensor_frame(0, configured=False))
+    assert fresh.sequences() == [0, 1, 5, 6] and fresh.link.counters.arduino_resets == 1
+
+
+def test_the_published_sequence_wraps_modulo_2_32_and_gaps_are_counted_across_the_wrap():
+    stream = Stream()
+    top = (1 << 32) - 1
+    stream.feed(sensor_frame(top - 2), sensor_frame(top - 1), sensor_frame(top), sensor_frame(0),
+                sensor_frame(1), sensor_frame(4))
+    assert stream.sequences() == [top - 2, top - 1, top, 0, 1, 4]
+    c = stream.link.counters
+    assert (c.sequence_gaps, c.frames_lost, c.arduino_resets, c.stale_frames) == (1, 2, 0, 0)
+    steps = {b.stamp_ns - a.stamp_ns for a, b in zip(stream.samples, stream.samples[1:])}
+    assert steps == {1_000_000, 3_000_000}
+    # A restart right at the top of the published sequence: it goes on at 0.
+    near = Stream()
+    near.feed(sensor_frame(top - 1), sensor_frame(top))
+    near.feed(sensor_frame(5, configured=False), sensor_frame(6, configured=False))
+    assert near.sequences() == [top - 1, top, 0, 1] and near.link.counters.arduino_resets == 1
+
+
+@pytest.mark.parametrize("case", ["reset, configured before its first frame",
+                                  "reset, unconfigured, counted past the old sequence",
+                                  "no reset"])
+def test_the_first_frame_after_reopening_the_port(case):
+    stream = Stream()
+    stream.feed(*(sensor_frame(k) for k in range(100, 105)))
+    stream.unplug_and_reopen()
+    first = {"reset, configured before its first frame": sensor_frame(7),
+             "reset, unconfigured, counted past the old sequence":
+                 sensor_frame(400, configured=False),
+             "no reset": sensor_frame(300)}[case]
+    stream.feed(first, sensor_frame(first.seq + 1))
+    restarted = case != "no reset"
+    c = stream.link.counters
+    assert c.arduino_resets == (1 if restarted else 0)
+    assert (c.stale_frames, c.sequence_gaps) == (0, 0)  # the outage's frames are not "lost"
+    assert stream.sequences()[5:] == ([105, 106] if restarted else [300, 301])
+    assert len(stream.lines("warn", "restarted")) == (1 if restarted else 0)
+
+
+def test_a_restart_whose_unconfigured_frames_were_all_lost_is_followed_after_resync_frames():
+    stream = Stream()
+    stream.feed(*(sensor_frame(k) for k in range(5000, 5005)))
+    # Configured again (e.g. a changed configuration sent while it restarted) before any
+    # of its unconfigured frames got through: configured frames counting up from 0.
+    stream.feed(*(sensor_frame(k) for k in range(RESYNC_FRAMES + 2)))
+    c = stream.link.counters
+    assert (c.stale_frames, c.arduino_resets) == (RESYNC_FRAMES - 1, 1)
+    assert stream.sequences() == list(range(5000, 5008))
+    assert stream.samples[5].frame.seq == RESYNC_FRAMES - 1
+
+
+def test_an_arduino_alternating_restarts_gets_throttled_lines_and_configurations():
+    stream = Stream()
+    stream.feed(sensor_frame(1))
+    stream.wait(1.0)
+    for _ in range(250):  # 0.5 s: reset, configured, reset, ...
+        stream.feed(sensor_frame(0, configured=False), sensor_frame(1))
+    c = stream.link.counters
+    assert (c.arduino_resets, c.sequence_gaps, c.duplicate_frames) == (250, 0, 0)
+    assert len(stream.lines("warn", "restarted")) == 1
+    # Configurations at most every CONFIG_RETRY_S: 0.5 s / 0.05 s, and the opening's.
+    assert stream.configs_sent() <= 1 + math.ceil(0.5 / CONFIG_RETRY_S) + 1
+    sequences = stream.sequences()
+    assert sequences == list(range(sequences[0], sequences[0] + len(sequences)))

@@ -20,7 +20,14 @@ Timing modes (parameter ``timing_mode``):
 
 Fail-safe, as the Arduino (:class:`hipwalk_control.safety.ValveGate` per leg):
 a NaN or infinite valve current is refused (that leg's valve goes to its
-safe state, spool centred, logged); without a valid command for more than
+safe state, spool centred, logged); a current outside
+``driver.current_min_a .. current_max_a`` (driver.yaml, the driver's
+limits) is clamped, logged and counted, and the valve's diagnostics WARN
+with the count; a publisher of a leg's valve command other than its force
+controller is reported (WARN naming it, logged) and, with
+``control.foreign_valve_commands: refuse``, every command of that leg is
+refused while it publishes (:class:`hipwalk_control.node_util.WriterWatch`;
+rclpy does not say which publisher sent a message); without a valid command for more than
 ``driver.watchdog_ms`` (driver.yaml: the same number the driver gives the
 Arduino) on the sim clock the valve goes safe, and the next command brings
 it back (realtime; in lockstep the plant waits for the commands instead).
@@ -51,7 +58,7 @@ from std_srvs.srv import Trigger
 
 from hipwalk_control import topics
 from hipwalk_control.geometry import theta1_from_piston
-from hipwalk_control.node_util import run_node, to_stamp
+from hipwalk_control.node_util import WriterWatch, run_node, to_stamp
 from hipwalk_control import safety
 from hipwalk_control.params import Config, ConfigError, driver_section, kernel_params
 from hipwalk_control.ros_params import ConfigParameters
@@ -92,6 +99,9 @@ class LegPort:
         self.commands = node.create_subscription(
             ValveCommand, topics.leg_topic(leg, topics.VALVE_COMMAND),
             lambda msg: on_command(self, msg), command_qos)
+        self.writers = WriterWatch(node, self.commands, topics.valve_command_writer(leg))
+        self.reported_foreign: list[str] = []  # the unexpected publishers last logged
+        self.reported_clamped = 0  # gate.counts["clamped"] at the last diagnostics
         self.latest: ValveCommand | None = None
         self.last_sample: HipSensors | None = None
         # One object each, filled per sample (building a message costs more than
@@ -136,9 +146,15 @@ class SimNode(Node):
         self._diagnostics_period_s = self.declare_parameter(
             "driver.diagnostics_period_s", driver["diagnostics_period_s"],
             _descriptor("/diagnostics period, s (driver.yaml)")).value
+        self._current_range_a = tuple(self.declare_parameter(
+            f"driver.{key}", driver[key],
+            _descriptor(f"a valve current {word} this is clamped to it, A (driver.yaml, the "
+                        f"driver's command limit)")).value
+            for key, word in (("current_min_a", "below"), ("current_max_a", "above")))
         try:
             self._watchdog_ms = float(self._watchdog_ms)
             self._diagnostics_period_s = float(self._diagnostics_period_s)
+            self._current_range_a = tuple(float(v) for v in self._current_range_a)
             self._timeout_s = float(self._timeout_s)
             self._duration_s = float(self._duration_s)
             self._joint_divider = int(self._joint_divider)
@@ -151,6 +167,8 @@ class SimNode(Node):
             raise ConfigError("lockstep_timeout_s must be > 0, duration_s >= 0, joint_state_divider >= 1")
         if not (self._watchdog_ms > 0.0 and self._diagnostics_period_s > 0.0):
             raise ConfigError("driver.watchdog_ms and driver.diagnostics_period_s must be > 0")
+        if not self._current_range_a[0] < self._current_range_a[1]:
+            raise ConfigError("driver.current_max_a must exceed driver.current_min_a")
         if len(set(legs)) != len(legs) or not legs or ("" in legs and len(legs) > 1):
             raise ConfigError(f"legs must be [''] or distinct names, got {list(legs)!r}")
         self._params = ConfigParameters(self, SECTIONS)
@@ -162,13 +180,14 @@ class SimNode(Node):
                        else topics.COMMAND_QOS)
         self._legs = [LegPort(self, leg, SimulatedLeg(config, config.sim.seed + i), self._on_command,
                               safety.ValveGate(leg or "hip", self._watchdog_ms * 1e-3,
-                                               config.control.period_s), command_qos)
+                                               config.control.period_s, *self._current_range_a),
+                              command_qos)
                       for i, leg in enumerate(legs)]
         warm_up(config)  # compiled before the clock starts, not in the first period
         self._events = open(self._events_file, "a", encoding="utf-8") if self._events_file else None
         self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                   topics.STATE_QOS)
-        self._reported_reasons: tuple[str, ...] = ()
+        self._reported_reasons: tuple = ()  # (reason, unexpected publishers) per leg
         self._reported_at = 0.0
         self.create_service(Trigger, "~/estop", self._on_estop)
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -278,13 +297,31 @@ class SimNode(Node):
 
     # --- fail-safe --------------------------------------------------------------
     def _gate_command(self, port: LegPort, msg: ValveCommand) -> None:
+        foreign = port.writers.unexpected()
+        refuse = bool(foreign) and self._params.config.control.foreign_valve_commands == "refuse"
         with self._lock:
-            valid = port.gate.command(self._k, msg.valve_current_a, bool(msg.enable))
-        if not valid:
+            if refuse:
+                port.gate.refuse()
+                valid = False
+            else:
+                valid = port.gate.command(self._k, msg.valve_current_a, bool(msg.enable))
+        if refuse:
+            self.get_logger().warning(
+                f"{port.leg or 'hip'}: valve command (sample {msg.sequence}) refused: "
+                f"{', '.join(foreign)} publish(es) this leg's valve command too "
+                f"(control.foreign_valve_commands: refuse); the valve is held safe",
+                throttle_duration_sec=1.0)
+        elif not valid:
             self.get_logger().error(
                 f"{port.leg or 'hip'}: valve current {msg.valve_current_a!r} A (sample "
                 f"{msg.sequence}) is not finite: refused, the valve goes to its safe state",
                 throttle_duration_sec=1.0)
+        elif port.gate.clamped:
+            low, high = self._current_range_a
+            self.get_logger().warning(
+                f"{port.leg or 'hip'}: valve current {msg.valve_current_a:.6g} A (sample "
+                f"{msg.sequence}) outside {low:g} .. {high:g} A: clamped "
+                f"({port.gate.counts['clamped']} so far)", throttle_duration_sec=1.0)
 
     def _flush_events(self, port: LegPort) -> None:
         while port.gate.events:
@@ -322,16 +359,36 @@ class SimNode(Node):
 
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
-        reasons = tuple(p.gate.reason for p in self._legs)
+        policy = self._params.config.control.foreign_valve_commands
+        for port in self._legs:
+            foreign = port.writers.refresh()  # also when they send nothing (yet)
+            if foreign and foreign != port.reported_foreign:
+                self.get_logger().warning(
+                    f"{port.leg or 'hip'}: unexpected publisher(s) of "
+                    f"{port.commands.topic_name}: {', '.join(foreign)} (expected only "
+                    f"{topics.valve_command_writer(port.leg)}; control.foreign_valve_commands: "
+                    f"{policy})")
+            port.reported_foreign = foreign
+        # At once on a change of state or of the unexpected publishers; clamped commands
+        # are counted over the period (a WARN that lasts a period, not a flash).
+        reasons = tuple((p.gate.reason, tuple(p.writers.foreign)) for p in self._legs)
         if reasons == self._reported_reasons and now - self._reported_at < self._diagnostics_period_s:
             return
         self._reported_reasons, self._reported_at = reasons, now
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
+        low, high = self._current_range_a
         for port in self._legs:
             gate = port.gate
             level = {safety.COMMANDED: 0, safety.IDLE: 0, safety.DISABLED: 0,
-                     safety.WATCHDOG: 1, safety.NON_FINITE: 1, safety.ESTOP: 2}[gate.reason]
+                     safety.WATCHDOG: 1, safety.NON_FINITE: 1, safety.FOREIGN: 1,
+                     safety.ESTOP: 2}[gate.reason]
+            clamped = gate.counts["clamped"] - port.reported_clamped
+            port.reported_clamped = gate.counts["clamped"]
+            warnings = safety.command_warnings(clamped, low, high, port.writers.foreign,
+                                               policy == "refuse")
+            if warnings:
+                level = max(level, 1)
             age = gate.age_ms(self._k)
             values = [("state", gate.reason), ("enabled", str(gate.reason == safety.COMMANDED)),
                       ("command_current_a", "none" if gate.current_a is None
@@ -340,9 +397,14 @@ class SimNode(Node):
                       ("estop", str(gate.estopped)), ("timing_mode", self._mode),
                       ("sample", str(self._k))]
             values += [(key, str(count)) for key, count in gate.counts.items()]
+            values += [("clamped_since_last_report", str(clamped)),
+                       ("current_range_a", f"{low:g} .. {high:g}"),
+                       ("unexpected_publishers", ", ".join(port.writers.foreign) or "none"),
+                       ("foreign_valve_commands", policy)]
             array.status.append(DiagnosticStatus(
                 level=bytes([level]), name=f"{NODE_NAME}: {gate.leg} valve",
-                message=safety.valve_message(gate.reason, self._watchdog_ms),
+                message="; ".join([safety.valve_message(gate.reason, self._watchdog_ms),
+                                   *warnings]),
                 hardware_id="hipwalk_sim", values=[KeyValue(key=k, value=v) for k, v in values]))
         self._diagnostics.publish(array)
 
