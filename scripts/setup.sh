@@ -61,7 +61,14 @@ url = os.environ.get("PIP_INDEX_URL")
 if not url:
     cfg = subprocess.run([sys.executable, "-m", "pip", "config", "get", "global.index-url"],
                          capture_output=True, text=True)
-    url = cfg.stdout.strip() if cfg.returncode == 0 and cfg.stdout.strip() else "https://pypi.org/simple"
+    url = cfg.stdout.strip() if cfg.returncode == 0 and cfg.stdout.strip() else ""
+if not url:  # pip's own default index: ask pip itself
+    probe = subprocess.run([sys.executable, "-m", "pip", "index", "versions", "ros-jazzy-rclpy"],
+                           capture_output=True, text=True)
+    if probe.returncode != 0:
+        print(((probe.stderr or probe.stdout).strip().splitlines() or ["pip index failed"])[-1])
+        sys.exit(1)
+    sys.exit(0)
 target = url.rstrip("/") + "/ros-jazzy-rclpy/"
 try:
     with urllib.request.urlopen(target, timeout=20) as response:
