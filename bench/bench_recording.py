@@ -112,11 +112,13 @@ def synthetic_publisher(legs: int, duration_s: float) -> int:
 def synthetic_trial(options: argparse.Namespace, folder: Path, index: int) -> dict:
     name = f"synthetic{index}"
     record = ROOT / "install" / "hipwalk_bringup" / "lib" / "hipwalk_bringup" / "record"
-    env = dict(os.environ)
-    # The publishers of a recorded bringup run get the recording profile; so does this one.
-    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(
-        ROOT / "install" / "hipwalk_bringup" / "share" / "hipwalk_bringup" / "config"
-        / "fastdds_recording.xml"))
+    from hipwalk_bringup import bag_io
+    from hipwalk_control.node_util import choose_dds_transport
+
+    # The publishers of a recorded bringup run get its DDS profile; so does this one.
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    choose_dds_transport(env)
+    bag_io.use_recording_profile(env, recorder=False)
     recorder = subprocess.Popen([str(record), str(folder), "--name", name, "--legs",
                                  str(options.legs)], stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True, env=env)

@@ -4,11 +4,9 @@ Each module gets a domain of its own, and its own probe node on it:
 
 * A process some test failed to stop, or a subscription it forgot on the
   probe, cannot reach into the next module's graph.
-* Fast DDS's shared-memory ports are numbered by domain. A process a test
-  kills with SIGKILL leaves its ports behind ("zombie" ports), and Fast DDS
-  reports that reopening one can disturb the streams through it
-  (eProsima/Fast-DDS#5469). A fresh domain has fresh ports. (Not reproduced
-  here as a loss; it is a precaution.)
+* The graph's processes talk over loopback UDP, not shared memory
+  (hipwalk_control.node_util.choose_dds_transport); a fresh domain has fresh
+  ports all the same.
 """
 from __future__ import annotations
 
@@ -24,6 +22,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
+# As bringup and every node do on one host: loopback UDP, no shared memory (the probe,
+# and every process a test starts, inherit it).
+from hipwalk_control.node_util import choose_dds_transport  # noqa: E402
+
+choose_dds_transport()
 #: Domains 1..101 (those whose ports fit on Linux), module after module from a random
 #: start (HIPWALK_TEST_DOMAIN_ID to choose it), so that two sessions rarely meet.
 _FIRST_DOMAIN = int(os.environ.get("HIPWALK_TEST_DOMAIN_ID", random.randint(1, 101)))

@@ -41,7 +41,10 @@ class Processes:
 
     def start(self, package: str, name: str, *args: str, label: str | None = None,
               env: dict | None = None, prefix: Sequence[str] = ()) -> subprocess.Popen:
-        """Start an installed executable; ``prefix``: a command that runs it (``setpriv ...``)."""
+        """Start an installed executable; ``prefix``: a command that runs it (``setpriv ...``).
+
+        ``env``: variables to set for it (None: to leave out of its environment).
+        """
         label = label or name
         # Appended: a process started again under the same label (a restarted
         # controller) keeps the log of the one before it, each run under its own header.
@@ -52,7 +55,8 @@ class Processes:
         process = subprocess.Popen(
             [*prefix, str(executable(package, name)), *args],
             stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            env={**os.environ, **(env or {}), GROUP_MARK: self.mark, PROCESS_MARK: process_mark},
+            env={name: value for name, value in {**os.environ, **(env or {})}.items()
+                 if value is not None} | {GROUP_MARK: self.mark, PROCESS_MARK: process_mark},
             start_new_session=True,  # its own process group: a signal reaches its children
         )
         self._process_marks[process.pid] = process_mark
@@ -72,6 +76,11 @@ class Processes:
 
     def output(self, label: str) -> str:
         return (self.log_dir / f"{label}.log").read_text(encoding="utf-8", errors="replace")
+
+    def tails(self, *labels: str, chars: int = 4000) -> str:
+        """The end of each process log, for a failure message."""
+        return "\n".join(f"--- {label}.log (end):\n" + self.output(label)[-chars:]
+                         for label in labels)
 
     @staticmethod
     def stop(process: subprocess.Popen, timeout_s: float = 10.0) -> int:
@@ -155,12 +164,16 @@ def _cmdline(pid: int) -> str:
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float, spin: Callable[[], None] | None = None,
-               what: str = "condition") -> None:
-    """Spin (or sleep) until ``predicate()`` holds; AssertionError after ``timeout_s``."""
+               what: str = "condition", explain: Callable[[], str] | None = None) -> None:
+    """Spin (or sleep) until ``predicate()`` holds; AssertionError after ``timeout_s``.
+
+    ``explain``: what the failure message adds (e.g. the processes' log tails).
+    """
     deadline = time.monotonic() + timeout_s
     while not predicate():
         if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+            detail = f"\n{explain()}" if explain is not None else ""
+            raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}{detail}")
         if spin is not None:
             spin()
         else:

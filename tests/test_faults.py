@@ -322,15 +322,11 @@ def test_killed_controller_makes_the_valve_safe_within_the_watchdog(processes, r
         processes.running.remove((victim, process))
         restart_ns = time.monotonic_ns()
         processes.start("hipwalk_control", victim, label=victim)
-        try:
-            wait_until(lambda: any(e["event"] == "active" and e["monotonic_ns"] > restart_ns
-                                   for e in read_events(events_path)), 120.0,
-                       ros_node.spin_once, f"commands again from the restarted {victim}")
-        except AssertionError as error:
-            # Each node says what it has received while it waits: keep it in the failure.
-            logs = "\n".join(f"--- {label}.log (end):\n" + processes.output(label)[-4000:]
-                              for label in ("force_node", "trajectory_node", "sim_node"))
-            raise AssertionError(f"{error}\n{logs}") from None
+        # Each node says what it has received while it waits: kept in a failure.
+        wait_until(lambda: any(e["event"] == "active" and e["monotonic_ns"] > restart_ns
+                               for e in read_events(events_path)), 120.0,
+                   ros_node.spin_once, f"commands again from the restarted {victim}",
+                   lambda: processes.tails("force_node", "trajectory_node", "sim_node"))
     ros_node.destroy_subscription(torque.subscription)
     print("\n" + "\n".join(figures))
 
@@ -380,8 +376,10 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
     bringup = processes.start("hipwalk_bringup", "bringup", "--quiet", "--timing", "realtime",
                               "--record", str(tmp_path), "--bag-name", "killed")
     mcap_files = lambda: list((tmp_path / "killed").glob("*.mcap"))  # noqa: E731
-    wait_until(lambda: mcap_files() and mcap_files()[0].stat().st_size > 2 * 2 ** 20, 180.0,
-               ros_node.spin_once, "two chunks written")
+    wait_until(lambda: bringup.poll() is not None
+               or (mcap_files() and mcap_files()[0].stat().st_size > 2 * 2 ** 20), 180.0,
+               ros_node.spin_once, "two chunks written", lambda: processes.tails("bringup"))
+    assert bringup.poll() is None, processes.tails("bringup")
     # By default the loop's processes run under SCHED_FIFO, bringup and the recorder
     # one priority below.
     policies = {}

@@ -1,8 +1,9 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS profile of a recorded run (bringup --record and record set it with
-  FASTRTPS_DEFAULT_PROFILES_FILE unless one is set already). Only buffer sizes
-  change: the graph behaves as without it, but a recorder that is not scheduled
+  Fast DDS profile of a recorded run beyond this host (bringup and record with
+  their network option set it with FASTRTPS_DEFAULT_PROFILES_FILE unless one is
+  set already; on one host fastdds_localhost.xml is set instead, without shared
+  memory). Only buffer sizes change: the graph behaves as without it, but a recorder that is not scheduled
   for a moment (a loaded machine) finds the messages still waiting.
 
   * Shared-memory transport: each participant's segment holds the payloads it

@@ -58,7 +58,8 @@ import time
 from hipwalk_bringup import bag_io, cli
 from hipwalk_bringup.children import ChildGroup, executable
 from hipwalk_driver.bringup_support import driver_command, legs_parameter
-from hipwalk_control.node_util import CPUS_ENV, EXECUTOR_ENV, RT_PRIORITY_ENV
+from hipwalk_control.node_util import (CPUS_ENV, EXECUTOR_ENV, RT_PRIORITY_ENV,
+                                       choose_dds_transport)
 from hipwalk_control.params import GAIT_NAMES, ConfigError, load_config, parameter_overrides
 
 ROLES = ("trajectory_node", "force_node")
@@ -67,6 +68,8 @@ CONTROLLER_LAYOUTS = ("shared", "combined", "separate")
 #: The legs that track -theta1d (two legs: the right one walks in antiphase).
 MIRRORED_LEGS = ("right",)
 STARTUP_TIMEOUT_S = 60.0
+#: At the end of a run, the longest wait for the last sample's messages, s.
+END_WAIT_S = 30.0
 #: How long bringup waits for the e-stop service to answer before stopping the children anyway.
 ESTOP_TIMEOUT_S = 2.0
 #: An unanswered e-stop request is sent again after this long, s (a new client's
@@ -292,7 +295,11 @@ def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, st
         exited = first_exited()
         if exited is not None:
             if exited is source and exited.poll() == 0 and options.duration > 0:
-                time.sleep(0.5)  # duration reached: let what is in flight arrive
+                # Duration reached: the last sample's messages may still be on their way.
+                # Lockstep answers every sample, so it waits for them (bounded); on the
+                # wall clock the last one may be lost, and a second of silence ends it.
+                monitor.wait_for_last(monitor.record.last_index(options.duration),
+                                      END_WAIT_S, None if options.timing == "lockstep" else 1.0)
             else:
                 print(f"bringup: {exited.name} exited with code {exited.poll()}; stopping the rest",
                       file=sys.stderr, flush=True)
@@ -331,6 +338,9 @@ def main(argv: list[str] | None = None) -> int:
     options = parse_args(sys.argv[1:] if argv is None else argv)
     if not options.network:
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    # Before any participant and any child: they inherit it (and a recorded run's
+    # profile is set only if this chose none).
+    dds_said = choose_dds_transport()
     # The nodes spin in rclpy's C++ EventsExecutor (less than half the CPU per period,
     # and lockstep 1.3-1.4 sim-s per wall-s instead of 0.76-0.83; node_util.make_executor).
     os.environ.setdefault(EXECUTOR_ENV, "events")
@@ -407,6 +417,7 @@ def main(argv: list[str] | None = None) -> int:
     # EventsExecutor stays flat (docs/RELIABILITY.md, the soak).
     executor = make_executor("events")
     executor.add_node(monitor)
+    print(f"bringup: {dds_said}", flush=True)
     print(f"bringup: {len(legs)} leg(s), gait {config.gait.name}, {options.timing}, "
           f"{'until Ctrl-C' if options.duration == 0 else f'{options.duration:g} s'}", flush=True)
     finished = Future()

@@ -203,6 +203,8 @@ class _RunningLeg:
         self.metrics = metrics
         self.folded_below = 0          # every sample index below this is folded (or lost)
         self.newest = -1
+        self.newest_torque = -1        # the newest sample index heard on each topic
+        self.newest_force = -1
         self.samples = 0
         self.late = 0                  # messages that came after their sample was folded
         self.knee_on = False
@@ -290,6 +292,7 @@ class RunningRecord:
         with self._lock:
             state = self.legs[leg]
             k = self._index(msg)
+            state.newest_torque = max(state.newest_torque, k)
             if self._accept(state, k):
                 state.pending.torque[k] = _torque_values(msg)
                 state.pending.knee[k] = msg.theta2_rad
@@ -300,8 +303,20 @@ class RunningRecord:
         with self._lock:
             state = self.legs[leg]
             k = self._index(msg)
+            state.newest_force = max(state.newest_force, k)
             if self._accept(state, k):
                 state.pending.force[k] = _force_values(msg)
+
+    def heard_through(self, index: int) -> bool:
+        """Every leg's torque and force of sample ``index`` (or a later one) have come."""
+        with self._lock:
+            return all(min(state.newest_torque, state.newest_force) >= index
+                       for state in self.legs.values())
+
+    def last_index(self, duration_s: float) -> int:
+        """The index of the last sample of a run of ``duration_s`` (the sim's count)."""
+        period_ns = round(self.period_s * 1e9)
+        return -(-round(duration_s * 1e9) // period_ns) - 1
 
     def leg_metrics(self, leg: str) -> dict[str, float]:
         """The leg's metrics so far plus ``samples`` (all held samples folded); empty if none.

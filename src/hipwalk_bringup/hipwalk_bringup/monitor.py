@@ -12,8 +12,8 @@ times a second per leg, and on two cores those wake-ups land on the core
 the loop needs (realtime, one leg, 20 s: missed deadlines 14-42 % with a
 callback per message, 8-14 % batched; docs/BENCHMARKS.md).
 The subscriptions belong to a node that no executor spins, so nothing calls
-their callbacks; the readers keep what arrives (``STATE_QOS``: 1000 deep,
-a second at 1 kHz) until the monitor's batch thread takes it.
+their callbacks; the readers keep what arrives (``LISTENER_QOS``: 10 000
+deep, 10 s at 1 kHz) until the monitor's batch thread takes it.
 
 Each message is taken serialized and decoded by rosbags (the library the
 bags are written with, :func:`hipwalk_bringup.bag_io.hipwalk_typestore`):
@@ -27,6 +27,7 @@ from __future__ import annotations
 import os
 import sys
 import threading
+import time
 from typing import Any, Callable
 
 import rclpy
@@ -54,13 +55,14 @@ class Monitor(Node):
         self._inbox = rclpy.create_node("bringup_monitor_inbox", context=self.context,
                                         start_parameter_services=False)
         self._controller_subs: list[tuple[Any, str, Callable[[Any], None]]] = []
+        self.taken = 0  # messages handed to the record so far
         self._decode = hipwalk_typestore().deserialize_cdr
         for leg in legs:
             for msg_type, name, handler in (
                     (HipTorque, topics.TORQUE, lambda m, l=leg: self.record.on_torque(l, m)),
                     (ForceState, topics.FORCE, lambda m, l=leg: self.record.on_force(l, m))):
                 sub = self._inbox.create_subscription(msg_type, topics.leg_topic(leg, name),
-                                                      _never_called, topics.STATE_QOS)
+                                                      _never_called, topics.LISTENER_QOS)
                 self._controller_subs.append((sub, _type_name(msg_type), handler))
         self._stop_taking = threading.Event()
         self._taker = threading.Thread(target=self._take_until_stopped, args=(take_period_s,),
@@ -116,7 +118,27 @@ class Monitor(Node):
                     break
                 handler(decode(item[0], type_name))
                 taken += 1
+        self.taken += taken
         return taken
+
+    def wait_for_last(self, index: int, timeout_s: float, quiet_s: float | None = None) -> bool:
+        """Wait until every leg's messages of sample ``index`` are in; True if they came.
+
+        Bounded by ``timeout_s``; with ``quiet_s``, it also stops once nothing has
+        been taken for that long (on the wall clock the last sample may be lost).
+        A fixed pause instead lost the tail of a lockstep run on a loaded machine
+        (1859 of 2000 samples).
+        """
+        deadline = time.monotonic() + timeout_s
+        taken, last_change = self.taken, time.monotonic()
+        while not self.record.heard_through(index):
+            now = time.monotonic()
+            if self.taken != taken:
+                taken, last_change = self.taken, now
+            if now > deadline or (quiet_s is not None and now - last_change > quiet_s):
+                return False
+            time.sleep(0.02)
+        return True
 
     def connected(self) -> bool:
         """Every controller topic of every leg has its publisher."""

@@ -29,11 +29,14 @@ Not losing messages:
 * The subscriptions to hip/sensors are created last: the sim starts when
   it sees them (``min_sensor_subscribers``), by then every other
   subscription of the recorder is known to it.
-* Fast DDS is pointed at ``config/fastdds_recording.xml`` (unless
-  ``FASTRTPS_DEFAULT_PROFILES_FILE`` is set): deeper shared-memory queues,
-  and no data sharing for the recorder's readers, so that the last messages
-  of a publisher that exits (the sim at the end of a run) are not lost with
-  its memory. ``bringup --record`` gives the profile to every node.
+* On one host Fast DDS talks over loopback UDP with deep socket buffers
+  (``config/fastdds_localhost.xml``, as every hipwalk process:
+  :func:`hipwalk_control.node_util.choose_dds_transport`). With
+  ``--network`` it is pointed at ``config/fastdds_recording.xml`` instead
+  (unless ``FASTRTPS_DEFAULT_PROFILES_FILE`` is set): deeper shared-memory
+  queues, and no data sharing for the recorder's readers, so that the last
+  messages of a publisher that exits (the sim at the end of a run) are not
+  lost with its memory. ``bringup --record`` gives the profile to every node.
 
 SIGINT or SIGTERM, at any moment: the recorder takes what is still queued in
 DDS, writes it and closes the bag (MCAP summary and footer, metadata.yaml);
@@ -57,7 +60,7 @@ from hipwalk_control.params import (GAIT_NAMES, ConfigError, flatten, load_confi
                                     parameter_overrides)
 
 if TYPE_CHECKING:
-    from hipwalk_control.node_util import StopSignals
+    from hipwalk_control.node_util import StopSignals, choose_dds_transport
 
 #: Seconds to wait for the graph to show the type of a requested topic that is not hipwalk's.
 TYPE_WAIT_S = 10.0
@@ -202,12 +205,12 @@ def record(options: argparse.Namespace) -> int:
         print(f"record: {exc}", file=sys.stderr, flush=True)
         return 2
 
-    from hipwalk_control.node_util import StopSignals
+    from hipwalk_control.node_util import StopSignals, choose_dds_transport
 
     stop = StopSignals().install()  # a flag only: the bag is never cut mid-write
     if not options.network:
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-
+    choose_dds_transport()  # on this host: loopback UDP; else the recording profile below
     bag_io.use_recording_profile(os.environ, recorder=True)  # before the DDS participant exists
     import rclpy
 

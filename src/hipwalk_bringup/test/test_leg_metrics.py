@@ -136,3 +136,25 @@ def test_a_message_over_a_block_late_is_counted_and_left_out():
     assert running.late("") == 1
     assert running.leg_metrics("")["samples"] == 999
     assert "t = 1.0 s" in running.progress(0.0)
+
+
+@pytest.mark.parametrize("duration_s, last", [(2.0, 1999), (0.0015, 1), (0.001, 0), (10.0, 9999)])
+def test_the_last_sample_of_a_run_is_the_sims_last(duration_s, last):
+    # The sim stops once k periods cover the duration: k = ceil(duration / period) samples.
+    assert RunningRecord([""], load_config(), 0.0).last_index(duration_s) == last
+
+
+def test_the_end_of_a_run_is_heard_only_when_both_topics_of_every_leg_reached_it():
+    running = RunningRecord(["left", "right"], load_config(), 0.0)
+    messages = list(_gait_messages(10, 5))
+    for leg in ("left", "right"):
+        for torque, force in messages[:-1]:
+            running.on_torque(leg, torque)
+            running.on_force(leg, force)
+    assert not running.heard_through(9)
+    running.on_torque("left", messages[-1][0])
+    running.on_force("left", messages[-1][1])
+    running.on_torque("right", messages[-1][0])
+    assert not running.heard_through(9)   # the right leg's last force is still missing
+    running.on_force("right", messages[-1][1])
+    assert running.heard_through(9) and running.heard_through(8) and not running.heard_through(10)

@@ -281,6 +281,52 @@ def set_realtime_priority(priority: int) -> str:
     return f"SCHED_FIFO priority {priority}"
 
 
+#: Fast DDS profile of a graph on one host: UDP on loopback, no shared memory (beside
+#: the YAML files; the file says what it sets).
+LOCALHOST_PROFILE = "fastdds_localhost.xml"
+PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+DISCOVERY_RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+
+def choose_dds_transport(environ: dict[str, str] | None = None) -> str:
+    """On one host, let Fast DDS talk over loopback UDP instead of shared memory; says what it did.
+
+    Called before ``rclpy.init`` (and before bringup starts its children, who
+    inherit the choice). Only for ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+    (bringup's default, and the tests'), only with Fast DDS, and only if no
+    Fast DDS profile is set already: then it points Fast DDS at
+    :data:`LOCALHOST_PROFILE` and sets the range to SUBNET, because
+    rmw_fastrtps builds its own transports for LOCALHOST (shared memory and
+    UDP) and would ignore the profile's. The profile keeps the graph on this
+    host as LOCALHOST does (UDP bound to 127.0.0.1, discovery by unicast to
+    the local participants), so any other node on the machine still finds it.
+
+    Why not shared memory: a process killed with SIGKILL leaves its ports
+    behind, and Fast DDS 2.14 gives a dead reader's port to the next process
+    that opens it without telling the writers that still hold it. A force
+    node restarted after a SIGKILL then never heard the sim's sensor stream
+    (0 samples in 114 s, 2 of 20 restarts under load), and the segments of
+    every killed process stayed in /dev/shm (docs/RELIABILITY.md, "DDS
+    transport").
+    """
+    from hipwalk_control.params import default_config_dir
+
+    environ = os.environ if environ is None else environ
+    if environ.get(DISCOVERY_RANGE_ENV, "").strip().upper() != "LOCALHOST":
+        return "DDS transports: the middleware's defaults (discovery beyond this host)"
+    if environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
+        return f"DDS transports: {environ['RMW_IMPLEMENTATION']}'s own"
+    profile = default_config_dir() / LOCALHOST_PROFILE
+    chosen = environ.get(PROFILE_ENV) or environ.get("FASTDDS_DEFAULT_PROFILES_FILE")
+    if chosen and chosen != str(profile):
+        return "DDS transports: the Fast DDS profile already set"
+    if not profile.is_file():
+        return f"DDS transports: the middleware's defaults ({profile} is missing)"
+    environ[PROFILE_ENV] = str(profile)
+    environ[DISCOVERY_RANGE_ENV] = "SUBNET"  # the profile's transports keep it on this host
+    return "DDS transports: UDP on loopback (no shared memory)"
+
+
 #: Environment variable with the CPUs a node's process runs on ("1", "0,2"; unset:
 #: every CPU). bringup sets it on the wall clock (``--cpu-pinning``).
 CPUS_ENV = "HIPWALK_CPUS"
@@ -512,6 +558,7 @@ def run_node(factory: Callable[[], Node | Sequence[Node]], program: str,
         return 2
     if cpus is not None:
         print(f"{program}: {set_cpu_affinity(cpus)}", flush=True)
+    choose_dds_transport()
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     nodes: list[Node] = []
     try:

@@ -34,8 +34,12 @@ QoS choices (see README, "Topics"):
   published reliable with keep last 1000 (1 s at 1 kHz), so that a recorder
   or monitor keeps every message across a scheduling hiccup. QoS depth is per endpoint:
   the force node still reads ``hip/torque`` with depth 1.
-* ``/clock``: reliable, keep last 1 (compatible with rclpy's best-effort
-  time-source subscription).
+* ``/clock``: published reliable, keep last 1000, like the sensor streams:
+  rclpy's time source reads it best effort and only ever uses the newest,
+  a reliable reader (the recorder) gets back what a loaded moment lost.
+  With keep last 1 a recorder stalled for 1 s lost ~650 of its 1000 clock
+  messages while it kept every message of the deep topics
+  (``bench/bench_recording.py --synthetic --stall 1 --stalls 2``).
 """
 from __future__ import annotations
 
@@ -78,9 +82,14 @@ PAIRING_WINDOW = 32
 TORQUE_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PAIRING_WINDOW,
                                reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.VOLATILE)
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
+#: A listener of the whole run (bringup's monitor): reliable, 10 s at 1 kHz deep, so
+#: that a loaded moment of its process (its messages are taken in batches) never lets
+#: DDS overwrite a message it has received but not yet handed on.
+LISTENER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+#: The sim's /clock writer: the controller state's profile (reliable, 1000 deep).
+CLOCK_QOS = STATE_QOS
 
 
 def leg_topic(leg: str, name: str) -> str:

@@ -7,7 +7,9 @@ import sys
 
 import pytest
 
-from hipwalk_control.node_util import (CPUS_ENV, RT_PRIORITY_ENV, StopSignals, cpus_from_env,
+from hipwalk_control.node_util import (CPUS_ENV, DISCOVERY_RANGE_ENV, LOCALHOST_PROFILE, PROFILE_ENV,
+                                       RT_PRIORITY_ENV,
+                                       StopSignals, choose_dds_transport, cpus_from_env,
                                        hold_cpu_wake_latency, realtime_priority_from_env,
                                        samples_elapsed, set_cpu_affinity, set_realtime_priority)
 
@@ -203,3 +205,26 @@ def test_a_fallback_that_raises_too_is_said_and_still_ends_nothing():
     assert guard.errors == 2
     assert "its fallback failed too (RuntimeError: fallback broken)" in node.logger.lines[0][0]
     assert "ZeroDivisionError" in node.logger.lines[1][0]
+
+
+def test_on_one_host_fast_dds_gets_the_loopback_profile_and_a_range_that_keeps_it():
+    environ = {DISCOVERY_RANGE_ENV: "LOCALHOST"}
+    assert "loopback" in choose_dds_transport(environ)
+    assert environ[PROFILE_ENV].endswith(LOCALHOST_PROFILE) and os.path.isfile(environ[PROFILE_ENV])
+    # rmw_fastrtps replaces a profile's transports with its own for LOCALHOST only.
+    assert environ[DISCOVERY_RANGE_ENV] == "SUBNET"
+    inherited = {**environ, DISCOVERY_RANGE_ENV: "LOCALHOST"}  # a child that asks for it again
+    choose_dds_transport(inherited)
+    assert inherited == environ
+
+
+@pytest.mark.parametrize("environ", [
+    {},                                                                # beyond this host
+    {DISCOVERY_RANGE_ENV: "SUBNET"},
+    {DISCOVERY_RANGE_ENV: "LOCALHOST", PROFILE_ENV: "/etc/mine.xml"},  # the user's profile
+    {DISCOVERY_RANGE_ENV: "LOCALHOST", "RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"},
+])
+def test_any_other_choice_of_the_environment_is_left_alone(environ):
+    before = dict(environ)
+    choose_dds_transport(environ)
+    assert environ == before

@@ -64,7 +64,7 @@ from hipwalk_control.params import Config, ConfigError, driver_section, kernel_p
 from hipwalk_control.ros_params import ConfigParameters
 from hipwalk_msgs.msg import HipSensors, ValveCommand
 from hipwalk_sim.simulated_leg import SimulatedLeg, warm_up
-from hipwalk_sim.timing import LoopTiming
+from hipwalk_sim.timing import LoopTiming, next_wake
 
 SECTIONS = ("robot", "actuator", "sim", "sensors", "control")
 TIMING_MODES = ("lockstep", "realtime")
@@ -462,14 +462,12 @@ class SimNode(Node):
         next_time = time.monotonic()
         self._publish_samples()
         while not self.done:
-            next_time += period_s
-            delay = next_time - time.monotonic()
-            if delay > 0.0:
-                time.sleep(delay)
+            # Late steps run back to back; far behind, it sleeps anyway (timing.next_wake).
+            sleep_s, next_time = next_wake(next_time + period_s, time.monotonic(), period_s)
+            if sleep_s > 0.0:
+                time.sleep(sleep_s)
                 if self.done:
                     break  # stopped while asleep
-            elif delay < -10 * period_s:
-                next_time = time.monotonic()  # fell far behind: do not try to catch up
             self._advance()
 
     def stop_publishing(self) -> None:

@@ -80,3 +80,44 @@ class LoopTiming:
         unanswered = samples - self.answered_count
         out["missed_pct"] = 100.0 * (self.missed + unanswered) / samples if samples else float("nan")
         return out
+
+
+#: Periods a realtime loop may run behind its schedule and still catch up back to back.
+CATCH_UP_PERIODS = 10
+
+
+def next_wake(deadline_s: float, now_s: float, period_s: float,
+              catch_up_periods: int = CATCH_UP_PERIODS) -> tuple[float, float]:
+    """When a fixed-rate loop runs its next step, and how long it sleeps first.
+
+    Parameters
+    ----------
+    deadline_s : float
+        When the next step is due by the schedule, s (monotonic).
+    now_s : float
+        The time now, s (same clock).
+    period_s : float
+        The loop period, s (> 0).
+    catch_up_periods : int
+        How far behind (in periods) the loop still runs its late steps back to back.
+
+    Returns
+    -------
+    (sleep_s, deadline_s) : tuple of float
+        Sleep this long (s, >= 0), then step; ``deadline_s`` is the schedule from then on.
+
+    Notes
+    -----
+    A little late, the loop steps at once and catches up. Further behind than
+    ``catch_up_periods``, it drops the lost time and waits one period: a loop
+    whose steps take longer than its period (a loaded machine) then still
+    sleeps once every ``catch_up_periods`` steps. Under SCHED_FIFO a loop
+    that never sleeps keeps its CPU from every other thread of the same or
+    lower priority there (the node's own executor, DDS's receive threads) up
+    to the kernel's realtime throttling: the commands it waits for never come.
+    """
+    if deadline_s > now_s:
+        return deadline_s - now_s, deadline_s
+    if now_s - deadline_s <= catch_up_periods * period_s:
+        return 0.0, deadline_s
+    return period_s, now_s + period_s
