@@ -1,6 +1,6 @@
 # Pneumatic actuator, lever geometry, tubes and valve (SI units, absolute
 # pressures). The paper gives none of these values; they are plausible for a
-# 16 mm bore low-friction cylinder and a proportional 5/3 valve (MODEL_NOTES 5).
+# 16 mm bore low-friction cylinder and a proportional 5/3 valve (docs/MODEL.md §5).
 /**:
   ros__parameters:
     actuator:

@@ -1,6 +1,6 @@
 """State estimator: sampled, quantised measurements -> what the control laws need.
 
-The rig measures positions and pressures only (MODEL_NOTES 8): the piston
+The rig measures positions and pressures only (docs/MODEL.md §8): the piston
 position x (which gives theta1 through the lever geometry), the knee angle
 theta2 and the two chamber pressures, through a 10-bit ADC at 1 kHz. The
 trajectory law needs theta1', theta2'; the force law needs x', x'' and the
@@ -11,7 +11,7 @@ Design (why it looks like this):
 
 * **Measured positions are passed through unfiltered.** A low-passed
   position lags, and the law's error term lambda (theta1 - theta1d) turns the
-  lag into tracking error (MODEL_NOTES 8). One ADC count of theta1 is about
+  lag into tracking error (docs/MODEL.md §8). One ADC count of theta1 is about
   1.2 mrad; with lambda = 20 1/s that is only 0.02 rad/s in s, well inside
   the boundary layer.
 * **Derivatives come from tracking observers**, one per signal: a discrete

@@ -14,7 +14,7 @@ Reduced-order model (the paper's, and :func:`pneumatics.reduced_chamber_rates`):
 the spool is where it is commanded, the tubes attenuate (phi, eq 33, taken at
 the pressure of the chamber each tube feeds) but do not delay. One valve area
 Av >= 0 on one of the two valve paths. Substituting the chamber equations
-(MODEL_NOTES 6) gives
+(docs/MODEL.md §6) gives
 
     s' = +Av D_a - W x' - beta x'' - F_d'     path a open (spool > 0)
     s' = -Av D_b - W x' - beta x'' - F_d'     path b open (spool < 0)

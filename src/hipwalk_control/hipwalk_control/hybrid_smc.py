@@ -12,7 +12,7 @@ The paper's controller models the leg as two links with a free knee
 knee spends much of every stride on its stop, and there the leg is one rigid
 link: with Table 1 its inertia about the hip is M11(stop) = 0.124 kg m^2
 against M~ = 0.037 kg m^2 in the free-knee model, and its gravity torque is
-G1 instead of G1 - M12 G2/M22 (MODEL_NOTES 7: the negative peak, knee
+G1 instead of G1 - M12 G2/M22 (docs/MODEL.md §7: the negative peak, knee
 locked, tracks worse). In the brisk walk the lower leg also slams into the
 stop near the forward peak: the impact kicks the upper leg by about 2 rad/s,
 which the paper's law, whose corrective torque outside its boundary layer is

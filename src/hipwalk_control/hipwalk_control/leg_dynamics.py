@@ -7,7 +7,7 @@ paper (``RobotParams``). Two variants, selected by the integer ``model``:
 
 ``PHYSICAL_MODEL`` (0)
     The knee sits at distance l1 from the hip, at (l1 sin theta1, -l1 cos theta1).
-    These are the formulas of MODEL_NOTES section 2.
+    These are the formulas of docs/MODEL.md §2.
 
 ``PAPER_MODEL`` (1)
     The paper's eqs (3)-(14): their Lagrangian is that of a leg whose knee sits

@@ -1,7 +1,7 @@
 """Pneumatics of the hip actuator: orifice flow, tubes, chambers, valve, force.
 
 The forms follow Richer & Hurmuzlu (ASME JDSMC 2000, parts I and II) as
-summarised in MODEL_NOTES section 6. Absolute pressures (Pa), SI units.
+summarised in docs/MODEL.md §6. Absolute pressures (Pa), SI units.
 Chamber 1 is the bore side (area A1, volume grows with x), chamber 2 the rod
 side (area A2 = A1 - Ar, volume shrinks with x); Pa acts on the rod
 cross-section Ar.

@@ -93,7 +93,7 @@ def test_velocity_from_quantised_piston_sensor(cfg, gait):
     assert np.array_equal(out[:, 2], th2_meas)
     assert np.array_equal(out[:, 4], x_meas)
     # Velocity error: one count of theta1 is ~1.2 mrad; a plain finite
-    # difference would be ~1 rad/s noisy (MODEL_NOTES 8). Bound it at 0.03 rad/s RMS.
+    # difference would be ~1 rad/s noisy (docs/MODEL.md §8). Bound it at 0.03 rad/s RMS.
     err = out[:, 1] - dtheta1
     rms = float(np.sqrt(np.mean(err[skip] ** 2)))
     assert rms < 0.03, rms

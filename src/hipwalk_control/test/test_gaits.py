@@ -45,7 +45,7 @@ def test_closed_form_values():
     quarter = 0.5 * math.pi / omega
     np.testing.assert_allclose(gait_reference(quarter, amplitude, omega),
                                (-amplitude, 0.0, amplitude * omega ** 2), atol=1e-12)
-    # Brisk peak acceleration ~ 0.3 (2 pi)^2 ~ 11.8 rad/s^2 (MODEL_NOTES 4).
+    # Brisk peak acceleration ~ 0.3 (2 pi)^2 ~ 11.8 rad/s^2 (docs/MODEL.md §4).
     assert amplitude * omega ** 2 == pytest.approx(11.84, abs=0.01)
     # Periodic.
     np.testing.assert_allclose(gait_reference(0.37 + 2 * math.pi / omega, amplitude, omega),

@@ -23,7 +23,7 @@ def act(actuator):
 # --- orifice flow -------------------------------------------------------------
 
 def test_flow_constants_match_the_printed_values(act):
-    # MODEL_NOTES 6 / Richer & Hurmuzlu: C1 = 0.040418, C2 = 0.156174 for air.
+    # docs/MODEL.md §6 / Richer & Hurmuzlu: C1 = 0.040418, C2 = 0.156174 for air.
     c1, c2 = pn.flow_constants(act)
     assert c1 == pytest.approx(0.040418, rel=2e-5)
     assert c2 == pytest.approx(0.156174, rel=2e-5)

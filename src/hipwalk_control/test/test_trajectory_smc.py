@@ -23,7 +23,7 @@ DURATION_S = 4.0             # one stroll period, four brisk periods
 REACH_BOUND_S = 1.0          # measured: 0 (stroll), 0.07 s (average), 0.24 s (brisk)
 S_SLACK = 0.05               # |s| <= (1 + S_SLACK) Phi after reaching (zero-order hold)
 ERROR_SLACK_RAD = 0.002      # |e| <= Phi/lambda + slack, 5/lambda after reaching
-TORQUE_BOUND_NM = 2.5        # MODEL_NOTES 4: expect 1-2 N m
+TORQUE_BOUND_NM = 2.5        # docs/MODEL.md §4: expect 1-2 N m
 
 
 @pytest.fixture(scope="module")

@@ -46,7 +46,7 @@ is the *true* tracking error theta1 - theta1d of the plant):
 ``error_pos_peak_rad``, ``error_neg_peak_rad``
     Mean |error| at the positive / negative peaks of theta1d (the sample
     nearest each zero crossing of theta1d'). The negative peak is the leg
-    swung back, knee locked on its stop (MODEL_NOTES 7).
+    swung back, knee locked on its stop (docs/MODEL.md §7).
 ``knee_impacts``, ``knee_impacts_after_settle``
     Number of contact onsets of the knee stop (a period with contact after
     one without; the first period counts if it starts in contact).
@@ -58,7 +58,7 @@ is the *true* tracking error theta1 - theta1d of the plant):
 The commands are clipped at ``limits.hip_torque_nm`` and ``limits.force_n``
 as in the nodes.
 
-Sensor resolution (MODEL_NOTES 8): what the rig needs
+Sensor resolution (docs/MODEL.md §8): what the rig needs
 -----------------------------------------------------
 Measured with this module (10 s runs, settle 2 s, mean of seeds 1-3,
 gains.yaml, sensor noise of sim.yaml; ``offline_sim --set

@@ -1,6 +1,6 @@
 """The truth plant: leg with knee stop, cylinder, valve spool, tubes and sensors.
 
-Everything the reduced-order controllers leave out (MODEL_NOTES 6, 8) is
+Everything the reduced-order controllers leave out (docs/MODEL.md §6, 8) is
 here: the physical two-link leg (:mod:`hipwalk_control.leg_dynamics`, model
 0) with a unilateral, stiff and damped knee stop; the cylinder chambers with
 dead volumes (:mod:`hipwalk_control.pneumatics`); smoothed Coulomb plus

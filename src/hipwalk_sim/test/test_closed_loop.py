@@ -51,7 +51,7 @@ def test_brisk_walk_suffers_from_the_knee_stop(runs):
     assert without["knee_impacts"] == 0
     assert without["rms_error_rad"] < 0.012
     assert with_stop["rms_error_rad"] > 3.0 * without["rms_error_rad"]
-    # The knee-locked (negative) peak is the one that suffers (MODEL_NOTES 7).
+    # The knee-locked (negative) peak is the one that suffers (docs/MODEL.md §7).
     assert with_stop["error_neg_peak_rad"] > 3.0 * with_stop["error_pos_peak_rad"]
 
 
