@@ -122,6 +122,7 @@ def _breakdown(cfg) -> None:
     import numpy as np
 
     from hipwalk_control.cascade import TRAJECTORY_STATE_SIZE, force_step, trajectory_step
+    from hipwalk_control.gaits import NO_RAMP
     from hipwalk_control.estimator import ESTIMATOR_STATE_SIZE
     from hipwalk_control.params import kernel_params
     from hipwalk_sim.plant import new_plant, plant_step, sample_sensors
@@ -150,8 +151,8 @@ def _breakdown(cfg) -> None:
         for i in range(n):
             t = i * 1e-3
             x = 0.05 + 0.02 * math.sin(3.0 * t)
-            r = trajectory_step(e1, t, x, -0.1, 3e5, 2e5, 1e-3, 0.3, 3.14, sine, torque_limit, tk,
-                                rk, ek, ak)
+            r = trajectory_step(e1, t, x, -0.1, 3e5, 2e5, 1e-3, 0.3, 3.14, sine, NO_RAMP,
+                                torque_limit, tk, rk, ek, ak)
             f = force_step(e2, r[0], x, -0.1, 3e5, 2e5, 1e-3, force_limit, fk, ek, ak)
             acc += f[0]
         return acc

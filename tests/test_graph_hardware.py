@@ -65,3 +65,58 @@ def test_hardware_mode_refuses_a_missing_port_or_sim_options_before_starting(tmp
         result = subprocess.run([bringup, *args], capture_output=True, text=True, timeout=60)
         assert result.returncode == 2, (args, result.stderr)
         assert reason in result.stderr, result.stderr
+
+
+def test_the_gait_ramps_up_on_the_rig_and_down_again_before_the_estop(processes, ros_node,
+                                                                     tmp_path):
+    """--ramp 1: theta1d grows from 0 over 1 s; Ctrl-C brings it back to 0, then the e-stop.
+
+    The emulator holds its clock for the host (--host-lockstep): the ramps run on the
+    Arduino's clock (the samples' stamps), whatever the machine's load.
+    """
+    import math
+    import os
+    import signal
+
+    from hipwalk_msgs.msg import HipTorque
+    from test_graph_lockstep import Recorder
+
+    link = tmp_path / "arduino"
+    processes.start("hipwalk_driver", "arduino_emulator", "--link", str(link),
+                    "--host-lockstep", "0.03")
+    wait_until(link.is_symlink, 60.0, what="the emulator's pty")
+    torque = Recorder(ros_node, HipTorque, "/hip/torque")
+    bringup = processes.start("hipwalk_bringup", "bringup", "--hardware", "--port", str(link),
+                              "--ramp", "1", "--quiet")
+
+    def heard() -> list:
+        messages = sorted(torque.messages.values(),
+                          key=lambda m: (m.header.stamp.sec, m.header.stamp.nanosec))
+        t0 = messages[0].header.stamp.sec + messages[0].header.stamp.nanosec * 1e-9 if messages else 0
+        return [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 - t0, m.theta1_desired_rad)
+                for m in messages]
+
+    wait_until(lambda: bool(torque.messages) and heard()[-1][0] > 2.6, 180.0,
+               ros_node.spin_once, "2.6 s of the gait", lambda: processes.tails("bringup"))
+    start = heard()
+    os.kill(bringup.pid, signal.SIGINT)
+    wait_until(lambda: bringup.poll() is not None, 60.0, ros_node.spin_once, "bringup to stop",
+               lambda: processes.tails("bringup"))
+    for _ in range(20):
+        ros_node.spin_once(timeout_sec=0.01)
+    ros_node.destroy_subscription(torque.subscription)
+    output = processes.output("bringup")
+    assert "ramping the gait down over 1 s" in output, output
+    assert output.index("ramping the gait down") < output.index("/estop"), output
+    # The start: from rest (sin 0 = 0, and the ramp's own zero), well below the gait's
+    # 0.3 rad for the first 0.3 s (the ramp's scale is 0.16 at 0.3 s: 6u^5 - 15u^4 + 10u^3),
+    # the full gait (peaks 0.3 rad at t = 1.5 s and 2.5 s of the average walk) after it.
+    assert abs(start[0][1]) < 1e-3, start[:3]
+    assert max(abs(value) for t, value in start if t < 0.3) < 0.06
+    assert max(abs(value) for t, value in start if 1.0 < t < 2.6) > 0.29
+    # The end: every sample of the last 0.05 s before the stop asks for 0 rad (the scale
+    # reached 0), and theta1d never jumps (at most A (omega + 1.9/ramp) per ms).
+    end = heard()
+    assert all(value == 0.0 for t, value in end if t > end[-1][0] - 0.05), end[-60:]
+    steps = [abs(b[1] - a[1]) for a, b in zip(end, end[1:]) if b[0] - a[0] < 0.0015]
+    assert len(steps) > 1000 and max(steps) < 0.3 * (math.pi + 1.9) * 1e-3 * 1.2, max(steps)

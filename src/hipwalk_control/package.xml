@@ -11,6 +11,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>hipwalk_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <!-- The YAML configuration is installed by hipwalk_bringup (share/hipwalk_bringup/config);
        not declared here because hipwalk_bringup depends on this package (no cycles). -->
   <exec_depend>python3-numpy</exec_depend>

@@ -6,6 +6,7 @@
       name: average                   # stroll | average | brisk | custom | passive
       custom_amplitude_rad: 0.3       # amplitude of gait 'custom', rad
       custom_omega_radps: 3.141592653589793  # omega of gait 'custom', rad/s
+      ramp_s: 0.0                     # amplitude ramps from 0 over this long at the start and on a stop, s (0: none; bringup --hardware: 5)
     gaits:
       stroll:
         amplitude_rad: 0.3            # theta1d amplitude, rad

@@ -32,8 +32,13 @@ to every child. While the run goes on it prints progress; at the
 end (duration reached) it prints the tracking metrics of each leg, computed
 from the messages it received. On hardware the Arduino's clock is the time
 (no ``use_sim_time``; ``--duration`` counts Arduino time from the first
-sample), and the driver's exit at the end of the duration ends the run. Ctrl-C (or SIGTERM) stops every child within
-a few seconds, and first calls the sim's (or the driver's) latching
+sample), and the driver's exit at the end of the duration ends the run. With
+``--ramp S`` (5 s by default on ``--hardware``) the gait's amplitude ramps up
+from zero over S seconds at the start, and on Ctrl-C or SIGTERM down to zero
+again over S seconds (each trajectory controller's ``ramp_down`` service)
+before the e-stop: theta1d and its rate and acceleration stay continuous
+(:func:`hipwalk_control.gaits.amplitude_ramp`). Ctrl-C (or SIGTERM) stops every
+child within a few seconds (after that ramp), and first calls the sim's (or the driver's) latching
 ``estop`` service, so the valves are in their safe state before anything
 stops; if a child dies, bringup does the same, stops the rest and exits
 non-zero naming it; if bringup itself dies (even by SIGKILL), every child gets
@@ -60,7 +65,8 @@ from hipwalk_bringup.children import ChildGroup, executable
 from hipwalk_driver.bringup_support import driver_command, legs_parameter
 from hipwalk_control.node_util import (CPUS_ENV, EXECUTOR_ENV, RT_PRIORITY_ENV,
                                        choose_dds_transport)
-from hipwalk_control.params import GAIT_NAMES, ConfigError, load_config, parameter_overrides
+from hipwalk_control.params import (GAIT_NAMES, MAX_RAMP_S, ConfigError, load_config,
+                                    parameter_overrides)
 
 ROLES = ("trajectory_node", "force_node")
 #: --controllers: one process for every leg, one per leg, two per leg.
@@ -68,6 +74,8 @@ CONTROLLER_LAYOUTS = ("shared", "combined", "separate")
 #: The legs that track -theta1d (two legs: the right one walks in antiphase).
 MIRRORED_LEGS = ("right",)
 STARTUP_TIMEOUT_S = 60.0
+#: --ramp's default on the rig: the gait's amplitude comes up (and, on Ctrl-C, down) over this, s.
+HARDWARE_RAMP_S = 5.0
 #: At the end of a run, the longest wait for the last sample's messages, s.
 END_WAIT_S = 30.0
 #: How long bringup waits for the e-stop service to answer before stopping the children anyway.
@@ -100,6 +108,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="ROS parameter file forwarded to every node (repeatable)")
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
                         help="parameter forwarded to every node (repeatable)")
+    parser.add_argument("--ramp", type=float, metavar="S",
+                        help="the gait's amplitude ramps up from 0 over S seconds at the start, "
+                             "and down to 0 over S seconds on Ctrl-C before the e-stop "
+                             f"(default {HARDWARE_RAMP_S:g} with --hardware, else gait.ramp_s of "
+                             "gaits.yaml: 0)")
     parser.add_argument("--settle", type=float, default=2.0, help="metrics ignore the first SETTLE s")
     parser.add_argument("--network", action="store_true",
                         help="let DDS discover peers on the network (default: this machine only)")
@@ -128,6 +141,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error("--duration must be >= 0")
     if not (math.isfinite(options.settle) and options.settle >= 0.0):
         parser.error("--settle must be >= 0")  # as report refuses it
+    if options.ramp is not None and not (math.isfinite(options.ramp)
+                                         and 0.0 <= options.ramp <= MAX_RAMP_S):
+        parser.error(f"--ramp must be 0..{MAX_RAMP_S:g} s")
     if options.rt_priority is not None and not 0 <= options.rt_priority <= 99:
         parser.error("--rt-priority must be 0..99")
     for path in options.params_file:
@@ -146,6 +162,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         if not os.path.exists(options.port):
             parser.error(f"--port {options.port}: no such device (is the Arduino plugged in?)")
         options.timing = "hardware"  # what the recorder notes and the monitor's time axis follows
+        if options.ramp is None and not any(item.split(":=", 1)[0].strip() == "gait.ramp_s"
+                                            for item in options.param):
+            options.ramp = HARDWARE_RAMP_S  # a gentle first motion on the rig
     elif options.port:
         parser.error("--port needs --hardware")
     else:
@@ -196,6 +215,8 @@ def build_children(options: argparse.Namespace) -> tuple[ChildGroup, list[str]]:
         common += ["-p", item]
     if options.gait:
         common += ["-p", f"gait.name:={options.gait}"]
+    if options.ramp is not None:
+        common += ["-p", f"gait.ramp_s:={float(options.ramp)}"]
     group = ChildGroup()
     if options.hardware:
         # The Arduino streams from its reset on; bringup starts the driver
@@ -311,6 +332,39 @@ def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, st
     finished.set_result(code)
 
 
+def ramp_down(monitor, executor, legs: list[str], ramp_s: float) -> int:
+    """Ask every leg's trajectory controller to ramp its gait down; wait for the ramp.
+
+    Bounded: each request gets ESTOP_TIMEOUT_S to be answered, the ramp ``ramp_s``
+    (at most ``params.MAX_RAMP_S``) plus one period of slack. Returns how many legs
+    ramp down (a leg that did not answer is left to the e-stop that follows).
+    """
+    from std_srvs.srv import Trigger
+
+    from hipwalk_control.node_util import call_until_answered
+
+    started = 0
+    for leg in legs:
+        name = f"{'/' + leg if leg else ''}/trajectory_controller/ramp_down"
+        client = monitor.create_client(Trigger, name)
+        try:
+            if not client.wait_for_service(timeout_sec=ESTOP_TIMEOUT_S):
+                print(f"bringup: {name} not available", flush=True)
+                continue
+            answer = call_until_answered(lambda: client.call_async(Trigger.Request()),
+                                         lambda: executor.spin_once(timeout_sec=0.01),
+                                         ESTOP_TIMEOUT_S, ESTOP_RESEND_S)
+            print(f"bringup: {name}: " + (answer.message if answer else "no answer"), flush=True)
+            started += bool(answer and answer.success)
+        finally:
+            monitor.destroy_client(client)
+    if started:
+        deadline = time.monotonic() + ramp_s + 0.1
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+    return started
+
+
 def send_estop(monitor, executor, hardware: bool) -> bool:
     """Call the valve source's ``estop`` (std_srvs/Trigger); True if it answered success."""
     from std_srvs.srv import Trigger
@@ -352,6 +406,8 @@ def main(argv: list[str] | None = None) -> int:
         overrides = parameter_overrides(options.param)
         if options.gait:
             overrides["gait.name"] = options.gait
+        if options.ramp is not None:
+            overrides["gait.ramp_s"] = float(options.ramp)
         config = load_config(extra_files=options.params_file, overrides=overrides)
         group, legs = build_children(options)
         priority = (config.control.realtime_priority if options.rt_priority is None
@@ -448,6 +504,9 @@ def main(argv: list[str] | None = None) -> int:
         watcher.join(timeout=STARTUP_TIMEOUT_S)
         source = group.children[0]
         if (code != 0 or interrupted) and source.process is not None and source.poll() is None:
+            if interrupted and config.gaits.ramp_s > 0.0:
+                # Stopped by the user: the legs come to rest along the ramp first.
+                ramp_down(monitor, executor, legs, config.gaits.ramp_s)
             send_estop(monitor, executor, options.hardware)  # valves safe before anything stops
         group.stop_all()
         if recorder is not None:

@@ -25,7 +25,7 @@ import numpy as np
 
 from hipwalk_control.estimator import ESTIMATOR_STATE_SIZE, estimator_update, force_rate_update
 from hipwalk_control.force_smc import force_smc
-from hipwalk_control.gaits import shaped_reference
+from hipwalk_control.gaits import ramped_reference, shaped_reference
 from hipwalk_control.geometry import force_from_torque
 from hipwalk_control.hybrid_smc import HYBRID_CONTROLLER, HYBRID_STATE_SIZE, hybrid_smc
 from hipwalk_control.kernel import kernel
@@ -53,7 +53,7 @@ def clip(value: float, limit: float) -> tuple:
 @kernel
 def trajectory_step(state, t_s: float, piston_m: float, theta2_rad: float, p1_pa: float,
                     p2_pa: float, dt_s: float, amplitude_rad: float, omega_radps: float, shape,
-                    torque_limit_nm: float, gains, robot, est, act) -> tuple:
+                    ramp, torque_limit_nm: float, gains, robot, est, act) -> tuple:
     """Trajectory controller for one sensor sample.
 
     Parameters
@@ -72,6 +72,9 @@ def trajectory_step(state, t_s: float, piston_m: float, theta2_rad: float, p1_pa
         Gait (rad, rad/s, float64 array; empty for the sine, where a negative
         amplitude is the mirrored leg): see
         :func:`hipwalk_control.gaits.shaped_reference` and ``gait_kernel_args``.
+    ramp : ndarray of float64, shape (3,)
+        The gait's amplitude scale and its two time derivatives now (1/s, 1/s^2;
+        :func:`hipwalk_control.gaits.amplitude_ramp`); ``gaits.NO_RAMP`` for none.
     torque_limit_nm : float
         The torque command is clipped to +-this (N m); ``inf`` for none.
     gains, robot, est, act
@@ -85,7 +88,8 @@ def trajectory_step(state, t_s: float, piston_m: float, theta2_rad: float, p1_pa
     """
     theta1, dtheta1, theta2, dtheta2 = estimator_update(
         state, piston_m, theta2_rad, p1_pa, p2_pa, dt_s, est, act)[:4]
-    theta1d, dtheta1d, ddtheta1d = shaped_reference(t_s, amplitude_rad, omega_radps, shape)
+    theta1d, dtheta1d, ddtheta1d = ramped_reference(
+        shaped_reference(t_s, amplitude_rad, omega_radps, shape), ramp)
     if gains.controller_id == HYBRID_CONTROLLER:
         torque, s, error, switching_gain = hybrid_smc(
             theta1d, dtheta1d, ddtheta1d, theta1, dtheta1, theta2, dtheta2, gains, robot,

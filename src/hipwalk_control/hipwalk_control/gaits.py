@@ -207,3 +207,67 @@ def reference_for_gait(t_s: float | np.ndarray, gait: Gait, mirrored: bool = Fal
     for index, t in np.ndenumerate(times):
         out[(slice(None),) + index] = shaped_reference(float(t), amplitude, omega, shape)
     return out[0], out[1], out[2]
+
+
+#: The ``ramp`` argument of a gait at full amplitude: (scale, dscale/dt, d2scale/dt2).
+NO_RAMP = np.array([1.0, 0.0, 0.0])
+
+
+def amplitude_ramp(t_s: float, start_s: float, duration_s: float, from_scale: float,
+                   to_scale: float) -> tuple[float, float, float]:
+    """A gait's amplitude scale moving smoothly from ``from_scale`` to ``to_scale``.
+
+    The quintic "smootherstep" 6u^5 - 15u^4 + 10u^3 of u = (t - start) / duration:
+    the scale, its rate and its curvature are continuous, and rate and curvature
+    are zero at both ends, so the scaled reference theta1d, its rate and its
+    acceleration stay continuous when the ramp starts and ends.
+
+    Parameters
+    ----------
+    t_s : float
+        Gait time now, s.
+    start_s : float
+        Gait time the ramp starts, s.
+    duration_s : float
+        Length of the ramp, s (0: a step at ``start_s``).
+    from_scale, to_scale : float
+        The scale before and after the ramp (1: the gait's own amplitude).
+
+    Returns
+    -------
+    (scale, dscale, ddscale) : tuple of float
+        1, 1/s, 1/s^2 (the ``ramp`` of :func:`hipwalk_control.cascade.trajectory_step`).
+    """
+    if duration_s <= 0.0 or t_s >= start_s + duration_s:
+        return (to_scale if t_s >= start_s else from_scale), 0.0, 0.0
+    if t_s <= start_s:
+        return from_scale, 0.0, 0.0
+    u = (t_s - start_s) / duration_s
+    span = to_scale - from_scale
+    shape = u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+    rate = 30.0 * u * u * (1.0 - u) * (1.0 - u)
+    curvature = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
+    return (from_scale + span * shape, span * rate / duration_s,
+            span * curvature / (duration_s * duration_s))
+
+
+@kernel
+def ramped_reference(reference: tuple, ramp) -> tuple:
+    """A reference (theta1d, its rate, its acceleration) scaled by a ramp (scale, rate, curvature).
+
+    Parameters
+    ----------
+    reference : tuple of float
+        theta1d (rad), dtheta1d (rad/s), ddtheta1d (rad/s^2).
+    ramp : ndarray of float64, shape (3,)
+        The scale r and its first two time derivatives (:func:`amplitude_ramp`);
+        :data:`NO_RAMP` leaves the reference as it is, to the bit.
+
+    Returns
+    -------
+    (theta1d, dtheta1d, ddtheta1d) : tuple of float
+        r f, r' f + r f', r'' f + 2 r' f' + r f''.
+    """
+    value, rate, acceleration = reference
+    r, dr, ddr = ramp[0], ramp[1], ramp[2]
+    return (r * value, dr * value + r * rate, ddr * value + 2.0 * dr * rate + r * acceleration)

@@ -314,6 +314,10 @@ class PassiveGaitParams:
                  f"PassiveGaitParams.harmonics must be an integer in 1..40, got {self.harmonics!r}")
 
 
+#: The longest gait ramp (gait.ramp_s), s: a stop ramps down over it too, and must end soon.
+MAX_RAMP_S = 30.0
+
+
 @dataclass(frozen=True)
 class GaitTable:
     """The named gaits of gaits.yaml and the selected one.
@@ -326,6 +330,7 @@ class GaitTable:
     name: str
     custom_amplitude_rad: float
     custom_omega_radps: float
+    ramp_s: float = 0.0  # the gait's amplitude ramps up over this long at the start (0: none)
     named: Mapping[str, Gait] = field(default_factory=dict)
     passive: PassiveGaitParams | None = None
     robot: RobotParams | None = None
@@ -333,6 +338,9 @@ class GaitTable:
     def __post_init__(self) -> None:
         _require(self.name in GAIT_NAMES,
                  f"unknown gait {self.name!r}, expected one of {', '.join(GAIT_NAMES)}")
+        _non_negative(self, "ramp_s")
+        _require(self.ramp_s <= MAX_RAMP_S,
+                 f"GaitTable.ramp_s must be at most {MAX_RAMP_S:g} s, got {self.ramp_s!r}")
 
     def get(self, name: str | None = None) -> Gait:
         """The gait ``name`` (default: the selected one)."""

@@ -41,12 +41,13 @@ from rclpy.node import Node
 
 from hipwalk_control import safety, topics
 from hipwalk_control.cascade import new_trajectory_state, trajectory_step
-from hipwalk_control.gaits import gait_kernel_args, gait_range, matching_phase
+from hipwalk_control.gaits import NO_RAMP, amplitude_ramp, gait_kernel_args, gait_range, matching_phase
 from hipwalk_control.geometry import check_working_range, piston_position
 from hipwalk_control.node_util import CallbackGuard, run_node, samples_elapsed, stamp_ns
 from hipwalk_control.params import Config, kernel_params
 from hipwalk_control.ros_params import ConfigParameters
 from hipwalk_msgs.msg import HipSensors, HipTorque
+from std_srvs.srv import Trigger
 
 SECTIONS = ("robot", "actuator", "trajectory", "control", "limits", "gait", "gaits", "estimator",
             "sensors")
@@ -73,7 +74,12 @@ class TrajectoryNode(Node):
         self._mirror = bool(self.get_parameter("mirror_gait").value)
         self._params = ConfigParameters(self, SECTIONS, apply=self._configure)
         self._t0_ns: int | None = None
+        self._first_ns: int | None = None   # the first sample's stamp: the ramps' clock
         self._last_ns: int | None = None
+        # The gait's amplitude scale now (and its rates), and the ramp it follows:
+        # (start_s, duration_s, from_scale, to_scale) on the ramps' clock, or None.
+        self._ramp = NO_RAMP.copy()
+        self._ramp_plan: tuple[float, float, float, float] | None = None
         self._estimator = new_trajectory_state()
         self._last_answer: HipTorque | None = None
         # One object, filled and published per sample (building a message costs more
@@ -81,13 +87,15 @@ class TrajectoryNode(Node):
         self._answer = HipTorque()
         self._configure(self._params.config)
         # Compile (or load from numba's cache) before the first sample arrives.
-        trajectory_step(new_trajectory_state(), 0.0, piston_position(0.0, self._kernel_args[-1]),
-                        0.0, 3e5, 3e5, self._config.control.period_s, *self._kernel_args)
+        trajectory_step(new_trajectory_state(), 0.0, piston_position(0.0, self._law_args[-1]),
+                        0.0, 3e5, 3e5, self._config.control.period_s, *self._gait_args,
+                        self._ramp, *self._law_args)
         self._publisher = self.create_publisher(HipTorque, topics.TORQUE, topics.STATE_QOS)
         self._guard = CallbackGuard(self)
         self.create_subscription(HipSensors, topics.SENSORS,
                                  self._guard.wrap(self._on_sensors, self._answer_failed),
                                  topics.SENSOR_QOS)
+        self.create_service(Trigger, "~/ramp_down", self._ramp_down)
         self._watch = safety.SensorWatch(self._config.control.sensor_timeout_s)
         # Until the first sample: what has arrived, said within a second and every second.
         self._start_watch = safety.StartWatch(("sensor samples",), time.monotonic())
@@ -126,10 +134,30 @@ class TrajectoryNode(Node):
         if hasattr(self, "_watch"):
             self._watch.timeout_s = config.control.sensor_timeout_s
         self._period_ns = round(1e9 / config.control.rate_hz)
-        self._kernel_args = (
-            *gait_kernel_args(new_gait, self._mirror), config.limits.hip_torque_nm,
-            kernel_params(config.trajectory), kernel_params(config.robot),
-            kernel_params(config.estimator), kernel_params(config.actuator))
+        self._gait_args = gait_kernel_args(new_gait, self._mirror)
+        self._law_args = (config.limits.hip_torque_nm, kernel_params(config.trajectory),
+                          kernel_params(config.robot), kernel_params(config.estimator),
+                          kernel_params(config.actuator))
+
+    def _ramp_down(self, _request: Trigger.Request, response: Trigger.Response
+                   ) -> Trigger.Response:
+        """The ``~/ramp_down`` service: the gait's amplitude to zero over ``gait.ramp_s``.
+
+        From the scale it has now (a stop during the start-up ramp goes down from
+        there), on the samples' clock; then theta1d stays 0, the leg hanging.
+        bringup calls it on a stop of a run on the rig, before its e-stop.
+        """
+        duration_s = self._config.gaits.ramp_s
+        if duration_s <= 0.0:
+            response.success = False
+            response.message = "no ramp: gait.ramp_s is 0"
+            return response
+        now_s = 0.0 if self._last_ns is None else (self._last_ns - self._first_ns) * 1e-9
+        self._ramp_plan = (now_s, duration_s, float(self._ramp[0]), 0.0)
+        response.success = True
+        response.message = f"ramping the gait down over {duration_s:g} s"
+        self.get_logger().info(response.message)
+        return response
 
     def _check_sensors(self) -> None:
         if self._watch.check(time.monotonic()):
@@ -179,7 +207,9 @@ class TrajectoryNode(Node):
             return
         now_ns = stamp_ns(msg.header.stamp)
         if self._t0_ns is None:
-            self._t0_ns = now_ns
+            self._t0_ns = self._first_ns = now_ns
+            if self._config.gaits.ramp_s > 0.0:
+                self._ramp_plan = (0.0, self._config.gaits.ramp_s, 0.0, 1.0)
             self._start_watch.started = True
             self.get_logger().info("first sensor sample received: tracking")
         gap_ns = self._period_ns if self._last_ns is None else now_ns - self._last_ns
@@ -195,11 +225,13 @@ class TrajectoryNode(Node):
         if self._watch.fresh(time.monotonic()):
             self.get_logger().info("sensor samples back: tracking")
         dt_s = samples_elapsed(gap_ns, self._period_ns) * self._config.control.period_s
+        if self._ramp_plan is not None:
+            self._ramp[:] = amplitude_ramp((now_ns - self._first_ns) * 1e-9, *self._ramp_plan)
         (torque, s, theta1d, error, switching_gain, theta1, dtheta1,
          saturated) = trajectory_step(
             self._estimator, (now_ns - self._t0_ns) * 1e-9, msg.piston_position_m,
             msg.knee_angle_rad, msg.chamber_1_pressure_pa, msg.chamber_2_pressure_pa, dt_s,
-            *self._kernel_args)
+            *self._gait_args, self._ramp, *self._law_args)
         out = self._answer
         out.header = msg.header
         out.sequence = msg.sequence

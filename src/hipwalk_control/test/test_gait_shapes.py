@@ -91,3 +91,46 @@ def test_matching_phase_keeps_theta1d_continuous_across_a_switch():
                 else:  # out of the new gait's range: its nearest extreme
                     assert abs(th_new - th) == pytest.approx(th - hi if th >= hi else lo - th,
                                                              abs=2e-3)
+
+
+def test_an_amplitude_ramp_starts_and_ends_at_rest_and_is_smooth_in_between():
+    from hipwalk_control.gaits import amplitude_ramp
+
+    start, length = 1.0, 2.0
+    assert amplitude_ramp(0.5, start, length, 0.0, 1.0) == (0.0, 0.0, 0.0)   # before
+    assert amplitude_ramp(3.5, start, length, 0.0, 1.0) == (1.0, 0.0, 0.0)   # after
+    assert amplitude_ramp(2.0, start, length, 0.0, 1.0)[0] == pytest.approx(0.5)  # half way
+    for t in (start + 1e-9, start + length - 1e-9):                          # both ends at rest
+        _, rate, curvature = amplitude_ramp(t, start, length, 0.0, 1.0)
+        assert abs(rate) < 1e-6 and abs(curvature) < 1e-5
+    h = 1e-5
+    for t in np.linspace(start + 0.01, start + length - 0.01, 37):
+        r, dr, ddr = amplitude_ramp(t, start, length, 0.8, 0.0)              # a ramp down
+        lo, hi = amplitude_ramp(t - h, start, length, 0.8, 0.0), amplitude_ramp(t + h, start, length, 0.8, 0.0)
+        assert dr == pytest.approx((hi[0] - lo[0]) / (2 * h), rel=1e-6, abs=1e-9)
+        assert ddr == pytest.approx((hi[1] - lo[1]) / (2 * h), rel=1e-5, abs=1e-7)
+        assert dr <= 0.0 and 0.0 <= r <= 0.8
+
+
+def test_a_ramped_gait_has_the_rate_and_acceleration_of_its_angle():
+    from hipwalk_control.gaits import NO_RAMP, amplitude_ramp, ramped_reference
+
+    gait = load_config().gaits.get("brisk")
+    amplitude, omega, shape = gait_kernel_args(gait)
+
+    def reference(t):
+        ramp = np.array(amplitude_ramp(t, 0.0, 1.5, 0.0, 1.0))
+        return ramped_reference(shaped_reference(t, amplitude, omega, shape), ramp)
+
+    h = 1e-5
+    for t in np.linspace(0.05, 1.45, 29):
+        value, rate, acceleration = reference(t)
+        assert rate == pytest.approx((reference(t + h)[0] - reference(t - h)[0]) / (2 * h),
+                                     rel=1e-6, abs=1e-9)
+        assert acceleration == pytest.approx((reference(t + h)[1] - reference(t - h)[1]) / (2 * h),
+                                             rel=1e-5, abs=1e-7)
+        assert abs(value) <= abs(amplitude)
+    assert reference(0.0) == (0.0, 0.0, 0.0)                       # at rest when it starts
+    for t in (0.3, 1.7, 4.2):                                       # no ramp: the gait, to the bit
+        plain = shaped_reference(t, amplitude, omega, shape)
+        assert ramped_reference(plain, NO_RAMP) == plain

@@ -272,7 +272,7 @@ def test_hybrid_needs_its_state(gk, rk):
 
 def test_trajectory_step_selects_the_controller(cfg):
     """cascade.trajectory_step runs the law named by trajectory.controller (one code path)."""
-    from hipwalk_control.gaits import SINE_SHAPE
+    from hipwalk_control.gaits import NO_RAMP, SINE_SHAPE
     from hipwalk_control.geometry import piston_position
 
     assert TRAJECTORY_STATE_SIZE == ESTIMATOR_STATE_SIZE + HYBRID_STATE_SIZE
@@ -284,7 +284,7 @@ def test_trajectory_step_selects_the_controller(cfg):
         state = new_trajectory_state()
         for k in range(30):  # leg at rest at -0.2 rad, knee on its stop
             out = trajectory_step(state, k * 1e-3, piston_position(-0.2, ak), 0.0, 3e5, 3e5, 1e-3,
-                                  0.3, math.pi, SINE_SHAPE, 6.0, gains, rk_, ek, ak)
+                                  0.3, math.pi, SINE_SHAPE, NO_RAMP, 6.0, gains, rk_, ek, ak)
         results[name] = (out, state[ESTIMATOR_STATE_SIZE:].copy())
     assert results["paper"][1].tolist() == [0.0] * HYBRID_STATE_SIZE   # untouched
     assert results["hybrid"][1][0] == 1.0                               # knee on its stop

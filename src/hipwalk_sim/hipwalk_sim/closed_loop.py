@@ -93,7 +93,7 @@ import numpy as np
 from hipwalk_control.cascade import (TRAJECTORY_STATE_SIZE, force_step, new_trajectory_state,
                                      trajectory_step)
 from hipwalk_control.estimator import new_estimator_state
-from hipwalk_control.gaits import gait_kernel_args, shaped_reference
+from hipwalk_control.gaits import NO_RAMP, gait_kernel_args, shaped_reference
 from hipwalk_control.kernel import kernel, parallel_kernel, prange
 from hipwalk_control.params import (ActuatorParams, Config, ConfigError, Gait, RobotParams,
                                     kernel_params, replace)
@@ -228,7 +228,7 @@ def _simulate(state, hist, est_traj, est_force, noise, n_periods: int, n_sub: in
                                             noise[k, 3], sensors, act_true, ideal)
         torque, s_traj, th1d, err_meas, _, _, dth1_est, _ = trajectory_step(
             est_traj, t, xm, th2m, p1m, p2m, period_s, amplitude_rad, omega_radps, shape,
-            torque_limit_nm, traj_gains, robot_ctrl, est, act_ctrl)
+            NO_RAMP, torque_limit_nm, traj_gains, robot_ctrl, est, act_ctrl)
         sine = shape.shape[0] == 0
         # The desired rate: its zero crossings are the peaks of theta1d.
         if sine:
