@@ -11,6 +11,8 @@ ARDUINO_LIBS = SPI
 LEGS ?= 2
 CXXFLAGS_STD = -std=gnu++11 -fno-threadsafe-statics -DDECIMAL_DIG=17
 CPPFLAGS += -DHIPWALK_LEGS=$(LEGS)
+# The build identity written by the firmware Makefile (absent: the sketch says 0).
+CPPFLAGS += $(if $(wildcard $(OBJDIR)/hipwalk_build_id.h),-include $(OBJDIR)/hipwalk_build_id.h)
 TARGET = hipwalk_arduino
 MONITOR_PORT = /dev/null
 include $(ARDUINO_DIR)/Arduino.mk

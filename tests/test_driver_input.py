@@ -28,7 +28,8 @@ BAD_COUNTS = (65535, 512, 512, 512)
 
 
 class ScriptedArduino:
-    """A pty streaming ``frames(k)`` every millisecond; what the host sends is discarded."""
+    """A pty streaming ``frames(k)`` every millisecond, and its identity (this host's protocol
+    version, one leg) every 20 ms so the driver takes it; what the host sends is discarded."""
 
     def __init__(self, link, frames) -> None:
         self.master, self.slave = os.openpty()
@@ -44,7 +45,9 @@ class ScriptedArduino:
         k = 0
         while not self._stop.wait(0.001):
             try:
-                os.write(self.master, b"".join(codec.encode(f) for f in self._frames(k)))
+                identity = [codec.IdentityFrame(codec.PROTOCOL_VERSION, codec.BOARD_OTHER, 1, 0)]
+                os.write(self.master, b"".join(codec.encode(f) for f in
+                                               (identity if k % 20 == 0 else []) + self._frames(k)))
             except BlockingIOError:
                 pass  # nobody reading yet: the frames of this period are lost
             try:

@@ -164,6 +164,11 @@ class FirmwareOnSimavr:
             "simavr's pty thread did not take the bytes"
 
     def frames(self, start: int = 0) -> list:
+        """The sensor frames received (the boot's identity frame is checked on its own)."""
+        from hipwalk_driver import codec
+        return [f for f in self.all_frames(start) if isinstance(f, codec.SensorFrame)]
+
+    def all_frames(self, start: int = 0) -> list:
         from hipwalk_driver import codec
         return [codec.decode_frame(piece[:-1]) for piece in self.pieces[start:]]
 
@@ -198,8 +203,16 @@ def test_the_real_binary_keeps_protocol_timing_and_watchdog(built, harness_built
     adc = [count for leg in sensor.legs for count in leg]
     rig = FirmwareOnSimavr(board, adc)
     try:
-        # 1. Unconfigured: mid-scale on every DAC channel, commands ignored.
+        # 1. Unconfigured: mid-scale on every DAC channel, commands ignored. The identity
+        # frame first (setup()), with the build identity the Makefile wrote for this build.
+        from hipwalk_driver.identity import read_build_id
+
         rig.step(20)
+        identity = codec.IdentityFrame(codec.PROTOCOL_VERSION, {"uno": codec.BOARD_ATMEGA328P,
+                                                                "mega": codec.BOARD_ATMEGA2560}[
+                                                                    board.name],
+                                       n, read_build_id(BUILD / board.name))
+        assert rig.all_frames()[0] == identity
         assert all(w.counts == 2048 for w in rig.arduino.dac_writes)
         assert {w.channel for w in rig.arduino.dac_writes} == set(range(n))
         # 2. The shared vectors, as wire bytes: errors and other leg counts refused, ours applied.
@@ -210,7 +223,8 @@ def test_the_real_binary_keeps_protocol_timing_and_watchdog(built, harness_built
         # Counted as refused (rx_errors): malformed frames, sensor frames (the host never sends
         # one), configurations for another leg count. Ignored without counting (both
         # implementations' supervisors): commands for another leg count.
-        refused = [vector_wire(line) for line in vector_lines("error") + vector_lines("sensor")]
+        refused = [vector_wire(line) for line in vector_lines("error") + vector_lines("sensor")
+                   + vector_lines("identity")]
         refused += [vector_wire(line) for line in vector_lines("config") if legs_of(line) != n]
         ignored = [vector_wire(line) for line in vector_lines("command") if legs_of(line) != n]
         config_line = next(line for line in vector_lines("config") if legs_of(line) == n)
@@ -218,6 +232,12 @@ def test_the_real_binary_keeps_protocol_timing_and_watchdog(built, harness_built
         for wire in refused + ignored:
             rig.send(wire)
             rig.step(2)
+        # Every identify request (any version) answered with the identity, nothing counted.
+        for line in vector_lines("identify"):
+            start = len(rig.pieces)
+            rig.send(vector_wire(line))
+            rig.step(2)
+            assert rig.all_frames(start).count(identity) == 1, line
         last = rig.frames()[-1]
         assert last.rx_errors == len(refused), (last, len(refused))
         assert last.cmd_seq == 0 and not last.status & codec.STATUS_CONFIGURED
@@ -256,7 +276,7 @@ def test_the_real_binary_keeps_protocol_timing_and_watchdog(built, harness_built
         state1 = rig.arduino.harness.state
         streamed = rig.frames(start)
         # Python <-> firmware, byte for byte: every frame the binary sent re-encodes identically.
-        for piece, frame in zip(rig.pieces, rig.frames()):
+        for piece, frame in zip(rig.pieces, rig.all_frames()):
             assert codec.encode(frame) == piece
         frames = rig.frames()
         assert [f.seq for f in frames] == list(range(len(frames)))

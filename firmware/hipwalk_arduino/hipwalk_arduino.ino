@@ -42,6 +42,12 @@
 #ifndef HIPWALK_LEGS
 #define HIPWALK_LEGS 2
 #endif
+// The build identity: firmware/Makefile hashes the sketch's sources and build
+// flags and passes the hash in (-include of a generated hipwalk_build_id.h);
+// a build without it (the host syntax check) says 0.
+#ifndef HIPWALK_BUILD_ID
+#define HIPWALK_BUILD_ID 0
+#endif
 static_assert(HIPWALK_LEGS >= 1 && HIPWALK_LEGS <= 2,
               "the ATmega328P has 8 analog inputs (2 legs) and the MCP4922 2 channels");
 
@@ -70,6 +76,15 @@ volatile uint32_t sample_us = 0;
 uint32_t seq = 0;
 uint16_t rx_errors = 0;
 bool rx_overflow = false;
+bool identity_due = true;  // sent at boot, then on every request (docs/PROTOCOL.md)
+
+#if defined(__AVR_ATmega2560__)
+const uint8_t BOARD = hipwalk::BOARD_ATMEGA2560;
+#elif defined(__AVR_ATmega328P__)
+const uint8_t BOARD = hipwalk::BOARD_ATMEGA328P;
+#else
+const uint8_t BOARD = hipwalk::BOARD_OTHER;
+#endif
 
 // UART0: a receive ring filled by the RX ISR, and one frame buffer emptied by
 // the UDRE ISR (a sample's frame goes out before the next is encoded).
@@ -157,8 +172,12 @@ void handle_piece() {
         write_outputs();  // at once, not at the next sample
       }
       break;
+    case hipwalk::DECODED_IDENTIFY:
+      identity_due = true;  // answered from loop(), between two sensor frames
+      break;
     case hipwalk::DECODED_SENSOR:
-      ++rx_errors;  // the host never sends sensor frames
+    case hipwalk::DECODED_IDENTITY:
+      ++rx_errors;  // the host never sends these
       break;
     default:
       ++rx_errors;
@@ -199,6 +218,18 @@ void send_sample() {
   uint8_t wire[hipwalk::MAX_WIRE_SIZE];
   size_t n = hipwalk::encode_sensor(frame, wire);
   uart_send(wire, static_cast<uint8_t>(n));
+}
+
+void send_identity() {
+  hipwalk::IdentityFrame frame;
+  frame.version = hipwalk::PROTOCOL_VERSION;
+  frame.board = BOARD;
+  frame.n_legs = N_LEGS;
+  frame.build_id = HIPWALK_BUILD_ID;
+  uint8_t wire[hipwalk::MAX_WIRE_SIZE];
+  size_t n = hipwalk::encode_identity(frame, wire);
+  uart_send(wire, static_cast<uint8_t>(n));
+  identity_due = false;
 }
 
 }  // namespace
@@ -279,5 +310,8 @@ void loop() {
   }
   if (sample_ready) {
     send_sample();
+  }
+  if (identity_due && tx_next >= tx_length) {
+    send_identity();  // 16 bytes, only once the UART is idle: the next sample never waits long
   }
 }

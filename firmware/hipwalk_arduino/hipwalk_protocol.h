@@ -25,6 +25,15 @@ const uint8_t PROTOCOL_VERSION = 1;
 const uint8_t SENSOR_TYPE = 0x53;   // 'S'  Arduino -> host, one per sample
 const uint8_t COMMAND_TYPE = 0x56;  // 'V'  host -> Arduino, valve set-points
 const uint8_t CONFIG_TYPE = 0x43;   // 'C'  host -> Arduino, failsafe configuration
+// The two frames whose layout is the same in every protocol version, decoded
+// whatever their version byte says, so that a host and a firmware of different
+// versions can still tell each other which version they speak.
+const uint8_t IDENTITY_TYPE = 0x49;  // 'I'  Arduino -> host, at boot and on request
+const uint8_t IDENTIFY_TYPE = 0x51;  // 'Q'  host -> Arduino, asks for the identity frame
+// IdentityFrame::board
+const uint8_t BOARD_OTHER = 0;       // not an AVR build (host test program, emulator)
+const uint8_t BOARD_ATMEGA328P = 1;  // Uno, Nano
+const uint8_t BOARD_ATMEGA2560 = 2;  // Mega 2560
 const uint8_t MAX_LEGS = 4;
 const uint16_t WATCHDOG_CEILING_MS = 50;  // a longer watchdog is refused
 const uint16_t PERIOD_MIN_US = 250;       // accepted sample periods
@@ -38,6 +47,8 @@ const uint8_t STATUS_RX_OVERFLOW = 0x04;  // an over-long incoming frame was dis
 const size_t SENSOR_HEAD_SIZE = 20;
 const size_t COMMAND_HEAD_SIZE = 10;
 const size_t CONFIG_HEAD_SIZE = 11;
+const size_t IDENTITY_SIZE = 12;  // version, type, board, n_legs, build_id (u64)
+const size_t IDENTIFY_SIZE = 2;   // version, type
 const size_t CRC_SIZE = 2;
 const size_t MAX_FRAME_SIZE = SENSOR_HEAD_SIZE + 8 * MAX_LEGS + CRC_SIZE;  // payload + CRC
 const size_t MAX_ENCODED_SIZE = MAX_FRAME_SIZE + MAX_FRAME_SIZE / 254 + 1;  // COBS, no delimiter
@@ -206,6 +217,17 @@ struct ConfigFrame {
   uint16_t max[MAX_LEGS];
 };
 
+struct IdentityFrame {
+  uint8_t version;    // the sender's protocol version
+  uint8_t board;      // BOARD_*
+  uint8_t n_legs;     // legs the firmware was built for
+  uint64_t build_id;  // hash of the sketch's sources and build flags (firmware/Makefile)
+};
+
+struct IdentifyFrame {
+  uint8_t version;  // the sender's protocol version
+};
+
 // Appends the CRC, COBS-encodes `payload` into `out` and adds the delimiter.
 // Returns the wire length. `out` needs MAX_WIRE_SIZE bytes.
 inline size_t finish_frame(uint8_t *payload, size_t length, uint8_t *out) {
@@ -271,11 +293,31 @@ inline size_t encode_config(const ConfigFrame &f, uint8_t *out) {
   return finish_frame(p, CONFIG_HEAD_SIZE + 6 * legs, out);
 }
 
+inline size_t encode_identity(const IdentityFrame &f, uint8_t *out) {
+  uint8_t p[MAX_FRAME_SIZE];
+  p[0] = f.version;
+  p[1] = IDENTITY_TYPE;
+  p[2] = f.board;
+  p[3] = f.n_legs;
+  put_u32(p + 4, static_cast<uint32_t>(f.build_id));
+  put_u32(p + 8, static_cast<uint32_t>(f.build_id >> 32));
+  return finish_frame(p, IDENTITY_SIZE, out);
+}
+
+inline size_t encode_identify(const IdentifyFrame &f, uint8_t *out) {
+  uint8_t p[MAX_FRAME_SIZE];
+  p[0] = f.version;
+  p[1] = IDENTIFY_TYPE;
+  return finish_frame(p, IDENTIFY_SIZE, out);
+}
+
 // Decode result: which frame (if any) a delimited piece held.
 enum DecodeResult {
   DECODED_SENSOR,
   DECODED_COMMAND,
   DECODED_CONFIG,
+  DECODED_IDENTITY,
+  DECODED_IDENTIFY,
   ERROR_COBS,
   ERROR_CRC,
   ERROR_LENGTH,
@@ -287,6 +329,8 @@ struct AnyFrame {
   SensorFrame sensor;
   CommandFrame command;
   ConfigFrame config;
+  IdentityFrame identity;
+  IdentifyFrame identify;
 };
 
 // Decodes the bytes between two delimiters. A frame is returned only if its
@@ -307,6 +351,20 @@ inline DecodeResult decode_frame(const uint8_t *encoded, size_t length, AnyFrame
   uint16_t crc = static_cast<uint16_t>((static_cast<uint16_t>(p[body]) << 8) | p[body + 1]);
   if (crc16_ccitt_false(p, body) != crc) {
     return ERROR_CRC;
+  }
+  if (p[1] == IDENTITY_TYPE) {  // any version: the layout never changes
+    if (body != IDENTITY_SIZE) return ERROR_LENGTH;
+    IdentityFrame &i = f.identity;
+    i.version = p[0];
+    i.board = p[2];
+    i.n_legs = p[3];
+    i.build_id = static_cast<uint64_t>(get_u32(p + 4)) | (static_cast<uint64_t>(get_u32(p + 8)) << 32);
+    return DECODED_IDENTITY;
+  }
+  if (p[1] == IDENTIFY_TYPE) {  // any version: the layout never changes
+    if (body != IDENTIFY_SIZE) return ERROR_LENGTH;
+    f.identify.version = p[0];
+    return DECODED_IDENTIFY;
   }
   if (p[0] != PROTOCOL_VERSION) {
     return ERROR_VERSION;

@@ -17,6 +17,8 @@
 //   sensor seq=1 t_us=2 status=1 safe=0 watchdog=0 rx_errors=0 cmd_seq=0 legs=1:2:3:4,5:6:7:8
 //   command seq=5 heartbeat=7 enable=3 fresh=1 setpoints=2048,100
 //   config seq=1 watchdog_ms=50 period_us=1000 legs=2048:0:4095
+//   identity version=1 board=1 n_legs=1 build=0123456789abcdef
+//   identify version=1
 //   error reason=crc
 #include <cstdio>
 #include <cstdlib>
@@ -177,6 +179,26 @@ int parse_frame(const std::string &line, AnyFrame &f) {
     }
     return DECODED_CONFIG;
   }
+  if (tokens[0] == "identity") {
+    IdentityFrame &i = f.identity;
+    if (!number(field(tokens, "version"), v) || v > 255) return -1;
+    i.version = v;
+    if (!number(field(tokens, "board"), v) || v > 255) return -1;
+    i.board = v;
+    if (!number(field(tokens, "n_legs"), v) || v > 255) return -1;
+    i.n_legs = v;
+    std::string build = field(tokens, "build");
+    if (build.size() != 16) return -1;
+    char *end = nullptr;
+    i.build_id = std::strtoull(build.c_str(), &end, 16);
+    if (*end != 0) return -1;
+    return DECODED_IDENTITY;
+  }
+  if (tokens[0] == "identify") {
+    if (!number(field(tokens, "version"), v) || v > 255) return -1;
+    f.identify.version = v;
+    return DECODED_IDENTIFY;
+  }
   return -1;
 }
 
@@ -215,6 +237,14 @@ std::string format_frame(DecodeResult kind, const AnyFrame &f) {
       std::snprintf(buf, sizeof buf, "%s%u:%u:%u", i ? "," : "", x.safe[i], x.min[i], x.max[i]);
       s += buf;
     }
+  } else if (kind == DECODED_IDENTITY) {
+    const IdentityFrame &x = f.identity;
+    std::snprintf(buf, sizeof buf, "identity version=%u board=%u n_legs=%u build=%016llx", x.version,
+                  x.board, x.n_legs, (unsigned long long)x.build_id);
+    s = buf;
+  } else if (kind == DECODED_IDENTIFY) {
+    std::snprintf(buf, sizeof buf, "identify version=%u", f.identify.version);
+    s = buf;
   } else {
     s = std::string("error reason=") + reason_name(kind);
   }
@@ -224,6 +254,8 @@ std::string format_frame(DecodeResult kind, const AnyFrame &f) {
 size_t encode_any(int kind, const AnyFrame &f, uint8_t *out) {
   if (kind == DECODED_SENSOR) return encode_sensor(f.sensor, out);
   if (kind == DECODED_COMMAND) return encode_command(f.command, out);
+  if (kind == DECODED_IDENTITY) return encode_identity(f.identity, out);
+  if (kind == DECODED_IDENTIFY) return encode_identify(f.identify, out);
   return encode_config(f.config, out);
 }
 

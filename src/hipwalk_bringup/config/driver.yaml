@@ -15,6 +15,8 @@
       late_warn_fraction: 0.01        # WARN when more than this share of a diagnostics window's frames were late
       reconnect_initial_s: 0.1        # first retry delay after the port was lost or failed to open
       reconnect_max_s: 2.0            # the retry delay doubles per failure up to this
+      identity_timeout_ms: 3000.0     # port open but no identity frame from the firmware for this long: refused (ERROR)
+      firmware_build_id: ""           # 16 hex digits: refuse any other build (flash prints it); "": any build of this protocol version
       diagnostics_period_s: 1.0       # /diagnostics period; the WARN counters count over this window
       adc_bits: 10                    # Arduino ADC resolution: sensor counts 0 .. 1023
       dac_bits: 12                    # valve DAC resolution (MCP4922): set-points 0 .. 4095

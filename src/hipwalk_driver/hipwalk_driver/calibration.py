@@ -26,7 +26,7 @@ from hipwalk_control import params as P
 from hipwalk_control.params import ConfigError
 from hipwalk_control.safety import limit_current
 
-from hipwalk_driver import codec
+from hipwalk_driver import codec, identity
 
 DRIVER_FILE = P.DRIVER_FILE
 SECTION = "driver"
@@ -172,6 +172,8 @@ class DriverConfig:
     dac_bits: int
     current_min_a: float
     current_max_a: float
+    identity_timeout_ms: float
+    firmware_build_id: str
     calibration: tuple[LegCalibration, ...]
 
     def __post_init__(self) -> None:
@@ -188,8 +190,15 @@ class DriverConfig:
         _finite(self, "stall_timeout_ms", "late_frame_ms", "late_warn_fraction",
                 "reconnect_initial_s", "reconnect_max_s", "diagnostics_period_s",
                 "current_min_a", "current_max_a")
+        _finite(self, "identity_timeout_ms")
+        _require(isinstance(self.firmware_build_id, str),
+                 f"driver.firmware_build_id must be a string, got {self.firmware_build_id!r}")
+        try:
+            identity.parse_build_id(self.firmware_build_id)
+        except ValueError as exc:
+            raise ConfigError(f"driver.firmware_build_id: {exc} ('' accepts any build)") from exc
         for name in ("stall_timeout_ms", "late_frame_ms", "reconnect_initial_s",
-                     "diagnostics_period_s"):
+                     "diagnostics_period_s", "identity_timeout_ms"):
             _require(getattr(self, name) > 0.0, f"driver.{name} must be > 0, got {getattr(self, name)!r}")
         _require(0.0 <= self.late_warn_fraction <= 1.0, "driver.late_warn_fraction must be in 0..1")
         _require(self.reconnect_max_s >= self.reconnect_initial_s,

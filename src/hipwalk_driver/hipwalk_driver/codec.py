@@ -16,8 +16,11 @@ On the wire every frame is ``COBS(payload + crc) + b"\\x00"``:
   a receiver that lost sync (garbage, a dropped byte) is back in sync at the
   next 0x00, losing at most the frame the damage fell into.
 
-Three frame types: :class:`SensorFrame` (Arduino -> host, one per sample),
-:class:`CommandFrame` and :class:`ConfigFrame` (host -> Arduino).
+Five frame types: :class:`SensorFrame` (Arduino -> host, one per sample),
+:class:`CommandFrame` and :class:`ConfigFrame` (host -> Arduino), and the
+two whose layout is the same in every protocol version (decoded whatever
+their version byte says): :class:`IdentityFrame` (Arduino -> host, at boot
+and on request) and :class:`IdentifyFrame` (host -> Arduino, the request).
 """
 from __future__ import annotations
 
@@ -29,6 +32,13 @@ PROTOCOL_VERSION = 1
 SENSOR_TYPE = 0x53   # 'S'
 COMMAND_TYPE = 0x56  # 'V' (valve)
 CONFIG_TYPE = 0x43   # 'C'
+IDENTITY_TYPE = 0x49  # 'I' (any version)
+IDENTIFY_TYPE = 0x51  # 'Q' (any version)
+#: IdentityFrame.board: the MCU the firmware was built for.
+BOARD_OTHER = 0       # not an AVR build (host test program, emulator)
+BOARD_ATMEGA328P = 1  # Uno, Nano
+BOARD_ATMEGA2560 = 2  # Mega 2560
+BOARD_NAMES = {BOARD_OTHER: "other", BOARD_ATMEGA328P: "atmega328p", BOARD_ATMEGA2560: "atmega2560"}
 MAX_LEGS = 4         # legs one frame can carry
 DELIMITER = b"\x00"
 #: The Arduino refuses a ConfigFrame whose watchdog is longer (a host cannot loosen the failsafe).
@@ -44,6 +54,8 @@ _SENSOR_LEG = struct.Struct("<HHHH")          # p1 p2 piston knee (ADC counts)
 _COMMAND_HEAD = struct.Struct("<BBIBBBB")     # version type seq heartbeat enable fresh n_legs
 _CONFIG_HEAD = struct.Struct("<BBIHHB")       # version type seq watchdog_ms period_us n_legs
 _CONFIG_LEG = struct.Struct("<HHH")           # safe min max (DAC counts)
+_IDENTITY = struct.Struct("<BBBBQ")          # version type board n_legs build_id
+_IDENTIFY = struct.Struct("<BB")              # version type
 _CRC = struct.Struct(">H")
 
 SENSOR_HEAD_SIZE = _SENSOR_HEAD.size   # 20
@@ -284,7 +296,50 @@ class ConfigFrame:
         return bytes(out)
 
 
-Frame = Union[SensorFrame, CommandFrame, ConfigFrame]
+@dataclass(frozen=True)
+class IdentityFrame:
+    """What the firmware is (Arduino -> host): sent at boot and on request.
+
+    Its layout is the same in every protocol version, so a host can name the
+    version a firmware speaks even when it speaks another one.
+
+    Attributes
+    ----------
+    version : int
+        The protocol version the firmware speaks (u8).
+    board : int
+        ``BOARD_*``: the MCU it was built for.
+    n_legs : int
+        Legs it was built for (u8).
+    build_id : int
+        Hash of the sketch's sources and build flags (u64, firmware/Makefile):
+        the same sources and flags give the same value.
+    """
+
+    version: int
+    board: int
+    n_legs: int
+    build_id: int
+
+    def payload(self) -> bytes:
+        for name in ("version", "board", "n_legs"):
+            _check_range(name, getattr(self, name), 8)
+        _check_range("build_id", self.build_id, 64)
+        return _IDENTITY.pack(self.version, IDENTITY_TYPE, self.board, self.n_legs, self.build_id)
+
+
+@dataclass(frozen=True)
+class IdentifyFrame:
+    """The host's request for an :class:`IdentityFrame` (host -> Arduino); any version."""
+
+    version: int = PROTOCOL_VERSION
+
+    def payload(self) -> bytes:
+        _check_range("version", self.version, 8)
+        return _IDENTIFY.pack(self.version, IDENTIFY_TYPE)
+
+
+Frame = Union[SensorFrame, CommandFrame, ConfigFrame, IdentityFrame, IdentifyFrame]
 
 
 def encode(frame: Frame) -> bytes:
@@ -295,18 +350,24 @@ def encode(frame: Frame) -> bytes:
 
 def frame_type(frame: Frame) -> int:
     """The type byte of a frame (SENSOR_TYPE, COMMAND_TYPE or CONFIG_TYPE)."""
-    return {SensorFrame: SENSOR_TYPE, CommandFrame: COMMAND_TYPE, ConfigFrame: CONFIG_TYPE}[type(frame)]
+    return {SensorFrame: SENSOR_TYPE, CommandFrame: COMMAND_TYPE, ConfigFrame: CONFIG_TYPE,
+            IdentityFrame: IDENTITY_TYPE, IdentifyFrame: IDENTIFY_TYPE}[type(frame)]
 
 
 def frame_legs(frame: Frame) -> int:
     """The number of legs a frame carries."""
+    if isinstance(frame, IdentityFrame):
+        return frame.n_legs
+    if isinstance(frame, IdentifyFrame):
+        return 0
     return len(frame.setpoints) if isinstance(frame, CommandFrame) else len(frame.legs)
 
 
 def wire_size(frame_type: int, n_legs: int) -> int:
     """Bytes on the wire of one frame (COBS overhead and delimiter included)."""
     body = {SENSOR_TYPE: SENSOR_HEAD_SIZE + 8 * n_legs, COMMAND_TYPE: COMMAND_HEAD_SIZE + 2 * n_legs,
-            CONFIG_TYPE: CONFIG_HEAD_SIZE + 6 * n_legs}[frame_type] + _CRC.size
+            CONFIG_TYPE: CONFIG_HEAD_SIZE + 6 * n_legs, IDENTITY_TYPE: _IDENTITY.size,
+            IDENTIFY_TYPE: _IDENTIFY.size}[frame_type] + _CRC.size
     return body + body // 254 + 1 + 1
 
 
@@ -326,6 +387,17 @@ def decode_frame(encoded: bytes) -> Frame:
     if crc16_ccitt_false(payload) != crc:
         raise FrameError("crc", f"CRC 0x{crc:04X} does not match the payload")
     version, kind = payload[0], payload[1]
+    if kind == IDENTITY_TYPE:  # any version: the layout never changes
+        if len(payload) != _IDENTITY.size:
+            raise FrameError("length", f"identity frame of {len(payload)} payload bytes, expected "
+                                       f"{_IDENTITY.size}")
+        _, _, board, n_legs, build_id = _IDENTITY.unpack(payload)
+        return IdentityFrame(version, board, n_legs, build_id)
+    if kind == IDENTIFY_TYPE:
+        if len(payload) != _IDENTIFY.size:
+            raise FrameError("length", f"identify frame of {len(payload)} payload bytes, expected "
+                                       f"{_IDENTIFY.size}")
+        return IdentifyFrame(version)
     if version != PROTOCOL_VERSION:
         raise FrameError("version", f"protocol version {version}, expected {PROTOCOL_VERSION}")
     if kind == SENSOR_TYPE:
@@ -434,6 +506,8 @@ class FrameDecoder:
 #   sensor seq=1 t_us=2 status=1 safe=0 watchdog=0 rx_errors=0 cmd_seq=0 legs=1:2:3:4,5:6:7:8
 #   command seq=5 heartbeat=7 enable=3 fresh=1 setpoints=2048,100
 #   config seq=1 watchdog_ms=50 period_us=1000 legs=2048:0:4095
+#   identity version=1 board=1 n_legs=1 build=0123456789abcdef
+#   identify version=1
 
 def to_text(frame: Frame) -> str:
     """The one-line text form of a frame."""
@@ -449,6 +523,11 @@ def to_text(frame: Frame) -> str:
         legs = ",".join(":".join(str(v) for v in leg) for leg in frame.legs)
         return (f"config seq={frame.seq} watchdog_ms={frame.watchdog_ms} "
                 f"period_us={frame.period_us} legs={legs}")
+    if isinstance(frame, IdentityFrame):
+        return (f"identity version={frame.version} board={frame.board} n_legs={frame.n_legs} "
+                f"build={frame.build_id:016x}")
+    if isinstance(frame, IdentifyFrame):
+        return f"identify version={frame.version}"
     raise TypeError(f"not a frame: {frame!r}")
 
 
@@ -463,7 +542,7 @@ def from_text(line: str) -> Frame:
             raise ValueError(f"legs of {width} values expected: {text!r}")
         return out
 
-    n = {k: int(v, 0) for k, v in values.items() if k not in ("legs", "setpoints")}
+    n = {k: int(v, 0) for k, v in values.items() if k not in ("legs", "setpoints", "build")}
     if kind == "sensor":
         return SensorFrame(n["seq"], n["t_us"], n["status"], n["safe"], n["watchdog"],
                            n["rx_errors"], n["cmd_seq"], legs(values["legs"], 4))
@@ -472,4 +551,10 @@ def from_text(line: str) -> Frame:
                             tuple(int(v, 0) for v in values["setpoints"].split(",")))
     if kind == "config":
         return ConfigFrame(n["seq"], n["watchdog_ms"], n["period_us"], legs(values["legs"], 3))
+    if kind == "identity":
+        if len(values["build"]) != 16:
+            raise ValueError(f"build must be 16 hex digits: {values['build']!r}")
+        return IdentityFrame(n["version"], n["board"], n["n_legs"], int(values["build"], 16))
+    if kind == "identify":
+        return IdentifyFrame(n["version"])
     raise ValueError(f"not a frame line: {line!r}")

@@ -43,8 +43,10 @@ standard ``~/change_state`` service):
 * cleanup / shutdown: safe state, port closed.
 
 Inside the configured states the link has its own explicit states
-(:class:`hipwalk_driver.link.LinkState`: disconnected -> waiting ->
-streaming, stalled), reported in the diagnostics. Unplugging the port is
+(:class:`hipwalk_driver.link.LinkState`: disconnected -> identifying ->
+waiting -> streaming, stalled; refused when the firmware's identity is not
+this host's protocol version, leg count or ``driver.firmware_build_id``),
+reported in the diagnostics. Unplugging the port is
 logged, reported as ERROR and retried with backoff; streaming resumes when
 the port is back, without a restart. Stamps: see :mod:`hipwalk_driver.link`.
 """

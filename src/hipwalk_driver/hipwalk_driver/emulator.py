@@ -86,6 +86,8 @@ _U32 = 0xFFFFFFFF
 DEFAULT_SAFE_FRACTION = 0.5
 #: A process stopped for longer than this (s) resynchronises instead of catching up.
 RESYNC_AFTER_S = 1.0
+#: The emulator's build identity in its identity frame (no firmware build: no hash).
+EMULATOR_BUILD_ID = 0
 
 
 @dataclass(frozen=True)
@@ -222,6 +224,9 @@ class ArduinoEmulator:
         self._host_spoke = False
         self._silent_s = 0.0
         self._awaiting: int | None = None
+        #: What the identity frame says (tests replace it to play another firmware).
+        self.identity = codec.IdentityFrame(codec.PROTOCOL_VERSION, codec.BOARD_OTHER, n_legs,
+                                            EMULATOR_BUILD_ID)
         self._reset_arduino()
 
     # --- Arduino state ----------------------------------------------------------
@@ -238,6 +243,7 @@ class ArduinoEmulator:
         self._last_command_t_us = [None] * self.n_legs
         self._last_command_wall_ns = [None] * self.n_legs
         self._prev_safe_mask = self.supervisor.safe_mask
+        self._identity_due = True  # the firmware's setup() sends it at boot
 
     @property
     def t_us(self) -> int:
@@ -504,6 +510,7 @@ class ArduinoEmulator:
         # 2. The watchdog.
         self.supervisor.tick(t_wire)
         self._record_transitions(wall_ns, "watchdog")
+        self._send_identity_if_due(now)
         # 3. Sample, send.
         frame = codec.SensorFrame(
             seq=self._seq & _U32, t_us=t_wire,
@@ -570,7 +577,26 @@ class ArduinoEmulator:
         return self.driver.calibration[leg].to_adc(p1_pa, p2_pa, piston_m, theta2_rad,
                                                    self.driver.adc_bits)
 
+    def _identity_frame_handled(self, frame: codec.Frame) -> bool:
+        """True if ``frame`` is about the identity: a request is answered at this tick (as
+        the firmware answers it from ``loop()``), an identity frame from the host refused."""
+        if isinstance(frame, codec.IdentifyFrame):
+            self._identity_due = True
+            return True
+        if isinstance(frame, codec.IdentityFrame):
+            self._rx_errors += 1  # the host never sends one
+            return True
+        return False
+
+    def _send_identity_if_due(self, now_us: int) -> None:
+        """Send :attr:`identity` after the boot or a request (faults apply, as to any frame)."""
+        if self._identity_due:
+            self._identity_due = False
+            self._send(codec.encode(self.identity), now_us)
+
     def _apply(self, frame: codec.Frame, t_wire: int, wall_ns: int) -> None:
+        if self._identity_frame_handled(frame):
+            return
         if isinstance(frame, codec.ConfigFrame):
             if frame.period_us != self.period_us:
                 self._rx_errors += 1  # the emulated plant runs at control.rate_hz only

@@ -3,10 +3,24 @@
 :class:`SerialLink` owns the port (pyserial) and a reader thread with
 explicit states (:class:`LinkState`)::
 
-    DISCONNECTED --open ok--> WAITING --valid frame--> STREAMING
-         ^                       |                      |   ^
-         |                       +--no frame for stall_timeout--> STALLED
+    DISCONNECTED --open ok--> IDENTIFYING --identity taken--> WAITING --valid frame--> STREAMING
+         ^                       |                              |                      |   ^
+         |                       +--identity refused, or none-->REFUSED                |   |
+         |                          for identity_timeout_ms        +--no frame for stall_timeout--> STALLED
          +--read/write error (unplugged): log, retry with backoff (doubling)
+
+* After every (re)open the link asks for the firmware's identity
+  (:class:`~hipwalk_driver.codec.IdentifyFrame`, again every
+  :data:`IDENTIFY_RETRY_S` until one arrives) and sends nothing else until
+  an :class:`~hipwalk_driver.codec.IdentityFrame` is taken
+  (:func:`hipwalk_driver.identity.refusal`: the host's protocol version,
+  this link's leg count, and ``driver.firmware_build_id`` when set). A
+  refused identity, or none within ``driver.identity_timeout_ms``, leaves the
+  link REFUSED: no configuration and no command is ever sent, so the
+  firmware keeps every valve at its safe state (unconfigured, it ignores
+  commands), and the diagnostics say why (ERROR). Sensor frames are not
+  published until the identity is taken. An identity frame arriving later
+  (the Arduino's boot) is checked again.
 
 * Every valid sensor frame becomes a :class:`Sample` (SI values through the
   calibration, a ROS-time stamp, the published sequence) handed to
@@ -60,7 +74,7 @@ from typing import Callable
 import serial
 
 from hipwalk_control import safety
-from hipwalk_driver import codec
+from hipwalk_driver import codec, identity
 from hipwalk_driver.calibration import SENSORS, DriverConfig, sanitize_current
 
 _U32 = 0xFFFFFFFF
@@ -74,13 +88,17 @@ LOG_THROTTLE_S = 1.0
 #: follow them (0.1 s at 1 kHz): the Arduino restarted and was configured again
 #: before a frame of its unconfigured start got through (see _sequence_verdict).
 RESYNC_FRAMES = 100
+#: While no identity frame has arrived, the request is sent again this often (s).
+IDENTIFY_RETRY_S = 0.2
 
 OK, WARN, ERROR = 0, 1, 2  # the levels of diagnostic_msgs/DiagnosticStatus
 
 
 class LinkState(str, enum.Enum):
     DISCONNECTED = "disconnected"  # port not open; retrying with backoff
-    WAITING = "waiting"            # port open, no valid frame yet
+    IDENTIFYING = "identifying"    # port open, waiting for the firmware's identity frame
+    REFUSED = "refused"            # the firmware's identity refused (or none came): nothing sent
+    WAITING = "waiting"            # port open, identity taken, no valid frame yet
     STREAMING = "streaming"        # valid frames arriving
     STALLED = "stalled"            # port open, no valid frame for stall_timeout_ms
 
@@ -190,6 +208,10 @@ class LinkCounters:
     arduino_rx_errors: int = 0      # frames the Arduino refused (its own counter, since its reset)
     consumer_errors: int = 0        # exceptions raised by on_sample
     internal_errors: int = 0        # unexpected exceptions in the reader thread
+    identify_requests: int = 0      # IdentifyFrames sent
+    identities: int = 0             # IdentityFrames received
+    identities_refused: int = 0     # ... of which refused (another version, build or leg count)
+    unidentified_frames: int = 0    # sensor frames before the identity was taken: not published
 
 
 class SerialLink:
@@ -269,6 +291,9 @@ class SerialLink:
         self._ever_opened = False
         self._last_arduino_rx_errors: int | None = None
         self._last_watchdog_mask = 0
+        self.identity: codec.IdentityFrame | None = None  # the last identity frame received
+        self.identity_refusal = ""        # why the firmware was refused ('' if it was not)
+        self._identify_sent_at = -1.0
         self._enabled = [False] * n_legs
         self._command_current = [None] * n_legs   # last current sent per leg (A), None: safe
         self._command_at = [None] * n_legs        # link clock (s) of the last fresh command
@@ -410,7 +435,9 @@ class SerialLink:
             self._decoder.reset()
             self._clock.reset()
             self._last_arduino_rx_errors = None
-            self.state = LinkState.WAITING
+            self.state = LinkState.IDENTIFYING
+            self.identity = None
+            self.identity_refusal = ""
             self._opened_at = self._last_valid_at = self._monotonic()
             self._config_sent_generation = -1  # send the configuration again
             if self._ever_opened:
@@ -420,8 +447,9 @@ class SerialLink:
             self._ever_opened = True
             self.last_error = ""
         self._log("info", f"opened {config.port} at {config.baud} baud"
-                          f"{' (reconnected)' if retried or self.counters.reconnects else ''}")
-        self._send_config()
+                          f"{' (reconnected)' if retried or self.counters.reconnects else ''}"
+                          f"; asking the firmware's identity")
+        self._send_identify()
         return True
 
     def _lost(self, exc: Exception) -> None:
@@ -458,6 +486,13 @@ class SerialLink:
                 - before_framing
             self.counters.bytes_discarded += decoder.bytes_discarded - before_discarded
         for frame in frames:
+            if isinstance(frame, codec.IdentityFrame):
+                self._on_identity(frame)
+                continue
+            if not self.identified:
+                with self._lock:
+                    self.counters.unidentified_frames += 1
+                continue
             if not isinstance(frame, codec.SensorFrame) or len(frame.legs) != self.n_legs:
                 with self._lock:
                     self.counters.wrong_frames += 1
@@ -476,6 +511,43 @@ class SerialLink:
                     first = self.counters.consumer_errors == 1
                 if first:
                     self._log("error", f"sample consumer failed: {exc!r} (counted, not repeated)")
+
+    @property
+    def identified(self) -> bool:
+        """False from the opening of the port until the firmware's identity is taken (and
+        while it is refused); see the module."""
+        return self.state not in (LinkState.IDENTIFYING, LinkState.REFUSED)
+
+    def _on_identity(self, frame: codec.IdentityFrame) -> None:
+        """Check an identity frame; take it (configure) or refuse it (send nothing more)."""
+        reason = identity.refusal(frame, n_legs=self.n_legs,
+                                  build_id=identity.parse_build_id(self.config.firmware_build_id))
+        with self._lock:
+            self.counters.identities += 1
+            was = self.state
+            repeated = reason == self.identity_refusal and was == LinkState.REFUSED
+            self.identity = frame
+            self.identity_refusal = reason
+            if reason:
+                self.counters.identities_refused += 1
+                self.state = LinkState.REFUSED
+            elif was in (LinkState.IDENTIFYING, LinkState.REFUSED):
+                self.state = LinkState.WAITING
+                self._last_valid_at = self._monotonic()
+        if reason:
+            if not repeated:
+                self._log("error", f"firmware on {self.config.port} refused: {reason}; nothing "
+                                   f"but identity requests is sent to it, its valves stay safe")
+        elif was in (LinkState.IDENTIFYING, LinkState.REFUSED):
+            self._log("info", f"firmware on {self.config.port}: {identity.describe(frame)}")
+            self._send_config()
+
+    def _send_identify(self) -> None:
+        with self._lock:
+            self._identify_sent_at = self._monotonic()
+        if not self._write(codec.encode(codec.IdentifyFrame())):
+            with self._lock:
+                self.counters.identify_requests += 1
 
     def _sequence_verdict(self, frame: codec.SensorFrame) -> str:
         """What ``frame`` is to the stream, by its ``seq`` and status (lock held).
@@ -631,6 +703,22 @@ class SerialLink:
     def _supervise(self) -> None:
         now = self._monotonic()
         with self._lock:
+            timed_out = (self.state == LinkState.IDENTIFYING and now - self._opened_at
+                         > self.config.identity_timeout_ms * 1e-3)
+            if timed_out:
+                self.state = LinkState.REFUSED
+                self.identity_refusal = (f"no identity frame within "
+                                         f"{self.config.identity_timeout_ms:g} ms (a firmware "
+                                         f"without one, or none running: flash it)")
+            ask = (self.identity is None and self.state in (LinkState.IDENTIFYING,
+                                                            LinkState.REFUSED)
+                   and now - self._identify_sent_at >= IDENTIFY_RETRY_S)
+        if timed_out:
+            self._log("error", f"firmware on {self.config.port} refused: {self.identity_refusal};"
+                               f" still asking, nothing else is sent, its valves stay safe")
+        if ask and self._port is not None:
+            self._send_identify()
+        with self._lock:
             if self.state in (LinkState.WAITING, LinkState.STREAMING) and \
                     now - self._last_valid_at > self.config.stall_timeout_ms * 1e-3:
                 self.state = LinkState.STALLED
@@ -638,7 +726,7 @@ class SerialLink:
                 stalled = True
             else:
                 stalled = False
-            changed = self._config_sent_generation != self._config_generation
+            changed = self._config_sent_generation != self._config_generation and self.identified
         if stalled:
             self._log("error", f"no valid frame from {self.config.port} for "
                                f"{self.config.stall_timeout_ms:g} ms: stream stalled")
@@ -698,6 +786,8 @@ class SerialLink:
     def _send_config(self, retry: bool = False) -> None:
         now = self._monotonic()
         with self._lock:
+            if not self.identified:
+                return  # an unknown firmware gets nothing but identity requests
             if retry and now - self._config_sent_at < CONFIG_RETRY_S:
                 return
             self._config_sent_at = now
@@ -726,12 +816,15 @@ class SerialLink:
         str
             '' if sent as asked; 'non-finite' (the leg was sent to its safe
             state instead), 'clamped' (the current was limited), or why
-            nothing was sent: 'no port', 'write timeout' (the port had no
-            room for the frame within its write timeout), 'write failed' (the
-            port is lost).
+            nothing was sent: 'unidentified' (the firmware's identity was not
+            taken), 'no port', 'write timeout' (the port had no room for the
+            frame within its write timeout), 'write failed' (the port is lost).
         """
         value, problem = sanitize_current(current_a, self.config)
         with self._lock:
+            if not self.identified:
+                self.counters.commands_unsent += 1
+                return "unidentified"
             config = self.config
             if value is None:
                 self.counters.commands_invalid += 1
@@ -758,6 +851,8 @@ class SerialLink:
         with self._lock:
             self._enabled = [False] * self.n_legs
             self._command_current = [None] * self.n_legs
+            if not self.identified:
+                return False  # nothing to an unknown firmware (it holds its valves safe)
             frame = self._command_frame(fresh_mask=0, sequence=self._last_published or 0,
                                         config=self.config)
         return self._write(codec.encode(frame)) == ""
@@ -797,7 +892,8 @@ class SerialLink:
                                      for t in self._command_at),
                 clock_offset_ms=(None if self._clock.min_delay_ns is None
                                  else self._clock.min_delay_ns * 1e-6),
-                monotonic_s=now)
+                monotonic_s=now, identity=self.identity,
+                identity_refusal=self.identity_refusal)
 
 
 @dataclass(frozen=True)
@@ -816,6 +912,8 @@ class LinkSnapshot:
     clock_offset_ms: float | None
     monotonic_s: float = 0.0
     last_refused: str = ""          # the last out-of-range ADC count (SerialLink.last_refused)
+    identity: codec.IdentityFrame | None = None  # the firmware's last identity frame
+    identity_refusal: str = ""      # why it was refused (SerialLink.identity_refusal)
 
 
 @dataclass(frozen=True)
@@ -860,6 +958,13 @@ def diagnose(now: LinkSnapshot, before: LinkSnapshot | None, config: DriverConfi
     elif now.state == LinkState.WAITING:
         problems.append("port open, waiting for the first frame")
         level = WARN
+    elif now.state == LinkState.IDENTIFYING:
+        problems.append("port open, waiting for the firmware's identity")
+        level = WARN
+    elif now.state == LinkState.REFUSED:
+        level = ERROR
+        problems.append(f"firmware refused: {now.identity_refusal}; nothing but identity "
+                        f"requests is sent to it, its valves stay safe")
     if w["wrong_frames"]:
         level = ERROR
         problems.append(f"{w['wrong_frames']} frame(s) refused: {now.last_error}")
@@ -906,6 +1011,14 @@ def diagnose(now: LinkSnapshot, before: LinkSnapshot | None, config: DriverConfi
                                                     "adc_out_of_range", "arduino_resets")]
     if now.last_refused:
         values.append(("last_adc_out_of_range", now.last_refused))
+    if now.identity is not None:
+        values += [("firmware_protocol_version", str(now.identity.version)),
+                   ("firmware_board", codec.BOARD_NAMES.get(now.identity.board,
+                                                            str(now.identity.board))),
+                   ("firmware_legs", str(now.identity.n_legs)),
+                   ("firmware_build_id", identity.format_build_id(now.identity.build_id))]
+    if now.identity_refusal:
+        values.append(("firmware_refused", now.identity_refusal))
     values.append(("ms_since_last_valid_frame", f"{now.since_valid_ms:.1f}"))
     if now.clock_offset_ms is not None:
         # Least (receive - stamp) seen: drifts when the Arduino's crystal and the host clock differ.

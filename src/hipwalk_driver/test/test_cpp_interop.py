@@ -55,7 +55,11 @@ def test_the_sketch_compiles_against_host_stubs_of_the_arduino_api(tmp_path):
 def random_frame(rng: random.Random) -> C.Frame:
     n = rng.randint(1, C.MAX_LEGS)
     u = lambda bits: rng.choice((0, (1 << bits) - 1, rng.getrandbits(bits)))  # noqa: E731
-    kind = rng.randrange(3)
+    kind = rng.randrange(5)
+    if kind == 3:
+        return C.IdentityFrame(u(8), u(8), u(8), u(64))
+    if kind == 4:
+        return C.IdentifyFrame(u(8))
     if kind == 0:
         return C.SensorFrame(u(32), u(32), u(8), u(8), u(8), u(16), u(32),
                              tuple(tuple(u(16) for _ in range(4)) for _ in range(n)))

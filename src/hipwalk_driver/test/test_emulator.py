@@ -46,12 +46,31 @@ def test_frames_carry_sequence_and_the_wrapping_microsecond_clock(emulator):
     os.set_blocking(emulator._slave, False)
     for _ in range(5):
         emulator.tick()
-    frames = read_frames(emulator, expected=5)
+    identity, *frames = read_frames(emulator, expected=6)
+    assert identity == emulator.identity  # at boot, before the first sample, as setup() does
     assert [f.seq for f in frames] == [0, 1, 2, 3, 4]
     # start_us = 2^32 - 2000: the third sample is at 0 after the wrap.
     assert [f.t_us for f in frames] == [(1 << 32) - 2000, (1 << 32) - 1000, 0, 1000, 2000]
     assert all(f.safe_mask == 1 and not f.status & codec.STATUS_CONFIGURED for f in frames)
     assert emulator.link.is_symlink() and os.path.realpath(emulator.link) == emulator.slave_name
+
+
+def test_an_identify_request_is_answered_at_the_next_tick_and_an_identity_from_the_host_refused(
+        emulator):
+    os.set_blocking(emulator._slave, False)
+    emulator.tick()
+    assert isinstance(read_frames(emulator, expected=2)[0], codec.IdentityFrame)  # the boot's
+    emulator.identity = codec.IdentityFrame(2, codec.BOARD_ATMEGA328P, 1, 0x0123456789ABCDEF)
+    os.write(emulator._slave, codec.encode(codec.IdentifyFrame()))
+    emulator.tick()
+    emulator.tick()
+    answer, first, second = read_frames(emulator, expected=3)
+    assert answer == emulator.identity  # any version: the layout never changes
+    assert isinstance(first, codec.SensorFrame) and first.rx_errors == 0
+    os.write(emulator._slave, codec.encode(emulator.identity))  # the host never sends one
+    emulator.tick()
+    (frame,) = read_frames(emulator, expected=1)
+    assert isinstance(frame, codec.SensorFrame) and frame.rx_errors == 1
 
 
 def test_the_cylinder_end_caps_stop_the_piston_and_keep_the_gas_consistent(emulator):

@@ -380,8 +380,17 @@ class Stream:
                                now_ns=lambda: round(self.t_s * 1e9),
                                log=lambda level, message: self.logs.append((level, message)),
                                serial_factory=self._open, monotonic=lambda: self.t_s)
-        self.link._step()  # opens the port and sends the configuration
+        self.link._step()  # opens the port and asks the firmware's identity
+        assert self.link.state == LinkState.IDENTIFYING and self.configs_sent() == 0
+        self.identify()  # the identity taken: the configuration is sent
         assert self.link.state == LinkState.WAITING and self.configs_sent() == 1
+
+    def identify(self, frame: codec.IdentityFrame | None = None) -> None:
+        """The firmware answers the link's identity request (one reader step)."""
+        frame = frame or codec.IdentityFrame(codec.PROTOCOL_VERSION, codec.BOARD_OTHER,
+                                             self.link.n_legs, 0)
+        self.ports[-1].chunks.append(codec.encode(frame))
+        self.link._step()
 
     def _open(self, port: str, baud: int) -> ScriptedPort:
         self.ports.append(ScriptedPort())
@@ -403,7 +412,9 @@ class Stream:
         assert self.link.state == LinkState.DISCONNECTED
         self.wait(self.driver.reconnect_max_s)
         self.link._step()
-        assert self.link.state == LinkState.WAITING and len(self.ports) >= 2
+        assert self.link.state == LinkState.IDENTIFYING and len(self.ports) >= 2
+        self.identify()
+        assert self.link.state == LinkState.WAITING
 
     def sent(self) -> list:
         frames = []
@@ -600,3 +611,111 @@ def test_an_arduino_alternating_restarts_gets_throttled_lines_and_configurations
     assert stream.configs_sent() <= 1 + math.ceil(0.5 / CONFIG_RETRY_S) + 1
     sequences = stream.sequences()
     assert sequences == list(range(sequences[0], sequences[0] + len(sequences)))
+
+
+# --- The firmware's identity -------------------------------------------------------------
+
+class Unidentified(Stream):
+    """A Stream whose port is open and whose firmware has not answered yet."""
+
+    def __init__(self, firmware_build_id: str = "", identity_timeout_ms: float = 3000.0) -> None:
+        self.t_s = 1000.0
+        self.driver = dataclasses.replace(load_driver_config(), port="/dev/scripted",
+                                          stall_timeout_ms=60_000.0,
+                                          firmware_build_id=firmware_build_id,
+                                          identity_timeout_ms=identity_timeout_ms)
+        self.ports = []
+        self.samples = []
+        self.logs = []
+        self.link = SerialLink(self.driver, 1, 1000, [CENTRE_A], self.samples.append,
+                               now_ns=lambda: round(self.t_s * 1e9),
+                               log=lambda level, message: self.logs.append((level, message)),
+                               serial_factory=self._open, monotonic=lambda: self.t_s)
+        self.link._step()
+        assert self.link.state == LinkState.IDENTIFYING
+
+    def requests(self) -> int:
+        return sum(isinstance(f, codec.IdentifyFrame) for f in self.sent())
+
+
+def assert_nothing_but_requests_sent(stream: Stream) -> None:
+    assert stream.sent() and all(isinstance(f, codec.IdentifyFrame) for f in stream.sent())
+
+
+def test_another_protocol_version_is_refused_and_nothing_but_identity_requests_is_sent():
+    stream = Unidentified()
+    stream.identify(codec.IdentityFrame(2, codec.BOARD_ATMEGA328P, 1, 0x0123456789ABCDEF))
+    assert stream.link.state == LinkState.REFUSED
+    reason = "the firmware speaks protocol version 2, this host needs version 1"
+    assert stream.link.identity_refusal == reason
+    stream.feed(*(sensor_frame(k) for k in range(20)))
+    assert stream.link.command(0, 0.014, True, 0) == "unidentified"
+    assert not stream.link.disable()
+    assert not stream.samples and stream.link.counters.unidentified_frames == 20
+    assert_nothing_but_requests_sent(stream)
+    assert len(stream.lines("error", reason)) == 1, stream.logs
+    stream.identify(codec.IdentityFrame(2, codec.BOARD_ATMEGA328P, 1, 0x0123456789ABCDEF))
+    assert len(stream.lines("error", reason)) == 1, "the same refusal logged again"
+    (report, leg) = diagnose(stream.link.snapshot(), None, stream.driver, ["hip"], True)
+    assert report.level == ERROR and f"firmware refused: {reason}" in report.message
+    values = dict(report.values)
+    assert (values["firmware_protocol_version"], values["firmware_build_id"]) == (
+        "2", "0123456789abcdef")
+    assert leg.level == ERROR  # active, valve state unknown
+
+
+def test_the_expected_build_is_taken_and_any_other_refused():
+    stream = Unidentified(firmware_build_id="0123456789abcdef")
+    stream.identify(codec.IdentityFrame(1, codec.BOARD_ATMEGA328P, 1, 0x0123456789ABCDEE))
+    assert stream.link.state == LinkState.REFUSED and stream.configs_sent() == 0
+    assert stream.link.identity_refusal == ("the firmware is build 0123456789abcdee, expected "
+                                            "build 0123456789abcdef")
+    stream.identify(codec.IdentityFrame(1, codec.BOARD_ATMEGA328P, 2, 0x0123456789ABCDEF))
+    assert stream.link.identity_refusal == ("the firmware was built for 2 leg(s), this host "
+                                            "serves 1")
+    # The board reflashed and restarted: its boot identity is checked again, and taken.
+    stream.identify(codec.IdentityFrame(1, codec.BOARD_ATMEGA328P, 1, 0x0123456789ABCDEF))
+    assert stream.link.state == LinkState.WAITING and stream.configs_sent() == 1
+    stream.feed(*(sensor_frame(k) for k in range(5)))
+    assert stream.sequences() == [0, 1, 2, 3, 4] and stream.link.state == LinkState.STREAMING
+    assert stream.link.command(0, 0.014, True, 4) == ""
+
+
+def test_no_identity_within_the_timeout_is_refused_and_the_request_repeated():
+    stream = Unidentified(identity_timeout_ms=500.0)
+    for _ in range(10):  # 1 s of silence, one reader step every 0.1 s
+        stream.wait(0.1)
+        stream.link._step()
+    assert stream.link.state == LinkState.REFUSED
+    assert "no identity frame within 500 ms" in stream.link.identity_refusal
+    # Asked at the opening and every IDENTIFY_RETRY_S (0.2 s) since: 1 + 5 requests.
+    assert stream.requests() == 6 and stream.configs_sent() == 0
+    assert len(stream.lines("error", "no identity frame within 500 ms")) == 1
+    stream.identify()  # a firmware that came up late
+    assert stream.link.state == LinkState.WAITING and stream.configs_sent() == 1
+
+
+def test_the_emulator_answers_the_identity_and_a_refused_one_keeps_its_valves_safe(tmp_path):
+    config = load_config()
+    driver = load_driver_config()
+    emulator = ArduinoEmulator(config, driver, n_legs=1, link=tmp_path / "arduino")
+    emulator.identity = codec.IdentityFrame(2, codec.BOARD_OTHER, 1, 0)
+    port = emulator.start()
+    link = SerialLink(dataclasses.replace(driver, port=port), 1, emulator.period_us, [CENTRE_A],
+                      lambda sample: None)
+    link.start()
+    try:
+        wait_for(lambda: link.state == LinkState.REFUSED, 10.0, "the refusal")
+        ticks = emulator.counters.ticks
+        wait_for(lambda: emulator.counters.ticks > ticks + 100, 10.0, "100 more ticks")
+        assert link.command(0, 0.014, True, 0) == "unidentified"
+        assert emulator.counters.configs == 0 and emulator.counters.commands == 0
+        assert emulator.supervisor.safe_mask == 1 and not emulator.supervisor.configured
+        assert link.counters.frames == 0 and link.counters.identities_refused >= 1
+        emulator.identity = codec.IdentityFrame(1, codec.BOARD_OTHER, 1, 0)
+        emulator.control("unplug 0.2 reset")  # restarted with a firmware of this version
+        wait_for(lambda: link.state == LinkState.STREAMING, 10.0, "the stream")
+        assert emulator.counters.configs >= 1
+    finally:
+        link.stop()
+        emulator.stop()
