@@ -2,9 +2,9 @@
 
 ROS-free. It opens a pty, speaks protocol version 1 (docs/PROTOCOL.md) on
 it exactly as the firmware does, and stands in for the rig: the sensors are
-those of :class:`hipwalk_sim.simulated_leg.SimulatedLeg` (truth plant,
-sensor noise, ADC quantisation of sim.yaml), turned into ADC counts with the
-inverse of driver.yaml's calibration, and the valve set-point it receives
+those of :class:`hipwalk_sim.simulated_leg.SimulatedLeg` (truth plant and
+sensor noise of sim.yaml), turned into ADC counts once, with the inverse of
+driver.yaml's calibration (rounded and clipped to the ADC), and the valve set-point it receives
 (DAC counts) is turned back into a valve current with the inverse of the
 valve calibration and drives the plant. So the real driver, through real
 serial I/O, runs the full graph::
@@ -49,6 +49,10 @@ Faults, switchable at run time (methods, or datagrams on ``--control``):
   S x rate_hz periods, which never take less than S seconds of wall clock);
 * ``clear``: no fault.
 
+Rig actions (what a person does to the rig by hand, for ``calibrate``;
+:mod:`hipwalk_driver.rig`): ``supply on|off``, ``piston L
+retracted|extended|free``, ``knee L stop|ANGLE|free``, ``gauge L C PA|off``.
+
 Every safe-state transition of a leg is an :class:`ValveEvent`, with the
 time since that leg's last valid command on the emulator's clock and on the
 wall clock (``--events`` writes them as JSON lines): that is how the
@@ -77,6 +81,7 @@ from typing import Callable
 
 from hipwalk_control.params import Config, ConfigError, kernel_params, load_config
 from hipwalk_driver import codec
+from hipwalk_driver import rig
 from hipwalk_driver.calibration import DriverConfig, load_driver_config
 from hipwalk_driver.simavr import HOST_GONE_S  # (one rule for both harnesses)
 from hipwalk_driver.supervisor import ValveSupervisor
@@ -200,6 +205,7 @@ class ArduinoEmulator:
         self._act = kernel_params(config.actuator)
         self._new_plant = lambda leg: SimulatedLeg(config, config.sim.seed + leg)
         self._plants = [self._new_plant(i) for i in range(n_legs)]
+        self.rig = rig.RigState(config, n_legs)  # human actions on the rig (calibrate's steps)
         self._default_safe = round(((1 << driver.dac_bits) - 1) * DEFAULT_SAFE_FRACTION + 0.5)
         self.events: list[ValveEvent] = []
         self.counters = EmulatorCounters()
@@ -345,6 +351,8 @@ class ArduinoEmulator:
                 self.clear_faults()
             elif name == "quit" and not args:
                 self.request_stop()
+            elif name in rig.COMMANDS:
+                self.rig.control(name, args)
             else:
                 return f"unknown command {line!r}"
         except ValueError as exc:
@@ -557,6 +565,7 @@ class ArduinoEmulator:
         current = None if dac_counts is None else self.driver.calibration[leg].valve.to_current(dac_counts)
         try:
             self._plants[leg].advance(current)
+            self.rig.hold(leg, self._plants[leg].state)
             self._end_stops(leg)
         except ValueError as exc:
             self._plant_failure(leg, exc)
@@ -566,7 +575,9 @@ class ArduinoEmulator:
         return self._sample(leg)
 
     def _sample(self, leg: int) -> tuple[int, int, int, int]:
-        piston_m, theta2_rad, p1_pa, p2_pa = self._plants[leg].sample()
+        # One ADC, the calibration's: the sim's own quantisation (sim.yaml's ranges) on top
+        # would put a calibration other than that grid up to half a count off its own inverse.
+        piston_m, theta2_rad, p1_pa, p2_pa = self._plants[leg].sample_analog()
         return self.driver.calibration[leg].to_adc(p1_pa, p2_pa, piston_m, theta2_rad,
                                                    self.driver.adc_bits)
 
@@ -711,7 +722,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--link", help="symlink to the pty, kept across unplug (e.g. /tmp/hipwalk_arduino)")
     parser.add_argument("--events", help="write valve safe-state events (JSON lines) to this file")
     parser.add_argument("--control", help="Unix datagram socket for fault commands "
-                                          "(corrupt P | drop P | stall S | unplug S [reset] | clear | quit)")
+                                          "(corrupt P | drop P | stall S | unplug S [reset] | clear | quit) "
+                                          "and rig actions (supply on|off | piston L "
+                                          "retracted|extended|free | knee L stop|ANGLE|free | "
+                                          "gauge L C PA|off)")
     parser.add_argument("--driver-config", help="driver.yaml to take the calibration from "
                                                 "(default: the installed one)")
     parser.add_argument("--start-us", type=int, default=0,

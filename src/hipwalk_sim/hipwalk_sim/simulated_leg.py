@@ -64,6 +64,20 @@ class SimulatedLeg:
         return sample_sensors(self.state, noise[0], noise[1], noise[2], noise[3],
                               self._sensors, self._act, False)
 
+    def sample_analog(self) -> tuple[float, float, float, float]:
+        """The sensors before any ADC: piston (m), knee (rad), P1, P2 (Pa), truth plus noise.
+
+        The same draws as :meth:`sample` (one row of four), without its
+        quantisation onto sim.yaml's ranges: for a caller whose ADC is its
+        own (the Arduino emulator's calibration).
+        """
+        noise = self._rng.standard_normal(4)
+        x, th2, p1, p2 = sample_sensors(self.state, 0.0, 0.0, 0.0, 0.0, self._sensors,
+                                        self._act, True)
+        s = self._sensors
+        return (x + s.position_noise_m * noise[0], th2 + s.knee_noise_rad * noise[1],
+                p1 + s.pressure_noise_pa * noise[2], p2 + s.pressure_noise_pa * noise[3])
+
     def advance(self, valve_current_a: float | None) -> None:
         """One control period with the valve current held; ``None`` is the safe state."""
         if valve_current_a is None or not math.isfinite(valve_current_a):
