@@ -22,6 +22,7 @@ setup(
             "arduino_emulator = hipwalk_driver.emulator:main",
             "arduino_simavr = hipwalk_driver.simavr:main",
             "flash = hipwalk_driver.flash:main",
+            "calibrate = hipwalk_driver.calibrate:main",
         ],
     },
 )
