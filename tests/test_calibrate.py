@@ -129,7 +129,9 @@ def test_the_file_says_when_where_and_which_board(calibrated):
     record = P.load_sections([calibrated["output"]])["calibration_record"]
     assert record["port"] == str(calibrated["link"])
     assert record["device"].startswith("/dev/pts/")
-    assert "no identity frame" in record["board_identity"]
+    # The emulator's identity frame (protocol version 1, no board of its own, its legs).
+    assert record["board_identity"].startswith("protocol version 1,"), record["board_identity"]
+    assert "1 leg(s), build" in record["board_identity"], record["board_identity"]
     assert isinstance(record["date_utc"], str) and record["date_utc"].endswith("+00:00")
     assert record["legs"] == 1
     assert 2000 < record[LEG]["valve_centre_counts"] < 2100

@@ -75,7 +75,7 @@ ENABLE_SAMPLES = 200
 #: Units a typed value may carry, to SI.
 PRESSURE_UNITS = {"pa": 1.0, "kpa": 1e3, "bar": 1e5}
 ANGLE_UNITS = {"rad": 1.0, "deg": np.pi / 180.0}
-IDENTITY_UNKNOWN = "not reported: protocol version 1 has no identity frame"
+IDENTITY_UNKNOWN = "not reported: no identity frame was received"
 
 
 class Refused(Exception):
@@ -402,12 +402,17 @@ class Steps:
 
 # --- the file -----------------------------------------------------------------
 
-def board_identity(port: str) -> dict[str, str]:
-    """What is known of the board on ``port``: its device and, for USB, its descriptors."""
+def board_identity(port: str, frame: codec.IdentityFrame | None = None) -> dict[str, str]:
+    """What is known of the board on ``port``: its device, the firmware's identity frame
+    (protocol version, board, legs, build; :mod:`hipwalk_driver.identity`) and, for USB,
+    its descriptors."""
     from serial.tools import list_ports
 
+    from hipwalk_driver.identity import describe
+
     device = os.path.realpath(port)
-    found = {"device": device, "board_identity": IDENTITY_UNKNOWN,
+    found = {"device": device,
+             "board_identity": describe(frame) if frame is not None else IDENTITY_UNKNOWN,
              "usb": "none (not a USB serial device)"}
     for info in list_ports.comports():
         if os.path.realpath(info.device) == device and info.vid is not None:
@@ -533,7 +538,7 @@ def run(options: argparse.Namespace, out: TextIO) -> int:
     checked_config(base_section, results)
     date = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     text = calibration_document(results, options.port, os.path.abspath(base_path),
-                                board_identity(options.port), date)
+                                board_identity(options.port, rig.link.identity), date)
     temporary = Path(options.output + ".tmp")
     temporary.write_text(text, encoding="utf-8")
     os.replace(temporary, options.output)  # never a half-written file under the name

@@ -715,7 +715,9 @@ def test_the_emulator_answers_the_identity_and_a_refused_one_keeps_its_valves_sa
         emulator.identity = codec.IdentityFrame(1, codec.BOARD_OTHER, 1, 0)
         emulator.control("unplug 0.2 reset")  # restarted with a firmware of this version
         wait_for(lambda: link.state == LinkState.STREAMING, 10.0, "the stream")
-        assert emulator.counters.configs >= 1
+        # The emulator counts the configuration when its next tick reads it: maybe after
+        # the link has seen a sensor frame of the restarted Arduino.
+        wait_for(lambda: emulator.counters.configs >= 1, 10.0, "the configuration applied")
     finally:
         link.stop()
         emulator.stop()
