@@ -21,6 +21,7 @@ setup(
             "driver_node = hipwalk_driver.driver_node:main",
             "arduino_emulator = hipwalk_driver.emulator:main",
             "arduino_simavr = hipwalk_driver.simavr:main",
+            "rig_check = hipwalk_driver.rig_check_tool:main",
         ],
     },
 )
