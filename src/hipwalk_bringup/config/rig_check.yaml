@@ -17,6 +17,7 @@
       frames_lost_max_fraction: 0.01  # frames lost (sequence gaps) or flagged OVERRUN: at most this share
       enable_frames: 20               # frames of centred (no flow) commands that enable the valves before the watchdog and e-stop tests
       watchdog_wait_ms: 150.0         # the watchdog test waits this long for the safe state, ms
+      watchdog_slack_ms: 0.5          # the watchdog bound beyond watchdog_ms + one period: the firmware checks after the sample's ADC conversion and frame (docs/PROTOCOL.md "Failsafe": (50, 51.5] ms on the chip), ms
       estop_safe_max_ms: 3.0          # the e-stop (enable bits cleared) and the reset show within this, ms
       estop_hold_frames: 20           # frames of stale set-points (enable bit set, fresh bit clear) a stopped leg must ignore
       valve_step_a: 0.0003            # the direction test's valve current off the centre (actuator.valve_current_center_a), A

@@ -84,7 +84,7 @@ from typing import Callable
 
 from hipwalk_control.params import Config, ConfigError, kernel_params, load_config
 from hipwalk_driver import codec
-from hipwalk_driver.calibration import DriverConfig, load_driver_config
+from hipwalk_driver.calibration import SENSORS, DriverConfig, load_driver_config
 from hipwalk_driver.simavr import HOST_GONE_S  # (one rule for both harnesses)
 from hipwalk_driver.supervisor import ValveSupervisor
 
@@ -404,8 +404,6 @@ class ArduinoEmulator:
         """
         with self._lock:
             if name == "sensor" and len(args) == 3:
-                from hipwalk_driver.calibration import SENSORS
-
                 leg, counts = int(args[0]), int(args[2])
                 if not 0 <= leg < self.n_legs or args[1] not in SENSORS:
                     raise ValueError(f"leg must be in 0..{self.n_legs - 1} and the sensor one "

@@ -52,6 +52,7 @@ class RigCheckLimits:
     frames_lost_max_fraction: float
     enable_frames: int
     watchdog_wait_ms: float
+    watchdog_slack_ms: float
     estop_safe_max_ms: float
     estop_hold_frames: int
     valve_step_a: float
@@ -231,22 +232,25 @@ def judge_stream(frames: Sequence[codec.SensorFrame], period_us: int,
 # --- the watchdog ---------------------------------------------------------------------
 
 def judge_watchdog(frames: Sequence[codec.SensorFrame], leg: int, last_command_seq: int,
-                   watchdog_ms: float, period_us: int) -> Line:
+                   watchdog_ms: float, period_us: int, slack_ms: float) -> Line:
     """The Arduino's watchdog after the host's last command, from the status it sends.
 
     ``frames``: every frame from the one the last command answered
     (``seq == last_command_seq``) on. The command took effect between the
     last frame that does not echo it (``cmd_seq``) and the first that does
     (E); the leg went safe between the last frame showing it active and the
-    first showing it safe with its watchdog bit (W). The time from command to
-    safe state is therefore ``t_W - t_E`` to within a frame interval each
-    way: the line fails only if it is certainly outside (``watchdog_ms``,
-    ``watchdog_ms`` + one period] (its earliest possible value at or past
-    the bound's end, its latest at or before the watchdog), or if no frame
-    shows the watchdog's safe state.
+    first showing it safe with its watchdog bit (W), and a frame's status is
+    that of a moment up to one period after its ``t_us``. The time from
+    command to safe state is therefore ``t_W - t_E`` to within a frame
+    interval and a period each way: the line fails only if it is certainly outside (``watchdog_ms``,
+    ``watchdog_ms`` + one period + ``slack_ms``] (its earliest possible value at or past
+    the bound's end, its latest at or before the watchdog's time), or if no frame
+    shows the watchdog's safe state. ``slack_ms`` widens the bound's end by
+    the firmware's work between a sample and its watchdog check (the ADC
+    conversion and the frame: docs/PROTOCOL.md, "Failsafe").
     """
     bit = 1 << leg
-    bound_ms = watchdog_ms + period_us * 1e-3
+    bound_ms = watchdog_ms + period_us * 1e-3 + slack_ms
     check = f"watchdog leg{leg}"
     limit = f"safe in ({watchdog_ms:g}, {bound_ms:g}] ms"
     applied = next((i for i, f in enumerate(frames)
@@ -262,8 +266,10 @@ def judge_watchdog(frames: Sequence[codec.SensorFrame], leg: int, last_command_s
     t_e, t_w = frames[applied].t_us, frames[tripped].t_us
     elapsed_ms = _dt_us(t_w, t_e) * 1e-3
     before_e = frames[applied - 1].t_us if applied > 0 else t_e - period_us
-    earliest_ms = _dt_us(frames[tripped - 1].t_us, t_e) * 1e-3  # (tripped > applied)
-    latest_ms = _dt_us(t_w, before_e) * 1e-3
+    # A frame's status is that of a moment up to one period after its t_us (the
+    # firmware builds the frame after the sample's conversion, as its loop gets to it).
+    earliest_ms = (_dt_us(frames[tripped - 1].t_us, t_e) - period_us) * 1e-3  # (tripped > applied)
+    latest_ms = (_dt_us(t_w, before_e) + period_us) * 1e-3
     passed = earliest_ms < bound_ms and latest_ms > watchdog_ms
     return Line(check, f"safe {elapsed_ms:.1f} ms after the last command "
                        f"(status: {earliest_ms:.1f}..{latest_ms:.1f} ms)", limit, passed)

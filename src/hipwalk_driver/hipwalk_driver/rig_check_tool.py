@@ -15,9 +15,10 @@ wall clock):
 2. at rest, valves safe, ``rest_frames`` frames: every sensor alive and
    within range; the stream's sample rate, jitter and losses from the
    Arduino's ``seq`` and ``t_us``;
-3. watchdog: centred commands (no flow) enable every valve, then the host
-   stops sending: each leg must show safe, watchdog bit set, within
-   ``driver.watchdog_ms`` + one period of the last command;
+3. watchdog, leg by leg: centred commands (no flow) enable the valve,
+   then the host stops sending: the leg must show safe, watchdog bit set,
+   within ``driver.watchdog_ms`` + one period (+ ``watchdog_slack_ms``,
+   the firmware's conversion and framing time) of the last command;
 4. e-stop latch: enabled again, then every enable bit cleared (the
    driver's e-stop), then stale set-points: safe at once, held, released
    only by a fresh command;
@@ -222,27 +223,31 @@ class RigRun:
         self.lines += rc.judge_stream(frames, self.period_us, self.limits)
 
     def check_watchdog(self) -> None:
-        for _ in range(self.limits.enable_frames):
-            self.centred()
-        last = self.newest()[-1]
+        # Leg by leg: one command frame per period, so the frame that echoes it (cmd_seq)
+        # marks that leg's last command (a second leg's frame can reach the Arduino a
+        # period later than the first's, and cmd_seq does not say which leg it was).
         for leg in range(self.n_legs):
+            for _ in range(self.limits.enable_frames):
+                sample = self.next()
+                self.link.command(leg, self.centre_a, True, sample.sequence)
+            last = self.newest()[-1]
             self.link.command(leg, self.centre_a, True, last.sequence)
-        # Silence: no command of any kind from here on, until every leg is safe.
-        frames = [last.frame]
-        all_legs = (1 << self.n_legs) - 1
-        wait_us = self.limits.watchdog_wait_ms * 1e3
-        while True:
-            sample = self.next()
-            frames.append(sample.frame)
-            if sample.frame.watchdog_mask & all_legs == all_legs:
-                break
-            if (sample.frame.t_us - last.frame.t_us) & 0xFFFFFFFF > wait_us:
-                break
-        self.link.disable()
-        for leg in range(self.n_legs):
+            # Silence: no command of any kind from here on, until the leg is safe.
+            frames = [last.frame]
+            wait_us = self.limits.watchdog_wait_ms * 1e3
+            while True:
+                sample = self.next()
+                frames.append(sample.frame)
+                if sample.frame.watchdog_mask & 1 << leg:
+                    break
+                if ((sample.frame.t_us - last.frame.t_us) & 0xFFFFFFFF > wait_us
+                        or len(frames) > self._frames_for(wait_us)):  # (a clock that stopped)
+                    break
+            self.link.disable()
             self.lines.append(rc.judge_watchdog(frames, leg, last.frame.seq,
-                                                self.driver.watchdog_ms, self.period_us))
-        self._settle(self.limits.enable_frames)
+                                                self.driver.watchdog_ms, self.period_us,
+                                                self.limits.watchdog_slack_ms))
+            self._settle(self.limits.enable_frames)
 
     def check_estop(self) -> None:
         enabled = [self.centred().frame for _ in range(self.limits.enable_frames)]
@@ -279,8 +284,10 @@ class RigRun:
                 stopped = "time"
                 driven_s = 0.0
                 current_a = self.centre_a + sign * self.limits.valve_step_a
+                frames = 0
                 while True:
                     sample = self.next()
+                    frames += 1
                     x_m = sample.legs[leg][2]
                     if first_us is None:
                         first_us = sample.frame.t_us
@@ -289,7 +296,8 @@ class RigRun:
                         stopped = "travel"
                     elif not margin_m < x_m < stroke_m - margin_m:
                         stopped = "end of stroke"
-                    elif driven_s >= self.limits.valve_time_max_s:
+                    elif (driven_s >= self.limits.valve_time_max_s
+                          or frames > self._frames_for(self.limits.valve_time_max_s * 1e6)):
                         stopped = "time"
                     else:
                         self.link.command(leg, current_a, True, sample.sequence)
@@ -299,6 +307,11 @@ class RigRun:
                 end_m = self._position(leg, self._settle(self.limits.settle_frames))
                 runs.append(rc.ValveRun(sign, start_m, end_m, driven_s, stopped))
             self.lines.append(rc.judge_valve(runs, leg, self._piston_noise_m[leg], self.limits))
+
+    def _frames_for(self, arduino_us: float) -> int:
+        """Twice the frames that ``arduino_us`` of the Arduino's clock should bring: a
+        bound in frames beside each bound in its time, should its clock stop."""
+        return 2 * int(arduino_us / self.period_us) + 2
 
     def _settle(self, frames: int) -> list[Sample]:
         """``frames`` samples with every valve safe (at least :data:`POSITION_FRAMES`)."""

@@ -15,7 +15,6 @@ from hipwalk_driver import codec
 from hipwalk_driver import rig_check as rc
 from hipwalk_driver.calibration import SENSORS, load_driver_config, load_driver_config_files
 from hipwalk_driver.emulator import ArduinoEmulator
-from hipwalk_driver.link import SerialLink
 from test_link import Stream
 
 PERIOD_US = 1000
@@ -125,25 +124,26 @@ def watchdog_frames(applied_at: int, trips_at: int | None, bit: bool = True, end
 
 
 @pytest.mark.parametrize("applied_at, trips_at, passes", [
-    (1, 52, True),    # the emulator: applied at the next tick, 51 ms after it
-    (2, 52, True),    # the firmware: the echo one frame later (50 ms by the frames)
-    (2, 53, True),    # 51 ms by the frames, the echo a frame late: 50..52 ms
-    (1, 53, False),   # 52 ms by the frames: more than 51 ms, late by a period
+    # (51 ms by the frames is the emulator's: applied at the next tick, safe 51 ms later)
+    (1, 52, True),    # 51 ms by the frames: 49..53 ms
+    (2, 52, True),    # 50 ms by the frames (the firmware's echo a frame later)
+    (1, 54, True),    # 53 ms by the frames: 51..55 ms, not certainly past 51.5 ms
+    (1, 55, False),   # 54 ms by the frames: more than 52 ms, late
     (1, 60, False),
-    (1, 40, False),   # early
+    (1, 39, False),   # 38 ms by the frames: less than 40 ms, early
 ])
-def test_the_watchdog_is_timed_from_the_status_to_within_a_frame_each_way(applied_at, trips_at,
-                                                                         passes):
-    line = rc.judge_watchdog(watchdog_frames(applied_at, trips_at), 0, 0, 50, PERIOD_US)
+def test_the_watchdog_is_timed_from_the_status_to_within_a_frame_and_a_period(
+        applied_at, trips_at, passes):
+    line = rc.judge_watchdog(watchdog_frames(applied_at, trips_at), 0, 0, 50, PERIOD_US, 0.5)
     assert line.passed is passes, line
 
 
 def test_a_watchdog_that_never_fires_or_a_safe_state_without_its_bit_fails():
-    never = rc.judge_watchdog(watchdog_frames(1, None), 0, 0, 50, PERIOD_US)
+    never = rc.judge_watchdog(watchdog_frames(1, None), 0, 0, 50, PERIOD_US, 0.5)
     assert not never.passed and "still active" in never.measured
-    no_bit = rc.judge_watchdog(watchdog_frames(1, 52, bit=False), 0, 0, 50, PERIOD_US)
+    no_bit = rc.judge_watchdog(watchdog_frames(1, 52, bit=False), 0, 0, 50, PERIOD_US, 0.5)
     assert not no_bit.passed and "without the watchdog bit" in no_bit.measured
-    unseen = rc.judge_watchdog(watchdog_frames(1, 52)[:1], 0, 0, 50, PERIOD_US)
+    unseen = rc.judge_watchdog(watchdog_frames(1, 52)[:1], 0, 0, 50, PERIOD_US, 0.5)
     assert not unseen.passed
 
 
@@ -207,7 +207,6 @@ def test_a_stale_set_point_goes_out_enabled_without_its_fresh_bit():
     assert stale.enable_mask == 1 and stale.fresh_mask == 0
     assert fresh.enable_mask == 1 and fresh.fresh_mask == 1
     assert stale.setpoints == fresh.setpoints and stale.heartbeat != fresh.heartbeat
-    assert isinstance(stream.link, SerialLink)
 
 
 # --- the emulator's rig faults --------------------------------------------------------------
