@@ -160,3 +160,4 @@ def test_bringup_hardware_takes_the_calibration_file(calibrated):
     assert bringup.returncode == 0, output
     assert "Traceback" not in output
     assert "duration 2 s reached" in output, output
+

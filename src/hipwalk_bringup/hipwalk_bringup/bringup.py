@@ -76,6 +76,8 @@ MIRRORED_LEGS = ("right",)
 STARTUP_TIMEOUT_S = 60.0
 #: --ramp's default on the rig: the gait's amplitude comes up (and, on Ctrl-C, down) over this, s.
 HARDWARE_RAMP_S = 5.0
+#: After a ramp down, the gait held at zero this long (samples' clock) before the e-stop, s.
+RAMP_REST_S = 0.1
 #: At the end of a run, the longest wait for the last sample's messages, s.
 END_WAIT_S = 30.0
 #: How long bringup waits for the e-stop service to answer before stopping the children anyway.
@@ -335,14 +337,20 @@ def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, st
 def ramp_down(monitor, executor, legs: list[str], ramp_s: float) -> int:
     """Ask every leg's trajectory controller to ramp its gait down; wait for the ramp.
 
-    Bounded: each request gets ESTOP_TIMEOUT_S to be answered, the ramp ``ramp_s``
-    (at most ``params.MAX_RAMP_S``) plus one period of slack. Returns how many legs
-    ramp down (a leg that did not answer is left to the e-stop that follows).
+    The ramp runs on the samples' clock (the Arduino's), so the wait is counted
+    in samples heard: until every leg's messages of ``ramp_s`` + RAMP_REST_S
+    worth of samples after the request have come (an emulator held for the
+    host runs slower than the wall clock). Bounded: each request gets
+    ESTOP_TIMEOUT_S to be answered, the wait 3 x ``ramp_s`` + 2 s of wall clock
+    (``ramp_s`` is at most ``params.MAX_RAMP_S``). Returns how many legs ramp
+    down (a leg that did not answer is left to the e-stop that follows).
     """
     from std_srvs.srv import Trigger
 
     from hipwalk_control.node_util import call_until_answered
 
+    record = monitor.record
+    first = max(record.newest_heard(), 0)
     started = 0
     for leg in legs:
         name = f"{'/' + leg if leg else ''}/trajectory_controller/ramp_down"
@@ -359,8 +367,13 @@ def ramp_down(monitor, executor, legs: list[str], ramp_s: float) -> int:
         finally:
             monitor.destroy_client(client)
     if started:
-        deadline = time.monotonic() + ramp_s + 0.1
-        while time.monotonic() < deadline:
+        last = first + math.ceil((ramp_s + RAMP_REST_S) / record.period_s)
+        deadline = time.monotonic() + 3.0 * ramp_s + 2.0
+        while not record.heard_through(last):
+            if time.monotonic() > deadline:
+                print(f"bringup: the ramp down was not heard to its end within "
+                      f"{3.0 * ramp_s + 2.0:g} s", flush=True)
+                break
             executor.spin_once(timeout_sec=0.05)
     return started
 

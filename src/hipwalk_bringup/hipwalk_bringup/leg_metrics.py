@@ -307,6 +307,12 @@ class RunningRecord:
             if self._accept(state, k):
                 state.pending.force[k] = _force_values(msg)
 
+    def newest_heard(self) -> int:
+        """The newest sample index whose torque and force have come for every leg (-1: none)."""
+        with self._lock:
+            return min(min(state.newest_torque, state.newest_force)
+                       for state in self.legs.values())
+
     def heard_through(self, index: int) -> bool:
         """Every leg's torque and force of sample ``index`` (or a later one) have come."""
         with self._lock:
