@@ -23,7 +23,6 @@ setup(
             "arduino_simavr = hipwalk_driver.simavr:main",
             "flash = hipwalk_driver.flash:main",
             "calibrate = hipwalk_driver.calibrate:main",
-            "rig_check = hipwalk_driver.rig_check_tool:main",
         ],
     },
 )

@@ -47,13 +47,6 @@ Faults, switchable at run time (methods, or datagrams on ``--control``):
   (the S of ``stall`` and ``unplug`` is wall-clock time when the emulator
   runs on the wall clock, and **emulator-clock time in host lockstep**:
   S x rate_hz periods, which never take less than S seconds of wall clock);
-* rig faults, one for each line of ``rig_check`` (:mod:`hipwalk_driver.rig_check`;
-  see :meth:`ArduinoEmulator.rig_fault`): ``sensor LEG NAME COUNTS`` (a sensor
-  stuck at COUNTS: 0 a dead input, the top count a saturated one), ``slow N``
-  (one frame sent every N periods), ``jitter US`` (time stamps off by up to
-  +-US), ``watchdog late MS`` / ``watchdog never``, ``reversed LEG`` (the
-  valve wired the wrong way round), ``estop unlatched`` (a stale set-point
-  re-enables a leg the host made safe);
 * ``clear``: no fault.
 
 Rig actions (what a person does to the rig by hand, for ``calibrate``;
@@ -89,7 +82,7 @@ from typing import Callable
 from hipwalk_control.params import Config, ConfigError, kernel_params, load_config
 from hipwalk_driver import codec
 from hipwalk_driver import rig
-from hipwalk_driver.calibration import SENSORS, DriverConfig, load_driver_config
+from hipwalk_driver.calibration import DriverConfig, load_driver_config
 from hipwalk_driver.simavr import HOST_GONE_S  # (one rule for both harnesses)
 from hipwalk_driver.supervisor import ValveSupervisor
 
@@ -100,8 +93,6 @@ DEFAULT_SAFE_FRACTION = 0.5
 RESYNC_AFTER_S = 1.0
 #: The emulator's build identity in its identity frame (no firmware build: no hash).
 EMULATOR_BUILD_ID = 0
-#: The control words of the rig faults (:meth:`ArduinoEmulator.rig_fault`).
-RIG_FAULTS = ("sensor", "slow", "jitter", "watchdog", "reversed", "estop")
 
 
 @dataclass(frozen=True)
@@ -242,7 +233,6 @@ class ArduinoEmulator:
         #: What the identity frame says (tests replace it to play another firmware).
         self.identity = codec.IdentityFrame(codec.PROTOCOL_VERSION, codec.BOARD_OTHER, n_legs,
                                             EMULATOR_BUILD_ID)
-        self._clear_rig_faults()
         self._reset_arduino()
 
     # --- Arduino state ----------------------------------------------------------
@@ -344,7 +334,6 @@ class ArduinoEmulator:
 
     def clear_faults(self) -> None:
         with self._lock:
-            self._clear_rig_faults()
             self.corrupt_rate = self.drop_rate = 0.0
             self._stall_until_us = 0
             self._unplug_until_us = min(self._unplug_until_us, self.fault_clock_us())
@@ -364,8 +353,6 @@ class ArduinoEmulator:
                 self.stall(float(args[0]))
             elif name == "unplug" and len(args) in (1, 2) and args[1:] in ([], ["reset"]):
                 self.unplug(float(args[0]), reset=args[1:] == ["reset"])
-            elif name in RIG_FAULTS:
-                self.rig_fault(name, args)
             elif name == "clear" and not args:
                 self.clear_faults()
             elif name == "quit" and not args:
@@ -379,120 +366,6 @@ class ArduinoEmulator:
         self._emit_raw({"event": "fault", "command": line.strip(), "t_us": self.t_us,
                         "wall_ns": time.monotonic_ns()})
         return "ok"
-
-    # --- rig faults (what rig_check must catch, one per line of its table) ---------
-    def _clear_rig_faults(self) -> None:
-        """No rig fault (the firmware's behaviour and a healthy rig)."""
-        self._stuck: dict[tuple[int, int], int] = {}   # (leg, sensor index) -> ADC count
-        self._send_every = 1        # slow: one frame sent every this many periods
-        self._jitter_us = 0         # jitter: stamps off by up to +- this
-        self._watchdog_late_us = 0  # watchdog late by this
-        self._watchdog_off = False  # watchdog never
-        self._reversed_legs: set[int] = set()  # valve wired the wrong way round
-        self._estop_unlatched = False
-
-    def rig_fault(self, name: str, args: list[str]) -> None:
-        """Switch on one rig fault (``clear`` switches them all off with the others).
-
-        * ``sensor LEG NAME COUNTS``: leg LEG's sensor NAME (one of
-          :data:`hipwalk_driver.calibration.SENSORS`) reads COUNTS whatever
-          the plant does (0: a dead or open input; 2^adc_bits - 1: saturated);
-        * ``slow N``: the Arduino sends one frame every N periods (its clock,
-          watchdog and plant run on; ``seq`` counts the frames sent), so the
-          stream runs at rate_hz / N;
-        * ``jitter US``: each frame's ``t_us`` is off by a random amount in
-          -US..+US (the sample instants wander);
-        * ``watchdog late MS``: the watchdog fires MS later than it should;
-          ``watchdog never``: it never fires;
-        * ``reversed LEG``: leg LEG's valve is wired the wrong way round (the
-          set-point is mirrored about the safe value: more current moves the
-          piston the other way);
-        * ``estop unlatched``: an accepted command frame with a leg's enable
-          bit set applies that leg's set-point even without its fresh bit, so
-          a leg the host made safe (its e-stop) comes back on a stale value.
-
-        Raises
-        ------
-        ValueError
-            Unknown fault or bad arguments.
-        """
-        with self._lock:
-            if name == "sensor" and len(args) == 3:
-                leg, counts = int(args[0]), int(args[2])
-                if not 0 <= leg < self.n_legs or args[1] not in SENSORS:
-                    raise ValueError(f"leg must be in 0..{self.n_legs - 1} and the sensor one "
-                                     f"of {', '.join(SENSORS)}")
-                if not 0 <= counts < 1 << self.driver.adc_bits:
-                    raise ValueError(f"counts must fit the {self.driver.adc_bits}-bit ADC")
-                self._stuck[(leg, SENSORS.index(args[1]))] = counts
-            elif name == "slow" and len(args) == 1 and int(args[0]) >= 1:
-                self._send_every = int(args[0])
-            elif name == "jitter" and len(args) == 1 and 0 <= int(args[0]) < self.period_us // 2:
-                self._jitter_us = int(args[0])
-            elif name == "watchdog" and args == ["never"]:
-                self._watchdog_off = True
-            elif name == "watchdog" and len(args) == 2 and args[0] == "late" \
-                    and float(args[1]) >= 0.0:
-                self._watchdog_late_us = round(float(args[1]) * 1000)
-            elif name == "reversed" and len(args) == 1 and 0 <= int(args[0]) < self.n_legs:
-                self._reversed_legs.add(int(args[0]))
-            elif name == "estop" and args == ["unlatched"]:
-                self._estop_unlatched = True
-            else:
-                raise ValueError(f"not a rig fault: {' '.join([name, *args])!r}")
-
-    def _stuck_counts(self, leg: int, counts: tuple[int, int, int, int]
-                      ) -> tuple[int, int, int, int]:
-        if not self._stuck:
-            return counts
-        return tuple(self._stuck.get((leg, i), count) for i, count in enumerate(counts))
-
-    def _frame_skipped(self) -> bool:
-        """'slow N': this period sends no frame (the frame of one period in N goes out)."""
-        return self._send_every > 1 and self.counters.ticks % self._send_every != 0
-
-    def _stamp(self, t_wire: int) -> int:
-        """The frame's ``t_us``: the clock, or with 'jitter' off it by up to +- the amount."""
-        if not self._jitter_us:
-            return t_wire
-        return (t_wire + self._rng.randint(-self._jitter_us, self._jitter_us)) & _U32
-
-    def _watchdog_tick(self, t_wire: int) -> None:
-        """The supervisor's watchdog, late or never with those faults."""
-        if self._watchdog_off:
-            return
-        if not self._watchdog_late_us:
-            self.supervisor.tick(t_wire)
-            return
-        bound = self.supervisor.watchdog_us
-        self.supervisor.watchdog_us = bound + self._watchdog_late_us
-        try:
-            self.supervisor.tick(t_wire)
-        finally:
-            self.supervisor.watchdog_us = bound
-
-    def _valve_output(self, leg: int) -> int:
-        """The DAC output that reaches leg ``leg``'s valve (mirrored about safe if reversed)."""
-        counts = self.supervisor.outputs[leg]
-        if leg not in self._reversed_legs:
-            return counts
-        top = (1 << self.driver.dac_bits) - 1
-        return min(top, max(0, 2 * self.supervisor.safe[leg] - counts))
-
-    def _unlatched_estop(self, frame: codec.CommandFrame, t_wire: int) -> None:
-        """'estop unlatched': a safe leg whose enable bit is set takes the frame's set-point
-        without its fresh bit (as the supervisor would for a fresh one)."""
-        if not self._estop_unlatched:
-            return
-        sup = self.supervisor
-        for i in range(self.n_legs):
-            bit = 1 << i
-            if frame.enable_mask & bit and not frame.fresh_mask & bit and sup.safe_mask & bit:
-                sup.outputs[i] = min(sup.max[i], max(sup.min[i], frame.setpoints[i]))
-                sup.last_us[i] = t_wire & _U32
-                sup.active_mask |= bit
-                sup.safe_mask &= ~bit
-                sup.watchdog_mask &= ~bit
 
     # --- running ------------------------------------------------------------------
     def start(self) -> str:
@@ -643,27 +516,24 @@ class ArduinoEmulator:
             self._rx_overflow = True  # (the firmware reports only over-long pieces this way)
             self._decoder_length_errors = self._decoder.errors["length"]
         # 2. The watchdog.
-        self._watchdog_tick(t_wire)
+        self.supervisor.tick(t_wire)
         self._record_transitions(wall_ns, "watchdog")
         self._send_identity_if_due(now)
         # 3. Sample, send.
         frame = codec.SensorFrame(
-            seq=self._seq & _U32, t_us=self._stamp(t_wire),
+            seq=self._seq & _U32, t_us=t_wire,
             status=((codec.STATUS_CONFIGURED if self.supervisor.configured else 0)
                     | (codec.STATUS_OVERRUN if self._overrun else 0)
                     | (codec.STATUS_RX_OVERFLOW if self._rx_overflow else 0)),
             safe_mask=self.supervisor.safe_mask, watchdog_mask=self.supervisor.watchdog_mask,
             rx_errors=self._rx_errors & 0xFFFF, cmd_seq=self.supervisor.cmd_seq & _U32,
             legs=tuple(self._sample(i) for i in range(self.n_legs)))
-        if self._frame_skipped():
-            self._awaiting = None
-        else:
-            self._overrun = self._rx_overflow = False
-            self._seq += 1
-            self._awaiting = frame.seq if self._send(codec.encode(frame), now) else None
+        self._overrun = self._rx_overflow = False
+        self._seq += 1
+        self._awaiting = frame.seq if self._send(codec.encode(frame), now) else None
         # 4. The plant over the next period, valve set-points held.
         for i in range(self.n_legs):
-            self.advance_plant(i, self._valve_output(i) if self.supervisor.configured
+            self.advance_plant(i, self.supervisor.outputs[i] if self.supervisor.configured
                                else None)  # DAC mid-scale before configuration: spool centred
         self._k += 1
         self.counters.ticks += 1
@@ -715,9 +585,8 @@ class ArduinoEmulator:
         # One ADC, the calibration's: the sim's own quantisation (sim.yaml's ranges) on top
         # would put a calibration other than that grid up to half a count off its own inverse.
         piston_m, theta2_rad, p1_pa, p2_pa = self._plants[leg].sample_analog()
-        counts = self.driver.calibration[leg].to_adc(p1_pa, p2_pa, piston_m, theta2_rad,
-                                                     self.driver.adc_bits)
-        return self._stuck_counts(leg, counts)
+        return self.driver.calibration[leg].to_adc(p1_pa, p2_pa, piston_m, theta2_rad,
+                                                   self.driver.adc_bits)
 
     def _identity_frame_handled(self, frame: codec.Frame) -> bool:
         """True if ``frame`` is about the identity: a request is answered at this tick (as
@@ -750,7 +619,6 @@ class ArduinoEmulator:
                 self._rx_errors += 1
         elif isinstance(frame, codec.CommandFrame):
             if self.supervisor.on_command(frame, t_wire):
-                self._unlatched_estop(frame, t_wire)
                 self.counters.commands += 1
                 for i in range(self.n_legs):
                     bit = 1 << i
@@ -880,12 +748,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--link", help="symlink to the pty, kept across unplug (e.g. /tmp/hipwalk_arduino)")
     parser.add_argument("--events", help="write valve safe-state events (JSON lines) to this file")
     parser.add_argument("--control", help="Unix datagram socket for fault commands "
-                                          "(corrupt P | drop P | stall S | unplug S [reset] | clear | quit), "
-                                          "rig actions (supply on|off | piston L "
+                                          "(corrupt P | drop P | stall S | unplug S [reset] | clear | quit) "
+                                          "and rig actions (supply on|off | piston L "
                                           "retracted|extended|free | knee L stop|ANGLE|free | "
-                                          "gauge L C PA|off) and rig faults (sensor LEG NAME COUNTS | "
-                                          "slow N | jitter US | watchdog late MS | watchdog never | "
-                                          "reversed LEG | estop unlatched)")
+                                          "gauge L C PA|off)")
     parser.add_argument("--driver-config", help="driver.yaml to take the calibration from "
                                                 "(default: the installed one)")
     parser.add_argument("--start-us", type=int, default=0,

@@ -797,8 +797,7 @@ class SerialLink:
                 self.counters.configs_sent += 1
                 self._config_sent_generation = generation
 
-    def command(self, leg: int, current_a: float, enable: bool, sequence: int,
-                fresh: bool = True) -> str:
+    def command(self, leg: int, current_a: float, enable: bool, sequence: int) -> str:
         """Send leg ``leg``'s valve command now.
 
         Parameters
@@ -811,11 +810,6 @@ class SerialLink:
             False: the leg goes to its safe state.
         sequence : int
             Published sequence of the sample this command answers.
-        fresh : bool
-            False: the set-point goes out with the leg's enable bit set but
-            its fresh bit clear, a stale value the Arduino must not apply
-            (it neither enables the leg nor feeds its watchdog; the rig
-            check's e-stop test, :mod:`hipwalk_driver.rig_check`).
 
         Returns
         -------
@@ -839,9 +833,9 @@ class SerialLink:
                 self.counters.commands_clamped += 1
             self._enabled[leg] = bool(enable)
             self._command_current[leg] = value if enable else None
-            if enable and fresh:
+            if enable:
                 self._command_at[leg] = self._monotonic()
-            frame = self._command_frame(fresh_mask=(1 << leg) if enable and fresh else 0,
+            frame = self._command_frame(fresh_mask=(1 << leg) if enable else 0,
                                         sequence=sequence, config=config)
         unsent = self._write(codec.encode(frame))
         if unsent:
