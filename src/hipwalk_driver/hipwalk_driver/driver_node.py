@@ -186,7 +186,7 @@ class DriverNode(LifecycleNode):
         self._link: SerialLink | None = None
         self._ports = [LegPort(leg) for leg in legs]
         self._active = False
-        self._first_stamp_ns: int | None = None
+        self._first_t_us: int | None = None
         self._joints_wanted = True
         self._joint_check_ns = 0
         self._diagnostics = None
@@ -286,7 +286,7 @@ class DriverNode(LifecycleNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._active = True
-        self._first_stamp_ns = None
+        self._first_t_us = None
         names = ", ".join(self.resolve_topic_name(topics.leg_topic(p.leg, topics.SENSORS))
                           for p in self._ports)
         self.get_logger().info(f"active: publishing {names}, forwarding valve commands")
@@ -395,9 +395,13 @@ class DriverNode(LifecycleNode):
                 joints.position = [theta1_from_piston(piston_m, self._act), knee_rad]
                 port.joints.publish(joints)
         if self._duration_s > 0.0:
-            if self._first_stamp_ns is None:
-                self._first_stamp_ns = sample.stamp_ns
-            elif sample.stamp_ns - self._first_stamp_ns >= self._duration_s * 1e9:
+            # On the Arduino's own clock (t_us, modulo its 2^32 wrap), not the ROS stamps:
+            # their mapping from t_us adapts to the reception times, and a burst of frames
+            # (the first ones, held while the identity is checked) compresses it.
+            if self._first_t_us is None:
+                self._first_t_us = sample.frame.t_us
+            elif ((sample.frame.t_us - self._first_t_us) & 0xFFFFFFFF
+                  >= self._duration_s * 1e6):
                 self.get_logger().info(f"duration {self._duration_s:g} s reached")
                 self.done = True
 
