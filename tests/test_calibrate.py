@@ -64,7 +64,13 @@ def _driver_file(path: Path, leg0: dict) -> Path:
 
 @pytest.fixture(scope="module")
 def calibrated(tmp_path_factory):
-    """The emulator (true calibration, host lockstep) and calibrate's run against it."""
+    """The emulator (true calibration, host lockstep) and calibrate's run against it.
+
+    Each period of the emulator waits up to 0.5 s for the tool's command: the valve
+    search judges flows from the set-points it commands, so a command that came a
+    period late on a loaded machine (a hold of 0.03 s) moved the centre it found by
+    a count and a half.
+    """
     tmp = tmp_path_factory.mktemp("calibrate")
     processes = Processes(tmp)
     link, control = tmp / "arduino", tmp / "emulator.sock"
@@ -74,7 +80,7 @@ def calibrated(tmp_path_factory):
     sender = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     try:
         processes.start("hipwalk_driver", "arduino_emulator", "--link", str(link), "--control",
-                        str(control), "--driver-config", str(truth), "--host-lockstep", "0.03")
+                        str(control), "--driver-config", str(truth), "--host-lockstep", "0.5")
         wait_until(lambda: "Ctrl-C to stop" in processes.output("arduino_emulator"), 120.0,
                    what="the emulator running")
         log = open(tmp / "calibrate.log", "w", encoding="utf-8")
