@@ -467,7 +467,10 @@ def test_without_the_right_to_sched_fifo_bringup_says_so_once_and_runs_normally(
     def yielded() -> bool:
         for program, found in _thread_policies(processes.tree(bringup)).items():
             seen.setdefault(program, set()).update(found)
-        return os.SCHED_IDLE in seen.get("bringup", set()) or bringup.poll() is not None
+        # The monitor yields the moment bringup starts the sim: that process may not be
+        # in the tree yet; wait until every program of the run has been seen too.
+        return (os.SCHED_IDLE in seen.get("bringup", set())
+                and {"sim_node", "controllers_node"} <= set(seen)) or bringup.poll() is not None
 
     wait_until(yielded, 120.0, what="bringup's monitor under SCHED_IDLE")
     assert bringup.wait(timeout=120.0) == 0, processes.output("bringup")
