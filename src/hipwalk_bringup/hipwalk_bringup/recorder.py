@@ -86,6 +86,8 @@ def topic_table() -> tuple[list[tuple[str, str, bool, int]], list[tuple[str, str
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    from hipwalk_control import topics
+
     parser = cli.ArgumentParser(prog="record", description=__doc__.splitlines()[0])
     parser.add_argument("folder", nargs="?", default=".",
                         help="folder the bag is created in (default: the current one)")
@@ -102,8 +104,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="parameter file of the run (its values go into the metadata)")
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
                         help="parameter of the run (configuration keys go into the metadata)")
-    parser.add_argument("--depth", type=int, default=10000,
-                        help="history depth of each subscription, messages (default 10000)")
+    parser.add_argument("--depth", type=int, default=topics.LISTENER_DEPTH,
+                        help="history depth of each subscription, messages "
+                             f"(default {topics.LISTENER_DEPTH})")
     parser.add_argument("--drain-timeout", type=float, default=10.0,
                         help="on stop, take what DDS still holds for at most this long, s")
     parser.add_argument("--network", action="store_true",

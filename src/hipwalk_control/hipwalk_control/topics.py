@@ -56,15 +56,21 @@ DIAGNOSTICS = "/diagnostics"
 #: the sim and the driver report any other publisher of it (hipwalk_control.safety).
 VALVE_COMMAND_WRITER = "force_controller"
 
+def _reliable(depth: int) -> QoSProfile:
+    """Reliable, volatile, keep last ``depth``: every profile here but the sensor reader's."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+#: A whole run's history for a listener (bringup's monitor, the recorder): 10 s at 1 kHz.
+LISTENER_DEPTH = 10_000
+
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.BEST_EFFORT,
                         durability=DurabilityPolicy.VOLATILE)
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = _reliable(1)
+STATE_QOS = _reliable(1000)
 #: The sensor streams' writers: the controller state's profile (reliable, 1000 deep).
 SENSOR_PUBLISHER_QOS = STATE_QOS
 #: The valve command's writer: every command kept until each reliable reader has it.
@@ -79,15 +85,11 @@ PAIRING_WINDOW = 32
 #: takes its messages a period late finds torque N already replaced by N + 1 each
 #: time, and never pairs (tests/test_pairing.py). Deep, it gets every torque and
 #: answers each sample it took, however late it runs.
-TORQUE_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PAIRING_WINDOW,
-                               reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.VOLATILE)
+TORQUE_READER_QOS = _reliable(PAIRING_WINDOW)
 #: A listener of the whole run (bringup's monitor): reliable, 10 s at 1 kHz deep, so
 #: that a loaded moment of its process (its messages are taken in batches) never lets
 #: DDS overwrite a message it has received but not yet handed on.
-LISTENER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000,
-                          reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
+LISTENER_QOS = _reliable(LISTENER_DEPTH)
 #: The sim's /clock writer: the controller state's profile (reliable, 1000 deep).
 CLOCK_QOS = STATE_QOS
 
