@@ -56,8 +56,8 @@ def main(argv=None) -> int:
     import numba
     import numpy as np
 
-    from hipwalk_control.params import load_config
-    from hipwalk_sim import closed_loop as cl
+    from hipwalk_control.core.params import load_config
+    from hipwalk_sim.core import closed_loop as cl
 
     cfg = load_config()
     sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
@@ -121,11 +121,11 @@ def _breakdown(cfg) -> None:
     import numba
     import numpy as np
 
-    from hipwalk_control.cascade import TRAJECTORY_STATE_SIZE, force_step, trajectory_step
-    from hipwalk_control.gaits import NO_RAMP
-    from hipwalk_control.estimator import ESTIMATOR_STATE_SIZE
-    from hipwalk_control.params import kernel_params
-    from hipwalk_sim.plant import new_plant, plant_step, sample_sensors
+    from hipwalk_control.core.cascade import TRAJECTORY_STATE_SIZE, force_step, trajectory_step
+    from hipwalk_control.core.gaits import NO_RAMP
+    from hipwalk_control.core.estimator import ESTIMATOR_STATE_SIZE
+    from hipwalk_control.core.params import kernel_params
+    from hipwalk_sim.core.plant import new_plant, plant_step, sample_sensors
 
     rk, ak, sk = (kernel_params(cfg.robot), kernel_params(cfg.actuator), kernel_params(cfg.sim))
     tk, fk, ek = (kernel_params(cfg.trajectory), kernel_params(cfg.force),

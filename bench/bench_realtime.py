@@ -10,7 +10,7 @@ control rate) with the controllers of each leg as two processes
 (``--controllers separate``), one process per leg (``combined``) and
 bringup's default, one process for every leg (``shared``), unless
 ``--controllers`` picks one, and prints, per leg, from the sim node's own timing record
-(:class:`hipwalk_sim.timing.LoopTiming`, one process's monotonic clock, so
+(:class:`hipwalk_sim.core.timing.LoopTiming`, one process's monotonic clock, so
 no cross-process clock is involved):
 
 * control-period jitter: |interval between two published samples - period|;
@@ -42,7 +42,7 @@ import uuid
 from pathlib import Path
 
 from graph_processes import TAG_ENV, cpu_ticks, machine, tagged
-from hipwalk_bringup.bringup import CONTROLLER_LAYOUTS
+from hipwalk_bringup.ros.bringup import CONTROLLER_LAYOUTS
 
 ROOT = Path(__file__).resolve().parents[1]
 BRINGUP = ROOT / "install" / "hipwalk_bringup" / "lib" / "hipwalk_bringup" / "bringup"

@@ -61,9 +61,9 @@ def synthetic_publisher(legs: int, duration_s: float) -> int:
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
-    from hipwalk_bringup.bag_io import leg_names
-    from hipwalk_control import topics
-    from hipwalk_control.node_util import to_stamp
+    from hipwalk_bringup.ros.bag_io import leg_names
+    from hipwalk_control.ros import topics
+    from hipwalk_control.ros.node_util import to_stamp
     from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand
 
     rclpy.init()
@@ -112,8 +112,8 @@ def synthetic_publisher(legs: int, duration_s: float) -> int:
 def synthetic_trial(options: argparse.Namespace, folder: Path, index: int) -> dict:
     name = f"synthetic{index}"
     record = ROOT / "install" / "hipwalk_bringup" / "lib" / "hipwalk_bringup" / "record"
-    from hipwalk_bringup import bag_io
-    from hipwalk_control.node_util import choose_dds_transport
+    from hipwalk_bringup.ros import bag_io
+    from hipwalk_control.ros.node_util import choose_dds_transport
 
     # The publishers of a recorded bringup run get its DDS profile; so does this one.
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")

@@ -35,7 +35,7 @@ import uuid
 from pathlib import Path
 
 from graph_processes import TAG_ENV, tagged
-from hipwalk_bringup.bringup import CONTROLLER_LAYOUTS
+from hipwalk_bringup.ros.bringup import CONTROLLER_LAYOUTS
 
 import numpy as np
 
@@ -67,7 +67,7 @@ class TorqueProbe:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
-        from hipwalk_control import topics
+        from hipwalk_control.ros import topics
         from hipwalk_msgs.msg import HipTorque
 
         rclpy.init()
@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
             cells.append(f"{late[0, column]:.1f} | {late[-1, column]:.1f} | {slope:+.3f}")
         print(f"| {name} | {' | '.join(cells)} | {len(series)} |")
     print("\n## Message loss (recorder's DDS publication numbers)\n")
-    from hipwalk_bringup import bag_io
+    from hipwalk_bringup.ros import bag_io
 
     try:
         metadata = bag_io.read_metadata(bag)

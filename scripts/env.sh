@@ -15,7 +15,7 @@ fi
 # Byte code outside the source tree: the build stamp watches src/ (and
 # colcon's --symlink-install runs the sources in place).
 export PYTHONPYCACHEPREFIX=${PYTHONPYCACHEPREFIX:-$_hipwalk_root/build/pycache}
-# Compiled numeric kernels are cached here between processes (see hipwalk_control/kernel.py).
+# Compiled numeric kernels are cached here between processes (see hipwalk_control/core/kernel.py).
 export NUMBA_CACHE_DIR=${NUMBA_CACHE_DIR:-$_hipwalk_root/build/numba_cache}
 if [ "${1:-}" != "--no-install" ] && [ -f "$_hipwalk_root/install/setup.bash" ]; then
   # shellcheck disable=SC1091

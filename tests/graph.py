@@ -186,13 +186,13 @@ RESEND_AFTER_S = 2.0
 
 def call_until_answered(send: Callable[[], object], timeout_s: float, spin: Callable[[], None],
                         what: str, resend_after_s: float = RESEND_AFTER_S):
-    """:func:`hipwalk_control.node_util.call_until_answered`, an AssertionError at the bound.
+    """:func:`hipwalk_control.ros.node_util.call_until_answered`, an AssertionError at the bound.
 
     Only for requests whose repetition changes nothing: a refused parameter
     value, a value set again, the latching e-stop, a transition refused in the
     current state (see there why a first request can go unanswered).
     """
-    from hipwalk_control.node_util import call_until_answered as call
+    from hipwalk_control.ros.node_util import call_until_answered as call
 
     answer = call(send, spin, timeout_s, resend_after_s)
     if answer is None:

@@ -12,8 +12,8 @@ import time
 
 import pytest
 
-from hipwalk_control import topics
-from hipwalk_control.params import load_config
+from hipwalk_control.ros import topics
+from hipwalk_control.core.params import load_config
 from hipwalk_msgs.msg import HipSensors, ValveCommand
 
 from graph import wait_until

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from hipwalk_control.params import ConfigError, ros_parameter_value
+from hipwalk_control.core.params import ConfigError, ros_parameter_value
 
 from graph import executable, python_program, wait_until
 
@@ -78,7 +78,7 @@ def test_children_stopped_in_the_middle_of_their_imports_end_quietly(processes):
 
 def _cut_bag(tmp_path: Path, keep_metadata: bool) -> Path:
     """A bag of 6000 torque and force samples whose .mcap is cut in the middle of a chunk."""
-    from hipwalk_bringup import bag_io
+    from hipwalk_bringup.ros import bag_io
 
     whole = tmp_path / "whole"
     writer = bag_io.BagWriter(whole)

@@ -1,6 +1,6 @@
 """bringup killed with SIGKILL: no process of its run survives it, the valves go safe.
 
-bringup starts every child with the parent-death signal (SIGTERM, hipwalk_bringup.children):
+bringup starts every child with the parent-death signal (SIGTERM, hipwalk_bringup.core.children):
 the kernel sends it the moment bringup dies, and each child stops as on Ctrl-C. The
 bound is the product's promise: every process of the run gone 5 s after the kill
 (measured here: 1.1-1.4 s with two busy loops on the cores, of which 1 s is the nodes'
@@ -15,8 +15,8 @@ import subprocess
 import sys
 import time
 
-from hipwalk_bringup import bag_io
-from hipwalk_control.params import driver_section, load_config
+from hipwalk_bringup.ros import bag_io
+from hipwalk_control.core.params import driver_section, load_config
 from hipwalk_msgs.msg import HipTorque
 
 from graph import python_program, wait_until
@@ -101,7 +101,7 @@ def test_sigkill_of_bringup_on_hardware_leaves_the_valve_safe(processes, tmp_pat
 # sent again as each thread of the killed bringup ends.
 _SECOND_SIGNAL_INSIDE_SET = """
 import os, signal, threading
-from hipwalk_control.node_util import StopSignals
+from hipwalk_control.ros.node_util import StopSignals
 
 class SignalledWhileSetting(threading.Event):
     def set(self):

@@ -20,8 +20,8 @@ import serial
 import yaml
 
 from graph import Processes, executable, wait_until
-from hipwalk_control import params as P
-from hipwalk_driver import calibration as cal
+from hipwalk_control.core import params as P
+from hipwalk_driver.core import calibration as cal
 
 LEG = "leg0"
 #: The emulator's truth (driver.calibration.leg0).

@@ -1,7 +1,7 @@
 """Foundation: a real workspace node exchanges hipwalk_msgs over DDS with this process."""
 from __future__ import annotations
 
-from hipwalk_control import topics
+from hipwalk_control.ros import topics
 from hipwalk_msgs.msg import HipSensors, HipTorque
 
 from graph import wait_until
@@ -48,7 +48,7 @@ def test_flush_publishers_waits_until_a_reliable_reader_has_the_message(processe
     import os
     import signal
 
-    from hipwalk_control.node_util import flush_publishers
+    from hipwalk_control.ros.node_util import flush_publishers
 
     from test_recording import read_bag
 

@@ -15,9 +15,9 @@ import tty
 
 from diagnostic_msgs.msg import DiagnosticArray
 
-from hipwalk_control import topics
-from hipwalk_driver import codec
-from hipwalk_driver.calibration import load_driver_config
+from hipwalk_control.ros import topics
+from hipwalk_driver.core import codec
+from hipwalk_driver.core.calibration import load_driver_config
 from hipwalk_msgs.msg import HipSensors
 
 from graph import wait_until

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import yaml
 
-from hipwalk_control import topics
+from hipwalk_control.ros import topics
 from hipwalk_msgs.msg import ForceState
 
 from graph import wait_until

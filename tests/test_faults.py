@@ -21,8 +21,8 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from std_srvs.srv import Trigger
 
-from hipwalk_control import topics
-from hipwalk_control.params import driver_section, load_config
+from hipwalk_control.ros import topics
+from hipwalk_control.core.params import driver_section, load_config
 from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand
 
 from graph import call_until_answered, python_program, wait_until
@@ -370,7 +370,7 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
     bag_io.CHUNK_PERIOD_S), so what SIGKILL loses is that chunk and the
     writer's queue: a bounded tail.
     """
-    from hipwalk_bringup import bag_io
+    from hipwalk_bringup.ros import bag_io
 
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
     bringup = processes.start("hipwalk_bringup", "bringup", "--quiet", "--timing", "realtime",

@@ -118,15 +118,15 @@ def vector_wire(line: str) -> bytes:
 
 
 class FirmwareOnSimavr:
-    """The built binary under simavr (hipwalk_driver.simavr) and a host end on its pty."""
+    """The built binary under simavr (hipwalk_driver.core.simavr) and a host end on its pty."""
 
     def __init__(self, board: Board, adc_counts: list[int]) -> None:
         import os
         import tty
 
-        from hipwalk_control.params import load_config
-        from hipwalk_driver.calibration import load_driver_config
-        from hipwalk_driver.simavr import SimavrArduino
+        from hipwalk_control.core.params import load_config
+        from hipwalk_driver.core.calibration import load_driver_config
+        from hipwalk_driver.core.simavr import SimavrArduino
 
         self.arduino = SimavrArduino(load_config(), load_driver_config(), board=board.name,
                                      build=BUILD, adc_source=lambda period: adc_counts)
@@ -139,7 +139,7 @@ class FirmwareOnSimavr:
         """Run ``periods`` control periods, then read every frame the AVR sent in them."""
         import time
 
-        from hipwalk_driver.simavr import read_available
+        from hipwalk_driver.core.simavr import read_available
 
         for _ in range(periods):
             self.arduino.step()
@@ -165,11 +165,11 @@ class FirmwareOnSimavr:
 
     def frames(self, start: int = 0) -> list:
         """The sensor frames received (the boot's identity frame is checked on its own)."""
-        from hipwalk_driver import codec
+        from hipwalk_driver.core import codec
         return [f for f in self.all_frames(start) if isinstance(f, codec.SensorFrame)]
 
     def all_frames(self, start: int = 0) -> list:
-        from hipwalk_driver import codec
+        from hipwalk_driver.core import codec
         return [codec.decode_frame(piece[:-1]) for piece in self.pieces[start:]]
 
     def close(self) -> None:
@@ -193,8 +193,8 @@ def test_the_real_binary_keeps_protocol_timing_and_watchdog(built, harness_built
     time. The valve output is read from the simulated SPI bus (MCP4922
     words), never from the firmware's report.
     """
-    from hipwalk_driver import codec
-    from hipwalk_driver.simavr import F_CPU_HZ
+    from hipwalk_driver.core import codec
+    from hipwalk_driver.core.simavr import F_CPU_HZ
 
     board, _, _ = built
     n = board.legs
@@ -205,7 +205,7 @@ def test_the_real_binary_keeps_protocol_timing_and_watchdog(built, harness_built
     try:
         # 1. Unconfigured: mid-scale on every DAC channel, commands ignored. The identity
         # frame first (setup()), with the build identity the Makefile wrote for this build.
-        from hipwalk_driver.identity import read_build_id
+        from hipwalk_driver.core.identity import read_build_id
 
         rig.step(20)
         identity = codec.IdentityFrame(codec.PROTOCOL_VERSION, {"uno": codec.BOARD_ATMEGA328P,
@@ -334,8 +334,8 @@ def test_the_real_binary_keeps_protocol_timing_and_watchdog(built, harness_built
 
 def test_the_real_binary_keeps_1_khz_with_commands_streaming(built, harness_built):
     """Every sample sent (no OVERRUN, 1000 frames/s) while a command arrives every period."""
-    from hipwalk_driver import codec
-    from hipwalk_driver.simavr import F_CPU_HZ
+    from hipwalk_driver.core import codec
+    from hipwalk_driver.core.simavr import F_CPU_HZ
 
     board, _, _ = built
     n = board.legs

@@ -5,7 +5,7 @@ on PATH records its command line and the hex file it was given (and checks
 that file is well-formed Intel HEX); the board behind the port is the real
 binary under simavr (``arduino_simavr``), which answers the identity request
 as a board would after the upload. The driver's side of the check
-(:class:`hipwalk_driver.link.SerialLink`) runs against the same binary: the
+(:class:`hipwalk_driver.core.link.SerialLink`) runs against the same binary: the
 build it was told to expect is taken, another one refused with the valve
 never leaving mid-scale on the simulated SPI bus.
 """
@@ -49,7 +49,7 @@ if os.environ.get("FAKE_AVRDUDE_FAIL"):
 @pytest.fixture(scope="module")
 def built() -> dict[str, int]:
     """Both boards and the simavr harness built; the build identity of each board."""
-    from hipwalk_driver.identity import read_build_id
+    from hipwalk_driver.core.identity import read_build_id
 
     result = subprocess.run(["make", "-C", str(FIRMWARE), f"BUILD={BUILD}", "avr", "harness"],
                             capture_output=True, text=True, timeout=900)
@@ -171,10 +171,10 @@ class LinkOnSimavr:
     """The Uno's binary under simavr (this process) and a SerialLink on its pty."""
 
     def __init__(self, tmp_path: Path, firmware_build_id: str) -> None:
-        from hipwalk_control.params import load_config
-        from hipwalk_driver.calibration import load_driver_config
-        from hipwalk_driver.link import SerialLink
-        from hipwalk_driver.simavr import SimavrArduino
+        from hipwalk_control.core.params import load_config
+        from hipwalk_driver.core.calibration import load_driver_config
+        from hipwalk_driver.core.link import SerialLink
+        from hipwalk_driver.core.simavr import SimavrArduino
 
         config = load_config()
         self.arduino = SimavrArduino(config, load_driver_config(), board="uno", build=BUILD,
@@ -200,7 +200,7 @@ class LinkOnSimavr:
 
 
 def test_the_link_takes_the_build_it_expects_from_the_real_binary(built, tmp_path):
-    from hipwalk_driver.link import LinkState
+    from hipwalk_driver.core.link import LinkState
 
     rig = LinkOnSimavr(tmp_path, f"{built['uno']:016x}")
     try:
@@ -212,7 +212,7 @@ def test_the_link_takes_the_build_it_expects_from_the_real_binary(built, tmp_pat
 
 
 def test_the_link_refuses_another_build_and_the_valve_stays_at_mid_scale(built, tmp_path):
-    from hipwalk_driver.link import ERROR, LinkState, diagnose
+    from hipwalk_driver.core.link import ERROR, LinkState, diagnose
 
     expected = built["uno"] ^ 1
     rig = LinkOnSimavr(tmp_path, f"{expected:016x}")

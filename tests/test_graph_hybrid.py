@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 from rclpy.parameter_client import AsyncParameterClient
 
-from hipwalk_control.params import load_config
+from hipwalk_control.core.params import load_config
 from hipwalk_msgs.msg import HipTorque
-from hipwalk_sim.closed_loop import run_closed_loop
+from hipwalk_sim.core.closed_loop import run_closed_loop
 
 from graph import wait_until
 from test_graph_lockstep import Recorder, run_lockstep

@@ -13,10 +13,10 @@ import time
 import numpy as np
 import pytest
 
-from hipwalk_control import topics
-from hipwalk_control.params import load_config
+from hipwalk_control.ros import topics
+from hipwalk_control.core.params import load_config
 from hipwalk_msgs.msg import ForceState, HipTorque
-from hipwalk_sim.closed_loop import run_closed_loop
+from hipwalk_sim.core.closed_loop import run_closed_loop
 
 from graph import Processes, wait_until
 

@@ -1,7 +1,7 @@
 """bringup --hardware on the real firmware binary: the compiled sketch under simavr.
 
 Like test_graph_hardware.py, but the port is the pty of ``arduino_simavr``
-(hipwalk_driver/simavr.py): the Uno build of firmware/ runs on a simulated
+(hipwalk_driver/core/simavr.py): the Uno build of firmware/ runs on a simulated
 ATmega328P at 16 MHz, its ADC fed from the plant and its valve DAC (read off
 the simulated SPI bus) driving the plant, in lockstep on the simulated clock,
 each period held until the driver's command is on the pty (--host-lockstep;

@@ -37,8 +37,8 @@ import numpy as np
 import pytest
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from hipwalk_control import topics
-from hipwalk_driver.calibration import load_driver_config
+from hipwalk_control.ros import topics
+from hipwalk_driver.core.calibration import load_driver_config
 from hipwalk_msgs.msg import HipTorque
 
 from graph import Processes, call_until_answered, wait_until
@@ -316,7 +316,7 @@ def test_bad_driver_parameters_are_refused_at_start_with_their_reason():
 
 
 def test_bringup_support_builds_the_driver_command_line():
-    from hipwalk_driver.bringup_support import driver_command, emulator_command
+    from hipwalk_driver.core.bringup_support import driver_command, emulator_command
 
     command = driver_command("/tmp/hipwalk_arduino", ["left", "right"],
                              ["--params-file", "/x.yaml"], duration_s=5)

@@ -16,8 +16,8 @@ import os
 import signal
 import time
 
-from hipwalk_control import topics
-from hipwalk_control.params import load_config
+from hipwalk_control.ros import topics
+from hipwalk_control.core.params import load_config
 from hipwalk_msgs.msg import HipSensors, HipTorque, ValveCommand
 
 from graph import wait_until

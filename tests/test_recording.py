@@ -23,9 +23,9 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from hipwalk_bringup import bag_io
-from hipwalk_bringup.leg_metrics import KNEE_RELEASE_RAD
-from hipwalk_control.params import load_config
+from hipwalk_bringup.ros import bag_io
+from hipwalk_bringup.core.leg_metrics import KNEE_RELEASE_RAD
+from hipwalk_control.core.params import load_config
 from hipwalk_msgs.msg import ForceState, HipTorque
 
 from graph import Processes, executable, python_program, wait_until

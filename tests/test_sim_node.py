@@ -6,8 +6,8 @@ import time
 
 import numpy as np
 
-from hipwalk_control import topics
-from hipwalk_control.params import load_config
+from hipwalk_control.ros import topics
+from hipwalk_control.core.params import load_config
 from hipwalk_msgs.msg import HipSensors, HipTorque, ValveCommand
 
 from graph import wait_until

@@ -15,8 +15,9 @@ import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 
-from hipwalk_control import safety, topics
-from hipwalk_control.params import driver_section, load_config
+from hipwalk_control.core import safety
+from hipwalk_control.ros import topics
+from hipwalk_control.core.params import driver_section, load_config
 from hipwalk_msgs.msg import HipSensors, ValveCommand
 
 from graph import wait_until

@@ -21,11 +21,11 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "bringup = hipwalk_bringup.bringup:main",
-            "echo = hipwalk_bringup.echo:main",
-            "record = hipwalk_bringup.recorder:main",
-            "report = hipwalk_bringup.report:main",
-            "experiments = hipwalk_bringup.experiments:main",
+            "bringup = hipwalk_bringup.ros.bringup:main",
+            "echo = hipwalk_bringup.ros.echo:main",
+            "record = hipwalk_bringup.ros.recorder:main",
+            "report = hipwalk_bringup.tools.report:main",
+            "experiments = hipwalk_bringup.tools.experiments:main",
         ],
     },
 )

@@ -18,9 +18,9 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "trajectory_node = hipwalk_control.trajectory_node:main",
-            "force_node = hipwalk_control.force_node:main",
-            "controllers_node = hipwalk_control.controllers_node:main",
+            "trajectory_node = hipwalk_control.ros.trajectory_node:main",
+            "force_node = hipwalk_control.ros.force_node:main",
+            "controllers_node = hipwalk_control.ros.controllers_node:main",
         ],
     },
 )

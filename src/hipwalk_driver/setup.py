@@ -18,11 +18,11 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "driver_node = hipwalk_driver.driver_node:main",
-            "arduino_emulator = hipwalk_driver.emulator:main",
-            "arduino_simavr = hipwalk_driver.simavr:main",
-            "flash = hipwalk_driver.flash:main",
-            "calibrate = hipwalk_driver.calibrate:main",
+            "driver_node = hipwalk_driver.ros.driver_node:main",
+            "arduino_emulator = hipwalk_driver.core.emulator:main",
+            "arduino_simavr = hipwalk_driver.core.simavr:main",
+            "flash = hipwalk_driver.tools.flash:main",
+            "calibrate = hipwalk_driver.tools.calibrate:main",
         ],
     },
 )

@@ -18,8 +18,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "offline_sim = hipwalk_sim.offline:main",
-            "sim_node = hipwalk_sim.sim_node:main",
+            "offline_sim = hipwalk_sim.core.offline:main",
+            "sim_node = hipwalk_sim.ros.sim_node:main",
         ],
     },
 )

@@ -1,7 +1,7 @@
 # The guided calibration of the rig (hipwalk_driver's `calibrate` tool,
-# src/hipwalk_driver/hipwalk_driver/calibrate.py): how long each step
+# src/hipwalk_driver/hipwalk_driver/tools/calibrate.py): how long each step
 # measures, and what it refuses as physically impossible. Read by that tool
-# alone (hipwalk_driver.rig_calibration.load_settings); times count Arduino
+# alone (hipwalk_driver.core.rig_calibration.load_settings); times count Arduino
 # samples (control.rate_hz), not the host's clock.
 /**:
   ros__parameters:

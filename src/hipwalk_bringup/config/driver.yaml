@@ -1,6 +1,6 @@
 # Arduino driver (hipwalk_driver): serial link, failsafe, command limits and
 # calibration. Protocol and byte budget: docs/PROTOCOL.md. Loaded by
-# hipwalk_driver.calibration.load_driver_config; the driver node declares every
+# hipwalk_driver.core.calibration.load_driver_config; the driver node declares every
 # key as a ROS parameter `driver.<key>` (this file gives the defaults, so
 # `--params-file my_rig.yaml` or `-p driver.port:=/dev/ttyUSB0` override them).
 # Not one of params.CONFIG_FILES: only the driver and the emulator read it.

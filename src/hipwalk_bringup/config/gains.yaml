@@ -16,7 +16,7 @@
       gravity_factor: 0.9             # Ghat = gravity_factor * Gtilde (eq 28)
       leg_model: physical             # controller's leg model: physical | paper
       # Which law: the paper's SMC (eqs 19-28, the reference) or the knee-stop-aware
-      # hybrid of hipwalk_control.hybrid_smc (locked-knee model at the stop, hip
+      # hybrid of hipwalk_control.core.hybrid_smc (locked-knee model at the stop, hip
       # momentum across the impact). The fields below are the hybrid's only.
       controller: paper               # trajectory controller: paper | hybrid
       # The knee sensor resolves 3 rad in 10 bits (2.9 mrad per count, 1 mrad noise):

@@ -19,7 +19,7 @@
         omega_radps: 6.283185307179586  # theta1d angular frequency, rad/s
       # The hip trajectory of a passive compass-gait walker made of two of these
       # legs (knee on its stop) walking down a slope: the limit cycle of its
-      # step-to-step map (hipwalk_control.passive_gait), as a Fourier series.
+      # step-to-step map (hipwalk_control.core.passive_gait), as a Fourier series.
       passive:
         slope_rad: 0.02               # slope of the passive walker's ramp, rad
         hip_mass_kg: 0.0              # point mass at the walker's hip, kg (Table 1 has none)

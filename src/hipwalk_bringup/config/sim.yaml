@@ -1,7 +1,7 @@
 # Plant simulator and sensing (SI units). What the controllers do not know, except
 # the sensors' ranges: a sample outside them (by more than one ADC count) cannot come
 # from the sensors, and the controllers answer it with the valve's safe state
-# (hipwalk_control.safety.sample_limits). On a rig, set them to its sensors'.
+# (hipwalk_control.core.safety.sample_limits). On a rig, set them to its sensors'.
 /**:
   ros__parameters:
     sim:
@@ -26,7 +26,7 @@
       knee_range_rad: 3.0             # knee sensor range (-range/2 .. range/2)
       knee_noise_rad: 0.001           # knee sensor noise (1 sigma), rad
     estimator:
-      # Pole frequencies of the tracking observers (hipwalk_control.estimator):
+      # Pole frequencies of the tracking observers (hipwalk_control.core.estimator):
       # type-3/4 loops, so the gait's 0.25-1 Hz content passes without lag and
       # the cut-off only sets the noise bandwidth. 15/10 Hz: least force error
       # on the full plant at 10-bit sensing (offline_sim sweep), no tracking loss.

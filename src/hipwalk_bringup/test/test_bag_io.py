@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 import cdr_samples
-from hipwalk_bringup import bag_io
+from hipwalk_bringup.ros import bag_io
 
 PER_LEG = [("hip/sensors", "hipwalk_msgs/msg/HipSensors", False, 1),
            ("hip/torque", "hipwalk_msgs/msg/HipTorque", True, 1000),

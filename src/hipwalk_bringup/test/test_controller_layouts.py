@@ -1,7 +1,7 @@
 """bringup --controllers: which controller processes a run starts, and with what."""
 from __future__ import annotations
 
-from hipwalk_bringup.bringup import build_children, cpu_plan, parse_args
+from hipwalk_bringup.ros.bringup import build_children, cpu_plan, parse_args
 
 
 def _children(*argv: str) -> dict[str, list[str]]:

@@ -1,5 +1,5 @@
 """bringup's CPU plan: a CPU of its own for each process of the loop, or none."""
-from hipwalk_bringup.bringup import cpu_plan, parse_args
+from hipwalk_bringup.ros.bringup import cpu_plan, parse_args
 
 
 def test_each_process_of_the_loop_gets_a_cpu_of_its_own_the_source_the_first():

@@ -7,8 +7,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from hipwalk_bringup.leg_metrics import RunningRecord, RunRecord, knee_contact
-from hipwalk_control.params import load_config
+from hipwalk_bringup.core.leg_metrics import RunningRecord, RunRecord, knee_contact
+from hipwalk_control.core.params import load_config
 
 PERIOD_NS = 1_000_000
 

@@ -11,8 +11,8 @@ import textwrap
 import pytest
 from rclpy.serialization import serialize_message
 
-from hipwalk_bringup.bag_io import hipwalk_typestore
-from hipwalk_bringup.monitor import _type_name
+from hipwalk_bringup.ros.bag_io import hipwalk_typestore
+from hipwalk_bringup.ros.monitor import _type_name
 from hipwalk_msgs.msg import ForceState, HipTorque
 
 
@@ -50,8 +50,8 @@ def test_yield_puts_the_batch_thread_under_sched_idle_and_nothing_else():
     script = textwrap.dedent("""
         import json, os, threading
         import rclpy
-        from hipwalk_bringup.monitor import Monitor
-        from hipwalk_control.params import load_config
+        from hipwalk_bringup.ros.monitor import Monitor
+        from hipwalk_control.core.params import load_config
         rclpy.init(args=[])
         monitor = Monitor([""], load_config(), 1.0)
         said = monitor.yield_cpu()

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 import cdr_samples
-from hipwalk_bringup import bag_io, report
-from hipwalk_control.params import flatten, load_config
+from hipwalk_bringup.ros import bag_io
+from hipwalk_bringup.tools import report
+from hipwalk_control.core.params import flatten, load_config
 
 PERIOD_S = 1e-3
 N = 4000

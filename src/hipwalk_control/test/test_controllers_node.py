@@ -9,7 +9,7 @@ import textwrap
 
 import pytest
 
-from hipwalk_control.controllers_node import check_legs, parse_args
+from hipwalk_control.ros.controllers_node import check_legs, parse_args
 
 
 def test_without_legs_it_is_one_leg_in_the_command_lines_namespace():
@@ -41,7 +41,7 @@ def _run(script: str, ros_args: list[str]) -> dict:
     program = textwrap.dedent("""
         import json, sys
         import rclpy
-        from hipwalk_control import controllers_node
+        from hipwalk_control.ros import controllers_node
         rclpy.init(args=["controllers_node", "--ros-args", *sys.argv[1:]])
     """) + textwrap.dedent(script)
     out = subprocess.run([sys.executable, "-c", program, *ros_args], capture_output=True,

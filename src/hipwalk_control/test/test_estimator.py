@@ -10,11 +10,11 @@ import math
 import numpy as np
 import pytest
 
-from hipwalk_control import estimator as est_mod
-from hipwalk_control.estimator import (ESTIMATOR_STATE_SIZE, StateEstimator, estimator_update,
+from hipwalk_control.core import estimator as est_mod
+from hipwalk_control.core.estimator import (ESTIMATOR_STATE_SIZE, StateEstimator, estimator_update,
                                        force_rate_update, new_estimator_state, observer_gains)
-from hipwalk_control.geometry import piston_position
-from hipwalk_control.params import kernel_params, load_config
+from hipwalk_control.core.geometry import piston_position
+from hipwalk_control.core.params import kernel_params, load_config
 
 DT = 1e-3
 

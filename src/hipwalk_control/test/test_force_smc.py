@@ -10,10 +10,10 @@ import math
 import numpy as np
 import pytest
 
-from hipwalk_control import force_smc as fsmc
-from hipwalk_control import pneumatics as pn
-from hipwalk_control.kernel import kernel
-from hipwalk_control.params import kernel_params, load_config
+from hipwalk_control.core import force_smc as fsmc
+from hipwalk_control.core import pneumatics as pn
+from hipwalk_control.core.kernel import kernel
+from hipwalk_control.core.params import kernel_params, load_config
 
 # Prescribed piston motion: x = X0 + XA sin(XW t) (a slow gait-like stroke).
 X0, XA, XW = 0.05, 0.01, 2.0 * math.pi * 0.5
@@ -265,9 +265,9 @@ def test_force_error_grows_with_frequency_on_realistic_plant(act, gains):
 def test_force_step_flags_the_valve_saturated_exactly_when_the_area_was_clipped(cfg, act, gains):
     # The node's force step (cascade.force_step) reports valve_saturated: the spool at
     # +-spool_max_m, i.e. force_smc_area clipped the area at valve_max_area_m2.
-    from hipwalk_control.cascade import force_step
-    from hipwalk_control.estimator import new_estimator_state
-    from hipwalk_control.geometry import piston_position
+    from hipwalk_control.core.cascade import force_step
+    from hipwalk_control.core.estimator import new_estimator_state
+    from hipwalk_control.core.geometry import piston_position
 
     ek = kernel_params(cfg.estimator)
     x = piston_position(0.0, act)

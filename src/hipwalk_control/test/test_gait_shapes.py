@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from hipwalk_control.gaits import (SINE_SHAPE, gait_kernel_args, gait_range, gait_reference,
+from hipwalk_control.core.gaits import (SINE_SHAPE, gait_kernel_args, gait_range, gait_reference,
                                    reference_for_gait, shaped_reference)
-from hipwalk_control.params import ConfigError, Gait, load_config
+from hipwalk_control.core.params import ConfigError, Gait, load_config
 
 
 @pytest.mark.parametrize("name", ("stroll", "average", "brisk"))
@@ -70,7 +70,7 @@ def test_gait_shape_is_validated():
 
 
 def test_matching_phase_keeps_theta1d_continuous_across_a_switch():
-    from hipwalk_control.gaits import matching_phase
+    from hipwalk_control.core.gaits import matching_phase
 
     gaits = load_config().gaits
     average, brisk, passive = gaits.get("average"), gaits.get("brisk"), gaits.get("passive")
@@ -94,7 +94,7 @@ def test_matching_phase_keeps_theta1d_continuous_across_a_switch():
 
 
 def test_an_amplitude_ramp_starts_and_ends_at_rest_and_is_smooth_in_between():
-    from hipwalk_control.gaits import amplitude_ramp
+    from hipwalk_control.core.gaits import amplitude_ramp
 
     start, length = 1.0, 2.0
     assert amplitude_ramp(0.5, start, length, 0.0, 1.0) == (0.0, 0.0, 0.0)   # before
@@ -113,7 +113,7 @@ def test_an_amplitude_ramp_starts_and_ends_at_rest_and_is_smooth_in_between():
 
 
 def test_a_ramped_gait_has_the_rate_and_acceleration_of_its_angle():
-    from hipwalk_control.gaits import NO_RAMP, amplitude_ramp, ramped_reference
+    from hipwalk_control.core.gaits import NO_RAMP, amplitude_ramp, ramped_reference
 
     gait = load_config().gaits.get("brisk")
     amplitude, omega, shape = gait_kernel_args(gait)

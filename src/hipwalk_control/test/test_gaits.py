@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from hipwalk_control.gaits import gait_reference, reference_for_gait
-from hipwalk_control.params import Gait, load_config
+from hipwalk_control.core.gaits import gait_reference, reference_for_gait
+from hipwalk_control.core.params import Gait, load_config
 
 GAIT_NAMES = ("stroll", "average", "brisk")
 

@@ -12,14 +12,14 @@ import math
 import numpy as np
 import pytest
 
-from hipwalk_control import leg_dynamics as ld
-from hipwalk_control import params as P
-from hipwalk_control.cascade import TRAJECTORY_STATE_SIZE, new_trajectory_state, trajectory_step
-from hipwalk_control.estimator import ESTIMATOR_STATE_SIZE
-from hipwalk_control.hybrid_smc import (HYBRID_CONTROLLER, HYBRID_STATE_SIZE, PAPER_CONTROLLER,
+from hipwalk_control.core import leg_dynamics as ld
+from hipwalk_control.core import params as P
+from hipwalk_control.core.cascade import TRAJECTORY_STATE_SIZE, new_trajectory_state, trajectory_step
+from hipwalk_control.core.estimator import ESTIMATOR_STATE_SIZE
+from hipwalk_control.core.hybrid_smc import (HYBRID_CONTROLLER, HYBRID_STATE_SIZE, PAPER_CONTROLLER,
                                         hybrid_smc, impact_weight, knee_on_stop, locked_knee_model,
                                         locked_rate)
-from hipwalk_control.trajectory_smc import trajectory_smc_law
+from hipwalk_control.core.trajectory_smc import trajectory_smc_law
 
 
 @pytest.fixture(scope="module")
@@ -272,8 +272,8 @@ def test_hybrid_needs_its_state(gk, rk):
 
 def test_trajectory_step_selects_the_controller(cfg):
     """cascade.trajectory_step runs the law named by trajectory.controller (one code path)."""
-    from hipwalk_control.gaits import NO_RAMP, SINE_SHAPE
-    from hipwalk_control.geometry import piston_position
+    from hipwalk_control.core.gaits import NO_RAMP, SINE_SHAPE
+    from hipwalk_control.core.geometry import piston_position
 
     assert TRAJECTORY_STATE_SIZE == ESTIMATOR_STATE_SIZE + HYBRID_STATE_SIZE
     ak, ek, rk_ = (P.kernel_params(cfg.actuator), P.kernel_params(cfg.estimator),

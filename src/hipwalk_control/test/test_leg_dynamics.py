@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from hipwalk_control import leg_dynamics as ld
-from hipwalk_control.params import kernel_params, load_config, replace
+from hipwalk_control.core import leg_dynamics as ld
+from hipwalk_control.core.params import kernel_params, load_config, replace
 
 MODELS = (ld.PHYSICAL_MODEL, ld.PAPER_MODEL)
 # Working range of the leg (theta1, theta2), rad.

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from hipwalk_control.node_util import (CPUS_ENV, DISCOVERY_RANGE_ENV, LOCALHOST_PROFILE, PROFILE_ENV,
+from hipwalk_control.ros.node_util import (CPUS_ENV, DISCOVERY_RANGE_ENV, LOCALHOST_PROFILE, PROFILE_ENV,
                                        RT_PRIORITY_ENV,
                                        StopSignals, choose_dds_transport, cpus_from_env,
                                        hold_cpu_wake_latency, realtime_priority_from_env,
@@ -65,7 +65,7 @@ def _in_a_child(setup: str, probe: str) -> list[str]:
     ``setup`` returns, then ``probe`` in the main thread and in a thread started after."""
     script = (
         "import os, threading\n"
-        "from hipwalk_control import node_util\n"
+        "from hipwalk_control.ros import node_util\n"
         f"print({setup})\n"
         "seen = []\n"
         f"t = threading.Thread(target=lambda: seen.append({probe}))\n"
@@ -127,7 +127,7 @@ def test_without_the_device_nothing_is_held_and_it_is_said(tmp_path):
 def test_an_unanswered_request_is_sent_again_and_the_first_answer_is_taken():
     from rclpy.task import Future
 
-    from hipwalk_control.node_util import call_until_answered
+    from hipwalk_control.ros.node_util import call_until_answered
 
     sent: list[Future] = []
 
@@ -167,7 +167,7 @@ class _Node:
 def test_a_callback_that_raises_is_answered_by_its_fallback_logged_and_ends_nothing():
     import inspect
 
-    from hipwalk_control.node_util import CALLBACK_ERROR_LOG_PERIOD_S, CallbackGuard
+    from hipwalk_control.ros.node_util import CALLBACK_ERROR_LOG_PERIOD_S, CallbackGuard
 
     node = _Node()
     guard = CallbackGuard(node)
@@ -192,7 +192,7 @@ def test_a_callback_that_raises_is_answered_by_its_fallback_logged_and_ends_noth
 
 
 def test_a_fallback_that_raises_too_is_said_and_still_ends_nothing():
-    from hipwalk_control.node_util import CallbackGuard
+    from hipwalk_control.ros.node_util import CallbackGuard
 
     node = _Node()
     guard = CallbackGuard(node)

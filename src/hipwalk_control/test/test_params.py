@@ -8,8 +8,8 @@ import shutil
 import pytest
 import yaml
 
-from hipwalk_control import params as P
-from hipwalk_control.ros_params import yaml_descriptions
+from hipwalk_control.core import params as P
+from hipwalk_control.ros.ros_params import yaml_descriptions
 
 
 def test_the_shipped_configuration_loads_with_table_1_values():

@@ -13,9 +13,9 @@ import math
 import numpy as np
 import pytest
 
-from hipwalk_control import params as P
-from hipwalk_control import passive_gait as pg
-from hipwalk_control.gaits import gait_kernel_args, shaped_reference
+from hipwalk_control.core import params as P
+from hipwalk_control.core import passive_gait as pg
+from hipwalk_control.core.gaits import gait_kernel_args, shaped_reference
 
 
 @pytest.fixture(scope="module")

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from hipwalk_control import pneumatics as pn
-from hipwalk_control.params import ConfigError, kernel_params, load_config, replace
+from hipwalk_control.core import pneumatics as pn
+from hipwalk_control.core.params import ConfigError, kernel_params, load_config, replace
 
 
 @pytest.fixture(scope="module")

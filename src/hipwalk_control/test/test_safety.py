@@ -7,8 +7,8 @@ from types import SimpleNamespace
 
 import pytest
 
-from hipwalk_control import safety
-from hipwalk_control.params import kernel_params, load_config
+from hipwalk_control.core import safety
+from hipwalk_control.core.params import kernel_params, load_config
 
 
 def _gate() -> safety.ValveGate:
@@ -139,7 +139,7 @@ def test_the_sensor_ranges_come_from_the_configuration():
 
 
 def test_a_stroke_beyond_the_lever_geometry_narrows_the_usable_piston_range():
-    from hipwalk_control.geometry import theta1_from_piston
+    from hipwalk_control.core.geometry import theta1_from_piston
 
     # a + b - c0 = 0.12 m: a stroke of 0.2 m reaches past the lever's dead point,
     # where the geometry has no inverse (the law would raise).
@@ -212,7 +212,7 @@ def test_the_valve_warnings_name_the_count_the_range_and_the_publishers():
 
 
 def test_start_watch_says_within_a_second_what_it_has_seen_until_started():
-    from hipwalk_control.safety import StartWatch
+    from hipwalk_control.core.safety import StartWatch
 
     watch = StartWatch(("sensor samples", "hip torques"), start_s=10.0)
     assert watch.report(10.5) is None  # not due yet
@@ -230,7 +230,7 @@ def test_start_watch_says_within_a_second_what_it_has_seen_until_started():
 
 
 def test_start_watch_of_one_input_names_only_that_one():
-    from hipwalk_control.safety import StartWatch
+    from hipwalk_control.core.safety import StartWatch
 
     watch = StartWatch(("sensor samples",), start_s=0.0)
     watch.received("sensor samples", 3)

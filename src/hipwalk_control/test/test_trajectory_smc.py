@@ -12,10 +12,10 @@ import math
 import numpy as np
 import pytest
 
-from hipwalk_control import leg_dynamics as ld
-from hipwalk_control.gaits import gait_reference
-from hipwalk_control.params import kernel_params, load_config, replace
-from hipwalk_control.trajectory_smc import TrajectoryController, sat, trajectory_smc
+from hipwalk_control.core import leg_dynamics as ld
+from hipwalk_control.core.gaits import gait_reference
+from hipwalk_control.core.params import kernel_params, load_config, replace
+from hipwalk_control.core.trajectory_smc import TrajectoryController, sat, trajectory_smc
 
 GAIT_NAMES = ("stroll", "average", "brisk")
 SUBSTEPS = 4                 # RK4 steps of the plant per control period (0.25 ms)

@@ -5,9 +5,9 @@ import math
 
 import pytest
 
-from hipwalk_control.params import ConfigError, load_config
-from hipwalk_driver import calibration as cal
-from hipwalk_driver.calibration import load_driver_config, sanitize_current
+from hipwalk_control.core.params import ConfigError, load_config
+from hipwalk_driver.core import calibration as cal
+from hipwalk_driver.core.calibration import load_driver_config, sanitize_current
 
 
 def test_driver_yaml_loads_with_two_leg_slots_and_the_documented_failsafe():

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hipwalk_driver import codec as C
+from hipwalk_driver.core import codec as C
 
 VECTORS = Path(__file__).resolve().parents[3] / "firmware" / "test" / "vectors.txt"
 

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from hipwalk_driver import codec as C
-from hipwalk_driver.supervisor import ValveSupervisor
+from hipwalk_driver.core import codec as C
+from hipwalk_driver.core.supervisor import ValveSupervisor
 
 FIRMWARE = Path(__file__).resolve().parents[3] / "firmware"
 

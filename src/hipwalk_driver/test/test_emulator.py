@@ -7,11 +7,11 @@ import time
 
 import pytest
 
-from hipwalk_control.geometry import piston_position
-from hipwalk_control.params import kernel_params, load_config
-from hipwalk_driver import codec
-from hipwalk_driver.calibration import load_driver_config
-from hipwalk_driver.emulator import ArduinoEmulator
+from hipwalk_control.core.geometry import piston_position
+from hipwalk_control.core.params import kernel_params, load_config
+from hipwalk_driver.core import codec
+from hipwalk_driver.core.calibration import load_driver_config
+from hipwalk_driver.core.emulator import ArduinoEmulator
 
 
 @pytest.fixture
@@ -131,7 +131,7 @@ def test_host_lockstep_holds_the_clock_for_each_answer_and_stalls_on_the_emulato
         tmp_path, monkeypatch):
     import tty
 
-    from hipwalk_driver import emulator as emulator_module
+    from hipwalk_driver.core import emulator as emulator_module
 
     records = []
     # Held at most 5 s per period: no wait below can outlast it, however loaded the machine.

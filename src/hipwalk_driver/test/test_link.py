@@ -21,11 +21,11 @@ import time
 import pytest
 import serial
 
-from hipwalk_control.params import load_config
-from hipwalk_driver import codec
-from hipwalk_driver.calibration import load_driver_config
-from hipwalk_driver.emulator import ArduinoEmulator
-from hipwalk_driver.link import (CONFIG_RETRY_S, ERROR, OK, RESYNC_FRAMES, WARN, ArduinoClock,
+from hipwalk_control.core.params import load_config
+from hipwalk_driver.core import codec
+from hipwalk_driver.core.calibration import load_driver_config
+from hipwalk_driver.core.emulator import ArduinoEmulator
+from hipwalk_driver.core.link import (CONFIG_RETRY_S, ERROR, OK, RESYNC_FRAMES, WARN, ArduinoClock,
                                  LinkState, SerialLink, diagnose)
 
 CENTRE_A = 0.012
@@ -89,7 +89,7 @@ def rig(tmp_path_factory):
 
 
 def test_samples_are_the_plants_sensor_readings_converted_to_si(rig):
-    from hipwalk_sim.simulated_leg import SimulatedLeg
+    from hipwalk_sim.core.simulated_leg import SimulatedLeg
 
     rig.streaming(300)
     samples = rig.recent(200)
@@ -298,7 +298,7 @@ def test_a_frame_written_whole_is_sent_even_if_the_writer_was_late(monkeypatch):
         time.sleep(0.03)  # the thread descheduled right after the write
         return written
 
-    monkeypatch.setattr("hipwalk_driver.link.os.write", late_write)
+    monkeypatch.setattr("hipwalk_driver.core.link.os.write", late_write)
     try:
         SerialLink._write_all(port, b"\x01\x02\x03\x00")
         assert os.read(port.read_fd, 16) == b"\x01\x02\x03\x00"

@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 import yaml
 
-from hipwalk_control import params as P
-from hipwalk_control.params import load_config
-from hipwalk_driver import calibration as cal
-from hipwalk_driver import rig_calibration as rc
-from hipwalk_driver.calibrate import (ANGLE_UNITS, PRESSURE_UNITS, LegResult,
+from hipwalk_control.core import params as P
+from hipwalk_control.core.params import load_config
+from hipwalk_driver.core import calibration as cal
+from hipwalk_driver.core import rig_calibration as rc
+from hipwalk_driver.tools.calibrate import (ANGLE_UNITS, PRESSURE_UNITS, LegResult,
                                       calibration_document, checked_config, parse_quantity)
-from hipwalk_driver.emulator import ArduinoEmulator
+from hipwalk_driver.core.emulator import ArduinoEmulator
 
 SETTINGS = rc.load_settings()
 
@@ -191,7 +191,7 @@ def test_the_emulator_takes_the_rig_actions_of_the_calibration(tmp_path):
 def test_with_driver_yamls_calibration_the_emulators_one_adc_is_the_sims():
     """sim.yaml's ADC grid is driver.yaml's calibration: quantising once, through the
     calibration, gives the counts the sim's own quantisation gave."""
-    from hipwalk_sim.simulated_leg import SimulatedLeg
+    from hipwalk_sim.core.simulated_leg import SimulatedLeg
 
     config = load_config()
     leg = cal.load_driver_config().calibration[0]

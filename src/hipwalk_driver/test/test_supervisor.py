@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from hipwalk_driver.codec import CommandFrame, ConfigFrame
-from hipwalk_driver.supervisor import ValveSupervisor
+from hipwalk_driver.core.codec import CommandFrame, ConfigFrame
+from hipwalk_driver.core.supervisor import ValveSupervisor
 
 CONFIG = ConfigFrame(1, 50, 1000, ((2048, 100, 4000), (2048, 100, 4000)))
 

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from hipwalk_control.params import load_config
-from hipwalk_sim import closed_loop as cl
+from hipwalk_control.core.params import load_config
+from hipwalk_sim.core import closed_loop as cl
 
 DURATION_S = 4.0
 SETTLE_S = 2.0

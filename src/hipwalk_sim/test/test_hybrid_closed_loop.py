@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import pytest
 
-from hipwalk_control.params import load_config
-from hipwalk_sim.closed_loop import run_closed_loop
-from hipwalk_sim.offline import main as offline_main
+from hipwalk_control.core.params import load_config
+from hipwalk_sim.core.closed_loop import run_closed_loop
+from hipwalk_sim.core.offline import main as offline_main
 
 DURATION_S = 6.0
 SETTLE_S = 2.0
@@ -57,7 +57,7 @@ def test_passive_gait_is_tracked(results):
 
 
 def test_scaling_the_passive_gait_keeps_its_shape():
-    from hipwalk_sim.closed_loop import resolve_gait
+    from hipwalk_sim.core.closed_loop import resolve_gait
     cfg = load_config()
     passive = cfg.gaits.get("passive")
     slower = resolve_gait(cfg, "passive", omega_radps=0.5 * passive.omega_radps)

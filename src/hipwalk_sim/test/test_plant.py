@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from hipwalk_control.leg_dynamics import coriolis_matrix, gravity_vector, mass_matrix
-from hipwalk_control.params import kernel_params, load_config, replace
-from hipwalk_control.pneumatics import chamber_volumes, tube_delay_s
-from hipwalk_sim import plant as P
-from hipwalk_sim.closed_loop import run_closed_loop
+from hipwalk_control.core.leg_dynamics import coriolis_matrix, gravity_vector, mass_matrix
+from hipwalk_control.core.params import kernel_params, load_config, replace
+from hipwalk_control.core.pneumatics import chamber_volumes, tube_delay_s
+from hipwalk_sim.core import plant as P
+from hipwalk_sim.core.closed_loop import run_closed_loop
 
 
 @pytest.fixture(scope="module")
@@ -231,8 +231,8 @@ def test_new_plant_rejects_bad_initial_state(cfg):
 @pytest.mark.parametrize("restitution", [0.0, 0.5])
 def test_end_caps_stop_the_piston_with_restitution_and_keep_the_knee_impulse_free(cfg, restitution):
     """A piston driven into either cap stays on it (no exception); the impact follows e."""
-    from hipwalk_control.geometry import piston_position, piston_velocity
-    from hipwalk_control.leg_dynamics import PHYSICAL_MODEL, mass_matrix
+    from hipwalk_control.core.geometry import piston_position, piston_velocity
+    from hipwalk_control.core.leg_dynamics import PHYSICAL_MODEL, mass_matrix
 
     sim = replace(cfg.sim, end_cap_restitution=restitution)
     rk, ak, sk = _kp(cfg.robot, cfg.actuator, sim)
@@ -246,7 +246,7 @@ def test_end_caps_stop_the_piston_with_restitution_and_keep_the_knee_impulse_fre
     # One impact by hand: into the far cap at 0.5 m/s.
     state, hist = P.new_plant(cfg.robot, cfg.actuator, sim)
     x_end = cfg.actuator.stroke_m
-    from hipwalk_control.geometry import moment_arm, theta1_from_piston
+    from hipwalk_control.core.geometry import moment_arm, theta1_from_piston
     state[P.THETA1] = theta1_from_piston(x_end + 1e-4, ak)
     state[P.DTHETA1] = -0.5 / moment_arm(state[P.THETA1], ak)  # x' = -r theta1' = +0.5 m/s
     before = state.copy()
@@ -265,7 +265,7 @@ def test_end_caps_stop_the_piston_with_restitution_and_keep_the_knee_impulse_fre
 
 
 def test_a_diverging_plant_raises_plant_failure_naming_what_left_its_range():
-    from hipwalk_sim.simulated_leg import PlantFailure, SimulatedLeg
+    from hipwalk_sim.core.simulated_leg import PlantFailure, SimulatedLeg
 
     config = load_config(overrides={"actuator.spool_natural_freq_hz": 3000.0})
     leg = SimulatedLeg(config, seed=0)

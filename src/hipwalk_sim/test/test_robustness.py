@@ -6,10 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from hipwalk_control.params import load_config
-from hipwalk_sim import robustness
-from hipwalk_sim.closed_loop import DRAW_FIELDS
-from hipwalk_sim.offline import main as offline_main
+from hipwalk_control.core.params import load_config
+from hipwalk_sim.core import robustness
+from hipwalk_sim.core.closed_loop import DRAW_FIELDS
+from hipwalk_sim.core.offline import main as offline_main
 
 N_DRAWS = 20
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from hipwalk_sim.timing import CATCH_UP_PERIODS, LoopTiming, next_wake
+from hipwalk_sim.core.timing import CATCH_UP_PERIODS, LoopTiming, next_wake
 
 
 def test_a_stall_is_the_longest_period_and_is_placed_in_the_run():

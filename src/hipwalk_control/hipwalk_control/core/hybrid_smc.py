@@ -1,0 +1,263 @@
+"""Knee-stop-aware (hybrid) trajectory sliding-mode controller of the hip.
+
+Selected by ``trajectory.controller: hybrid`` (gains.yaml); the paper's law
+(:mod:`hipwalk_control.core.trajectory_smc`) stays the default and the reference.
+Both run through :func:`hipwalk_control.core.cascade.trajectory_step`, in the
+nodes and in the offline simulator alike.
+
+Why
+---
+The paper's controller models the leg as two links with a free knee
+(reduced model M~ th1'' + C~ th1' + G~ = tau, eqs 15-18). On the rig the
+knee spends much of every stride on its stop, and there the leg is one rigid
+link: with Table 1 its inertia about the hip is M11(stop) = 0.124 kg m^2
+against M~ = 0.037 kg m^2 in the free-knee model, and its gravity torque is
+G1 instead of G1 - M12 G2/M22 (docs/MODEL.md §7: the negative peak, knee
+locked, tracks worse). In the brisk walk the lower leg also slams into the
+stop near the forward peak: the impact kicks the upper leg by about 2 rad/s,
+which the paper's law, whose corrective torque outside its boundary layer is
+only K ~ 1 N m, takes a quarter of a second to undo; the leg then lags by
+0.2 rad (the brisk walk "fails").
+
+Two facts of the physical leg model shape the hybrid law:
+
+1. *The hip momentum is continuous across the impact.* M does not depend on
+   theta1, so the hip row of Lagrange's equations is p1' = tau - G1(q) with
+   p1 = M11(th2) th1' + M12(th2) th2'. The stop's torque acts in the knee
+   row only, so p1 does not jump when the knee hits it: right after, the
+   leg turns at th1' = nu, nu = p1 / M11(stop) (:func:`locked_rate`). And nu
+   obeys the locked-knee single-link model exactly, whatever the knee does:
+   M11(stop) nu' = tau - G1.
+2. *Feedback on th1' excites the free knee.* When the knee is free, a
+   torque on the hip accelerates the upper leg through the small M~ (and
+   swings the lower leg the other way); a law tuned for the locked leg
+   (gains scaled by M11) applied while the knee has lifted off is 3.4 times
+   too stiff and, with the pneumatic actuator's lag, oscillates at ~17 Hz,
+   which bounces the knee off its stop and feeds itself (seen in the first
+   design, which used the locked model with th1'). Feedback on nu is safe
+   in both states, since nu's dynamics do not depend on the knee.
+
+The law
+-------
+The paper's structure is kept (lambda, Phi, K = f |tau^| + eta, the model
+factors of eqs 26-28 applied to whichever model is used):
+
+* **Detection with hysteresis** (:func:`knee_on_stop`) from the measured
+  theta2 (passed through by the estimator; 10-bit ADC over 3 rad, i.e.
+  2.9 mrad per count plus 1 mrad of noise, and the stop angle falls between
+  two ADC levels) and the estimated theta2': the knee is on its stop from
+  theta2 >= stop - ``knee_lock_enter_rad`` (two counts) until
+  theta2 < stop - ``knee_lock_exit_rad`` (seven counts), or while it flexes
+  faster than ``knee_lock_rate_radps``. One flickering count cannot toggle
+  the mode; the rate threshold is above the observer's transient after an
+  impact (about -2 rad/s), which would otherwise release the knee falsely.
+* **Locked mode** (knee on its stop): the locked-knee single-link model
+  (:func:`locked_knee_model`: the leg as one rigid body about the hip,
+  inertia M11 and gravity G1 with theta2 at the stop, Table 1) in momentum
+  form: s = nu - th1r', and the rate feedback of th1r'' on nu too,
+  tau^ = M^11 (th1d'' - lambda (nu - th1d')) + G^1. nu is continuous at the
+  impact, and the observers' transients in th1' and th2' right after it
+  cancel in nu (the same linear observer on both angles).
+* **Free mode**: the paper's law unchanged (reduced model, s = th1' - th1r').
+* **Impact-aware transition**: while the knee extends towards the stop
+  (th2' > 0) and the predicted impact time (stop - th2)/th2' is below
+  ``impact_horizon_s``, s and tau^ are blended from the free towards the
+  momentum form with a weight w rising linearly to 1 at impact
+  (:func:`impact_weight`). The hip momentum is thus steered onto the
+  reference before the impact, and s, tau^ and so the torque are continuous
+  through it: there is no jump left for the law to reject.
+* **Switched reaching** (``reach_rate_per_s``, k): outside the boundary
+  layer the torque gets an extra -k M^ (s - Phi sat(s/Phi)), a reaching law
+  s' = -k s for the part of s beyond the layer (M^ the blended model
+  inertia). Inside the layer the law is the paper's. What is left of an
+  impact is removed in about 1/k = 50 ms instead of at the pace of K.
+  k = 20 1/s keeps a factor two from the ~45 1/s where the average walk
+  starts to oscillate (pneumatic lag).
+
+Also tried, and dropped because it made tracking worse: releasing the knee
+early by the model, when the stop torque the commanded acceleration th1r''
+needs (M21 th1r'' + G2 at the stop) turns positive. Off the sliding surface
+the leg's acceleration is not th1r'', so this released the knee while it
+still sat on its stop; in momentum form a late release costs little.
+
+Measured (offline_sim, 10 s, settle 2 s, seeds 1-6, gains.yaml with its
+model error), RMS theta1 error paper -> hybrid: stroll 0.0059 -> 0.0035
+rad, average 0.0045 -> 0.0035 rad, brisk 0.117 -> 0.011 rad (the README has
+the table with the graph's figures).
+
+The kernel :func:`hybrid_smc` keeps its mode in a small state array
+(:data:`HYBRID_STATE_SIZE` floats: the on-stop flag and the weight w of the
+last period), the tail of the trajectory controller's state
+(:func:`hipwalk_control.core.cascade.new_trajectory_state`).
+
+What it does not know, like the paper's law: the stop's compliance (it
+penetrates a few mrad), the actuator dynamics (force loop), friction, sensor
+noise. For the paper variant of the leg model (``leg_model: paper``) M11
+depends on theta1 and fact 1 holds only approximately.
+"""
+from __future__ import annotations
+
+from hipwalk_control.core.kernel import kernel
+from hipwalk_control.core.leg_dynamics import (coriolis_matrix, gravity_vector, mass_matrix,
+                                          reduced_model)
+from hipwalk_control.core.params import CONTROLLER_IDS
+from hipwalk_control.core.trajectory_smc import sat
+
+#: Controller ids (``TrajectoryGains.controller`` encoded by ``kernel_params``).
+PAPER_CONTROLLER: int = CONTROLLER_IDS["paper"]
+HYBRID_CONTROLLER: int = CONTROLLER_IDS["hybrid"]
+
+#: Floats of the hybrid controller's state.
+HYBRID_STATE_SIZE: int = 2
+_AT_STOP = 0      # 1.0 while the knee is detected on its stop (the hysteresis memory)
+_WEIGHT = 1       # weight w of the locked (momentum) form in the last period
+
+
+@kernel
+def knee_on_stop(was_on_stop: bool, theta2: float, dtheta2: float, gains, robot) -> bool:
+    """Knee-stop detection with hysteresis.
+
+    Parameters
+    ----------
+    was_on_stop : bool
+        The previous period's answer.
+    theta2 : float
+        Measured knee angle (rad).
+    dtheta2 : float
+        Estimated knee rate (rad/s).
+    gains : TrajectoryGainsK
+        ``knee_lock_enter_rad``, ``knee_lock_exit_rad``, ``knee_lock_rate_radps``.
+    robot : RobotParamsK
+        ``knee_stop_angle_rad``.
+
+    Returns
+    -------
+    bool
+        True while the knee is on its stop.
+    """
+    gap = robot.knee_stop_angle_rad - theta2
+    if dtheta2 < -gains.knee_lock_rate_radps:
+        return False  # flexing away
+    if was_on_stop:
+        return gap <= gains.knee_lock_exit_rad
+    return gap <= gains.knee_lock_enter_rad
+
+
+@kernel
+def impact_weight(theta2: float, dtheta2: float, gains, robot) -> float:
+    """Weight w in [0, 1] of the momentum form before a predicted knee impact.
+
+    0 unless the knee extends towards the stop; then 1 - t_impact / horizon
+    with t_impact = (stop - theta2)/theta2' (s), clipped to [0, 1]; 1 at or
+    past the stop.
+    """
+    horizon = gains.impact_horizon_s
+    if horizon <= 0.0 or dtheta2 <= 0.0:
+        return 0.0
+    gap = robot.knee_stop_angle_rad - theta2
+    if gap <= 0.0:
+        return 1.0
+    t_impact = gap / dtheta2
+    if t_impact >= horizon:
+        return 0.0
+    return 1.0 - t_impact / horizon
+
+
+@kernel
+def locked_knee_model(theta1: float, dtheta1: float, robot, model: int) -> tuple:
+    """The leg as one rigid link about the hip, knee on its stop.
+
+    Returns
+    -------
+    (inertia_kgm2, coriolis_kgm2ps, gravity_nm) : tuple of float
+        M11, C11 (multiplies theta1'; zero for the physical model) and G1,
+        all with theta2 = ``robot.knee_stop_angle_rad`` and theta2' = 0.
+    """
+    stop = robot.knee_stop_angle_rad
+    m11 = mass_matrix(theta1, stop, robot, model)[0]
+    c11 = coriolis_matrix(theta1, stop, dtheta1, 0.0, robot, model)[0]
+    g1 = gravity_vector(theta1, stop, robot, model)[0]
+    return m11, c11, g1
+
+
+@kernel
+def locked_rate(theta2: float, dtheta1: float, dtheta2: float, robot, model: int) -> float:
+    """nu = p1 / M11(stop): the hip rate the leg has once the knee locks (rad/s).
+
+    p1 = M11(theta2) theta1' + M12(theta2) theta2' is the hip momentum
+    (kg m^2/s), continuous across the knee impact. (theta1 enters M only for
+    the paper variant; it is taken at 0 there, a small approximation.)
+    """
+    m11, m12, _ = mass_matrix(0.0, theta2, robot, model)
+    m11_locked = mass_matrix(0.0, robot.knee_stop_angle_rad, robot, model)[0]
+    return (m11 * dtheta1 + m12 * dtheta2) / m11_locked
+
+
+@kernel
+def hybrid_smc(theta1d: float, dtheta1d: float, ddtheta1d: float, theta1: float, dtheta1: float,
+               theta2: float, dtheta2: float, gains, robot, state) -> tuple:
+    """Hip torque of the hybrid trajectory SMC for one sample.
+
+    Parameters
+    ----------
+    theta1d, dtheta1d, ddtheta1d : float
+        Reference (rad, rad/s, rad/s^2).
+    theta1, dtheta1 : float
+        Measured hip angle (rad) and estimated rate (rad/s).
+    theta2, dtheta2 : float
+        Measured knee angle (rad) and estimated rate (rad/s).
+    gains : TrajectoryGainsK
+    robot : RobotParamsK
+    state : ndarray of float64, shape (>= HYBRID_STATE_SIZE,)
+        The controller's mode memory, updated in place (zeros initially).
+
+    Returns
+    -------
+    (hip_torque_nm, s_radps, error_rad, switching_gain_nm) : tuple of float
+        As :func:`hipwalk_control.core.trajectory_smc.trajectory_smc_law`; s is
+        the sliding variable actually used (momentum form when locked).
+    """
+    if state.shape[0] < HYBRID_STATE_SIZE:
+        raise ValueError("hybrid_smc: state array too short (use cascade.new_trajectory_state)")
+    model = gains.leg_model_id
+    lam = gains.lambda_per_s
+    phi = gains.boundary_layer_radps
+    error = theta1 - theta1d
+    dtheta1r = dtheta1d - lam * error
+    ddtheta1r = ddtheta1d - lam * (dtheta1 - dtheta1d)
+
+    locked = knee_on_stop(state[_AT_STOP] != 0.0, theta2, dtheta2, gains, robot)
+    weight = 1.0 if locked else impact_weight(theta2, dtheta2, gains, robot)
+
+    # Free knee: the paper's reduced model (eqs 15-18).
+    m_red, c_red, g_red = reduced_model(theta1, theta2, dtheta1, dtheta2, robot, model)
+    tau_free = (gains.mass_factor * m_red * ddtheta1r + gains.coriolis_factor * c_red * dtheta1r
+                + gains.gravity_factor * g_red)
+    s_free = dtheta1 - dtheta1r
+    m_hat = gains.mass_factor * m_red
+    if weight > 0.0:
+        # Locked knee / hip momentum: M11(stop) nu' = tau - G1 (+ C11 for the paper variant).
+        m_lock, c_lock, _ = locked_knee_model(theta1, dtheta1, robot, model)
+        g1 = gravity_vector(theta1, theta2, robot, model)[0]
+        nu = locked_rate(theta2, dtheta1, dtheta2, robot, model)
+        # The rate feedback in th1r'' acts on nu, the slow momentum, not on th1',
+        # which carries the fast free-knee mode whenever the knee lifts off.
+        ddtheta1r_lock = ddtheta1d - lam * (nu - dtheta1d)
+        tau_lock = (gains.mass_factor * m_lock * ddtheta1r_lock
+                    + gains.coriolis_factor * c_lock * dtheta1r + gains.gravity_factor * g1)
+        s_lock = nu - dtheta1r
+        tau_hat = tau_free + weight * (tau_lock - tau_free)
+        s = s_free + weight * (s_lock - s_free)
+        m_hat = m_hat + weight * gains.mass_factor * (m_lock - m_red)
+    else:
+        tau_hat = tau_free
+        s = s_free
+    switching_gain = gains.model_error_fraction * abs(tau_hat) + gains.eta_nm
+    saturated = sat(s / phi)
+    # Minus: the switching term opposes s (as in the paper's law, sign corrected).
+    torque = tau_hat - switching_gain * saturated
+    # Reaching beyond the layer: s' = -k s for the part of s outside it.
+    torque -= gains.reach_rate_per_s * m_hat * (s - phi * saturated)
+    state[_AT_STOP] = 1.0 if locked else 0.0
+    state[_WEIGHT] = weight
+    return torque, s, error, switching_gain
