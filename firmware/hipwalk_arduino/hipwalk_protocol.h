@@ -2,8 +2,8 @@
 // valve supervisor (per-leg command watchdog), shared by the Arduino sketch
 // (hipwalk_arduino.ino) and the host test program (firmware/test/host_test.cpp).
 //
-// The same protocol is implemented in Python by src/hipwalk_driver/hipwalk_driver/codec.py
-// (codec) and emulator.py (supervisor); firmware/test/vectors.txt holds test
+// The same protocol is implemented in Python by src/hipwalk_driver/hipwalk_driver/core/codec.py
+// (codec) and core/supervisor.py (supervisor); firmware/test/vectors.txt holds test
 // vectors both must reproduce byte for byte.
 //
 // Plain C++11 for avr-gcc and g++: no heap, no exceptions, no standard

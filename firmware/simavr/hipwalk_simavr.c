@@ -1,6 +1,6 @@
 // hipwalk_simavr: the compiled firmware (.elf) on a simulated AVR at 16 MHz,
 // its UART0 bridged to a pseudo-terminal, its ADC fed and its valve DAC read
-// by a controlling process over stdin/stdout (hipwalk_driver/simavr.py, which
+// by a controlling process over stdin/stdout (hipwalk_driver/core/simavr.py, which
 // owns the plant). simavr's own parts do the work: uart_pty (UART <-> pty),
 // the ADC's input IRQs (millivolts), the SPI output IRQ and the chip-select
 // pin's IRQ (the MCP4922 words the firmware writes).
