@@ -107,7 +107,7 @@ def test_absurd_samples_are_answered_safe_logged_by_field_and_the_controllers_ru
     assert answered(269).enable  # commanding again (the estimator restarted on good samples)
     assert sum(answered(k).enable for k in range(170, 270)) > 90
     logs = {name: processes.output(name) for name in started}
-    for name, log in logs.items():
+    for log in logs.values():
         assert "Traceback" not in log and "unexpected error" not in log, log
     # The force controller (and in the separate pair the trajectory node as well) names
     # the field and its value, throttled: a line per second at most, not one per sample.

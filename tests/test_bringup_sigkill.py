@@ -1,6 +1,6 @@
 """bringup killed with SIGKILL: no process of its run survives it, the valves go safe.
 
-bringup starts every child with the parent-death signal (SIGTERM, hipwalk_bringup.core.children):
+bringup starts every child with the parent-death signal (SIGTERM, hipwalk_bringup.ros.children):
 the kernel sends it the moment bringup dies, and each child stops as on Ctrl-C. The
 bound is the product's promise: every process of the run gone 5 s after the kill
 (measured here: 1.1-1.4 s with two busy loops on the cores, of which 1 s is the nodes'

@@ -5,7 +5,6 @@ tracking, rate and agreement with the offline simulator.
 """
 from __future__ import annotations
 
-import math
 import os
 import signal
 import time

@@ -316,7 +316,7 @@ def test_bad_driver_parameters_are_refused_at_start_with_their_reason():
 
 
 def test_bringup_support_builds_the_driver_command_line():
-    from hipwalk_driver.core.bringup_support import driver_command, emulator_command
+    from hipwalk_driver.ros.bringup_support import driver_command, emulator_command
 
     command = driver_command("/tmp/hipwalk_arduino", ["left", "right"],
                              ["--params-file", "/x.yaml"], duration_s=5)

@@ -17,7 +17,9 @@ setup(
     zip_safe=True,
     maintainer="hipwalk developers",
     maintainer_email="dev@hipwalk.invalid",
-    description="Configuration of hipwalk (robot, actuator, gains, gaits) and the entry points that wire the graph.",
+    description=(
+        "Configuration of hipwalk (robot, actuator, gains, gaits) and the entry points "
+        "that wire the graph."),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -14,7 +14,9 @@ setup(
     zip_safe=True,
     maintainer="hipwalk developers",
     maintainer_email="dev@hipwalk.invalid",
-    description="ROS-free leg, pneumatic and sliding-mode controller core of hipwalk, and the trajectory and force controller nodes.",
+    description=(
+        "ROS-free leg, pneumatic and sliding-mode controller core of hipwalk, and the "
+        "trajectory and force controller nodes."),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

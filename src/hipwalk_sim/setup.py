@@ -14,7 +14,9 @@ setup(
     zip_safe=True,
     maintainer="hipwalk developers",
     maintainer_email="dev@hipwalk.invalid",
-    description="Plant simulator of the pneumatically hip-actuated leg: offline closed loop and a ROS node that stands in for the Arduino driver.",
+    description=(
+        "Plant simulator of the pneumatically hip-actuated leg: offline closed loop and a "
+        "ROS node that stands in for the Arduino driver."),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -8,7 +8,7 @@ import subprocess
 import sys
 import time
 
-from hipwalk_bringup.core.children import ChildGroup
+from hipwalk_bringup.ros.children import ChildGroup
 
 
 def test_a_child_has_a_process_group_of_its_own_in_the_starters_session():
@@ -32,7 +32,7 @@ def test_a_child_has_a_process_group_of_its_own_in_the_starters_session():
 # the time (CLOCK_MONOTONIC: one clock for every process of the machine).
 _PARENT = """
 import sys, threading, time
-from hipwalk_bringup.core.children import ChildGroup
+from hipwalk_bringup.ros.children import ChildGroup
 
 group = ChildGroup()
 group.add("child", [sys.executable, "-c", sys.argv[1], sys.argv[2]])

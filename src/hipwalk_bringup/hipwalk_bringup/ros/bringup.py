@@ -43,7 +43,7 @@ child within a few seconds (after that ramp), and first calls the sim's (or the 
 stops; if a child dies, bringup does the same, stops the rest and exits
 non-zero naming it; if bringup itself dies (even by SIGKILL), every child gets
 SIGTERM from the kernel at once and stops as on Ctrl-C, the recorder closing
-its bag (:mod:`hipwalk_bringup.core.children`). The configuration every node will
+its bag (:mod:`hipwalk_bringup.ros.children`). The configuration every node will
 build (``--params-file``, ``-p``) is checked before any starts: a bad file or
 value is one line and exit code 2. DDS discovery stays on this machine unless ``--network`` is given.
 With ``--record DIR`` the recorder (:mod:`hipwalk_bringup.ros.recorder`) is
@@ -62,8 +62,8 @@ import time
 
 from hipwalk_bringup.ros import bag_io
 from hipwalk_bringup.core import cli
-from hipwalk_bringup.core.children import ChildGroup, executable
-from hipwalk_driver.core.bringup_support import driver_command, legs_parameter
+from hipwalk_bringup.ros.children import ChildGroup, executable
+from hipwalk_driver.ros.bringup_support import driver_command, legs_parameter
 from hipwalk_control.ros.node_util import (CPUS_ENV, EXECUTOR_ENV, RT_PRIORITY_ENV,
                                        choose_dds_transport)
 from hipwalk_control.core.params import (GAIT_NAMES, MAX_RAMP_S, ConfigError, load_config,

@@ -89,7 +89,7 @@ class Monitor(Node):
         "Where the rest goes"). Only this thread: the rest of bringup (the e-stop call,
         the DDS threads that receive) keeps the normal policy. It counts
         only against processes in bringup's session (the kernel's
-        autogroups): bringup's children are (:mod:`hipwalk_bringup.core.children`).
+        autogroups): bringup's children are (:mod:`hipwalk_bringup.ros.children`).
         Linux only; elsewhere, or if refused, nothing changes.
         """
         if not hasattr(os, "SCHED_IDLE"):

@@ -59,7 +59,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     options = parse_args(sys.argv[1:] if argv is None else argv)
-    from hipwalk_bringup.core.children import executable, start_process
+    from hipwalk_bringup.ros.children import executable, start_process
     from hipwalk_bringup.tools.report import load_run, metrics_table, run_robustness, write_report
 
     started = _dt.datetime.now()
