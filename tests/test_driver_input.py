@@ -88,9 +88,11 @@ def test_driver_refuses_out_of_range_counts_and_duplicates_and_reports_them(proc
         driver = processes.start("hipwalk_driver", "driver_node", "--ros-args",
                                  "-p", f"driver.port:={link}")
         wait_until(lambda: len(samples) >= 200, 120.0, ros_node.spin_once, "200 samples")
-        reports = len(link_status)
-        wait_until(lambda: len(link_status) > reports + 1, 60.0, ros_node.spin_once,
-                   "diagnostics after them")
+        # A report of a streaming link: one made while the scripted Arduino was held up
+        # by a busy machine says "stream stalled" and is an ERROR for that reason.
+        wait_until(lambda: streaming_reports(link_status), 120.0, ros_node.spin_once,
+                   "a report of the refused and duplicate frames while streaming",
+                   explain=lambda: [s.message for s in link_status[-3:]])
         assert driver.poll() is None, processes.output("driver_node")
     finally:
         ros_node.destroy_subscription(sensors)
@@ -101,13 +103,19 @@ def test_driver_refuses_out_of_range_counts_and_duplicates_and_reports_them(proc
     assert not [k for k in sequences if k % 10 == 5], "an out-of-range frame was published"
     highest = load_driver_config().calibration[0].to_si((1023,) * 4)
     assert all(s.chamber_1_pressure_pa <= highest[0] for s in samples)
-    reported = [s for s in link_status
-                if "frame(s) refused, ADC count out of range (leg 0 chamber_1_pressure count "
-                   "65535 outside the 10-bit ADC range 0..1023)" in s.message
-                and "duplicate and 0 stale frame(s) dropped" in s.message]
-    assert reported and reported[-1].level[0] == 1, [s.message for s in link_status]  # WARN
+    reported = streaming_reports(link_status)
+    assert reported[-1].level[0] == 1, [s.message for s in link_status]  # WARN, not ERROR
     values = {v.key: v.value for v in link_status[-1].values}
     assert int(values["adc_out_of_range"]) >= 15 and int(values["duplicate_frames"]) >= 150
     assert (values["arduino_resets"], values["stale_frames"]) == ("0", "0")
     output = processes.output("driver_node")
     assert "Traceback" not in output and "restarted" not in output, output
+
+
+def streaming_reports(link_status: list) -> list:
+    """The link reports that name the refused and the duplicate frames, link not stalled."""
+    return [s for s in link_status
+            if "frame(s) refused, ADC count out of range (leg 0 chamber_1_pressure count "
+               "65535 outside the 10-bit ADC range 0..1023)" in s.message
+            and "duplicate and 0 stale frame(s) dropped" in s.message
+            and "stream stalled" not in s.message]
