@@ -56,10 +56,11 @@ def main(argv=None) -> int:
     import numba
     import numpy as np
 
-    from hipwalk_control.core.params import load_config
+    from hipwalk_control.core.config import load_config
+    from hipwalk_control.core.config_location import config_dir
     from hipwalk_sim.core import closed_loop as cl
 
-    cfg = load_config()
+    cfg = load_config(config_dir())
     sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
     print(f"hipwalk offline bench: gait {args.gait}, plant step {cfg.sim.step_s} s, control "
           f"{cfg.control.rate_hz:g} Hz, numba {numba.__version__}, threads "

@@ -13,12 +13,13 @@ import time
 import pytest
 
 from hipwalk_control.ros import topics
-from hipwalk_control.core.params import load_config
+from hipwalk_control.core.config import load_config
+from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import HipSensors, ValveCommand
 
 from graph import wait_until
 
-CONFIG = load_config()
+CONFIG = load_config(CONFIG_DIR)
 CENTRE_A = CONFIG.actuator.valve_current_center_a
 #: What a driver bug sent: every field absurd, and finite.
 ABSURD = {"chamber_1_pressure_pa": 64.0e6, "chamber_2_pressure_pa": 64.0e6,

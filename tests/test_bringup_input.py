@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from hipwalk_control.core.params import ConfigError, ros_parameter_value
+from hipwalk_control.core.params import ConfigError
+from hipwalk_control.core.rcl_values import ros_parameter_value
 
 from graph import executable, python_program, wait_until
 

@@ -16,7 +16,8 @@ import sys
 import time
 
 from hipwalk_bringup.ros import bag_io
-from hipwalk_control.core.params import driver_section, load_config
+from hipwalk_control.core.config import driver_section, load_config
+from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import HipTorque
 
 from graph import python_program, wait_until
@@ -24,8 +25,8 @@ from test_graph_lockstep import Recorder
 
 #: What bringup promises: every process of its run gone this long after bringup died, s.
 ORPHAN_BOUND_S = 5.0
-WATCHDOG_MS = float(driver_section()["watchdog_ms"])
-PERIOD_MS = load_config().control.period_s * 1e3
+WATCHDOG_MS = float(driver_section(CONFIG_DIR)["watchdog_ms"])
+PERIOD_MS = load_config(CONFIG_DIR).control.period_s * 1e3
 
 
 def _kill(processes, bringup) -> list[str]:

@@ -21,6 +21,8 @@ import yaml
 
 from graph import Processes, executable, wait_until
 from hipwalk_control.core import params as P
+from hipwalk_control.core.config import load_config
+from source_tree import CONFIG_DIR
 from hipwalk_driver.core import calibration as cal
 
 LEG = "leg0"
@@ -123,7 +125,7 @@ def test_calibrate_finds_the_emulators_true_calibration_within_one_count(calibra
         t = P.build_section(cls, TRUE[sensor], sensor)
         worst = max(abs(m.to_value(c) - t.to_value(c)) / abs(t.gain) for c in range(1024))
         assert worst <= 1.0, (sensor, worst, measured[sensor], log)
-    centre_a = P.load_config().actuator.valve_current_center_a
+    centre_a = load_config(CONFIG_DIR).actuator.valve_current_center_a
     valve = measured["valve"]
     centre = valve["offset_counts"] + valve["gain_counts_per_a"] * centre_a
     true_centre = TRUE["valve"]["offset_counts"] + TRUE["valve"]["gain_counts_per_a"] * centre_a

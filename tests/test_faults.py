@@ -22,15 +22,16 @@ from rclpy.parameter_client import AsyncParameterClient
 from std_srvs.srv import Trigger
 
 from hipwalk_control.ros import topics
-from hipwalk_control.core.params import driver_section, load_config
+from hipwalk_control.core.config import driver_section, load_config
+from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand
 
 from graph import call_until_answered, python_program, wait_until
 from test_graph_lockstep import Recorder
 
-CONFIG = load_config()
+CONFIG = load_config(CONFIG_DIR)
 CENTRE_A = CONFIG.actuator.valve_current_center_a
-WATCHDOG_MS = float(driver_section()["watchdog_ms"])
+WATCHDOG_MS = float(driver_section(CONFIG_DIR)["watchdog_ms"])
 PERIOD_MS = CONFIG.control.period_s * 1e3
 # A hip torque the force controller is asked for that its F_d limit (limits.force_n)
 # clips and the valve cannot follow (the force node itself does not clip torque).

@@ -124,11 +124,12 @@ class FirmwareOnSimavr:
         import os
         import tty
 
-        from hipwalk_control.core.params import load_config
+        from hipwalk_control.core.config import load_config
+        from source_tree import CONFIG_DIR
         from hipwalk_driver.core.calibration import load_driver_config
         from hipwalk_driver.core.simavr import SimavrArduino
 
-        self.arduino = SimavrArduino(load_config(), load_driver_config(), board=board.name,
+        self.arduino = SimavrArduino(load_config(CONFIG_DIR), load_driver_config(), board=board.name,
                                      build=BUILD, adc_source=lambda period: adc_counts)
         self.fd = os.open(self.arduino.harness.pty, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         tty.setraw(self.fd)

@@ -171,12 +171,13 @@ class LinkOnSimavr:
     """The Uno's binary under simavr (this process) and a SerialLink on its pty."""
 
     def __init__(self, tmp_path: Path, firmware_build_id: str) -> None:
-        from hipwalk_control.core.params import load_config
+        from hipwalk_control.core.config import load_config
+        from source_tree import CONFIG_DIR
         from hipwalk_driver.core.calibration import load_driver_config
         from hipwalk_driver.core.link import SerialLink
         from hipwalk_driver.core.simavr import SimavrArduino
 
-        config = load_config()
+        config = load_config(CONFIG_DIR)
         self.arduino = SimavrArduino(config, load_driver_config(), board="uno", build=BUILD,
                                      link=tmp_path / "avr")
         self._stop = threading.Event()

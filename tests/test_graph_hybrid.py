@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 from rclpy.parameter_client import AsyncParameterClient
 
-from hipwalk_control.core.params import load_config
+from hipwalk_control.core.config import load_config
+from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import HipTorque
 from hipwalk_sim.core.closed_loop import run_closed_loop
 
@@ -24,7 +25,7 @@ DURATION_S = 1.5
 def test_hybrid_controller_on_the_passive_gait_agrees_with_offline(processes, ros_node):
     extra = ["-p", "trajectory.controller:=hybrid", "-p", "gait.name:=passive"]
     torque, _ = run_lockstep(processes, ros_node, DURATION_S, extra)
-    cfg = load_config(overrides={"trajectory.controller": "hybrid"})
+    cfg = load_config(CONFIG_DIR, overrides={"trajectory.controller": "hybrid"})
     offline = run_closed_loop(cfg, "passive", duration_s=DURATION_S)
     n = int(DURATION_S * 1000)
     graph_error = np.array([torque.messages[k].theta1_error_rad for k in range(n)])
@@ -34,7 +35,7 @@ def test_hybrid_controller_on_the_passive_gait_agrees_with_offline(processes, ro
     np.testing.assert_allclose(graph_error, offline.series["error_measured"][:n], rtol=0, atol=1e-6)
     np.testing.assert_allclose(graph_torque, offline.series["torque"][:n], rtol=0, atol=1e-6)
     # It can fail: the paper's controller on the same gait commands another torque.
-    paper = run_closed_loop(load_config(), "passive", duration_s=DURATION_S)
+    paper = run_closed_loop(load_config(CONFIG_DIR), "passive", duration_s=DURATION_S)
     assert np.max(np.abs(paper.series["torque"][:n] - graph_torque)) > 1e-2
 
 
@@ -68,7 +69,7 @@ def test_live_switch_to_the_passive_gait_and_the_hybrid_controller(processes, ro
     wait_until(lambda: sim.poll() is not None, 240.0, ros_node.spin_once, "the sim to finish")
     wait_until(lambda: len(torque.messages) >= 3000, 10.0, ros_node.spin_once, "the last messages")
     theta1d = np.array([torque.messages[k].theta1_desired_rad for k in range(3000)])
-    passive = load_config().gaits.get("passive")
+    passive = load_config(CONFIG_DIR).gaits.get("passive")
     # Continuous through the switch: no step beyond either gait's travel in 1 ms (+ 5 %).
     max_rate = max(0.3 * np.pi, 2.0 * passive.amplitude_rad * passive.omega_radps)
     assert np.max(np.abs(np.diff(theta1d))) < max_rate * 1e-3 * 1.05

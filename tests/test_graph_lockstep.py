@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from hipwalk_control.ros import topics
-from hipwalk_control.core.params import load_config
+from hipwalk_control.core.config import load_config
+from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import ForceState, HipTorque
 from hipwalk_sim.core.closed_loop import run_closed_loop
 
@@ -123,7 +124,7 @@ def test_lockstep_graph_tracks_the_average_walk(lockstep_run):
 def test_lockstep_graph_agrees_with_offline_simulator(lockstep_run):
     """Same kernels, same order, same seed: equal up to float rounding (1e-6 tolerance)."""
     torque, force = lockstep_run
-    result = run_closed_loop(load_config(), "average", duration_s=DURATION_S)
+    result = run_closed_loop(load_config(CONFIG_DIR), "average", duration_s=DURATION_S)
     n = int(DURATION_S * 1000)
     graph_torque = np.array([torque.messages[k].hip_torque_nm for k in range(n)])
     graph_error = np.array([torque.messages[k].theta1_error_rad for k in range(n)])
@@ -132,7 +133,7 @@ def test_lockstep_graph_agrees_with_offline_simulator(lockstep_run):
     np.testing.assert_allclose(graph_torque, result.series["torque"][:n], rtol=0, atol=1e-6)
     np.testing.assert_allclose(graph_force, result.series["force_desired"][:n], rtol=0, atol=1e-4)
     # The comparison can fail: another gait's offline run does not match.
-    other = run_closed_loop(load_config(), "brisk", duration_s=0.5)
+    other = run_closed_loop(load_config(CONFIG_DIR), "brisk", duration_s=0.5)
     assert np.max(np.abs(other.series["torque"] - result.series["torque"][:500])) > 1e-3
 
 
@@ -150,7 +151,7 @@ def test_lockstep_result_does_not_depend_on_a_stalled_process(ros_node, tmp_path
         torque, _ = run_lockstep(group, ros_node, duration_s, stall=(stalled, 400, 0.4))
     finally:
         group.stop_all()
-    offline = run_closed_loop(load_config(), "average", duration_s=duration_s)
+    offline = run_closed_loop(load_config(CONFIG_DIR), "average", duration_s=duration_s)
     n = int(duration_s * 1000)
     graph_torque = np.array([torque.messages[k].hip_torque_nm for k in range(n)])
     np.testing.assert_allclose(graph_torque, offline.series["torque"][:n], rtol=0, atol=1e-6)

@@ -28,6 +28,11 @@ def test_gait_switches_live_and_bad_values_are_refused(processes, ros_node):
     sim = processes.start("hipwalk_sim", "sim_node", "--ros-args", "-p", "duration_s:=4.0",
                           "-p", "min_sensor_subscribers:=2")
 
+    # The descriptors are the schema's (parameters.schema.yaml): description, unit, range.
+    lam = call_until_answered(lambda: client.describe_parameters(["trajectory.lambda_per_s"]),
+                              30.0, ros_node.spin_once, "describe_parameters").descriptors[0]
+    assert lam.description.endswith("[1/s]") and lam.additional_constraints == "> 0"
+    assert lam.floating_point_range[0].from_value == 0.0
     refused = set_parameter(ros_node, client, "trajectory.lambda_per_s", -1.0)
     assert not refused.successful and "lambda_per_s" in refused.reason
     refused = set_parameter(ros_node, client, "gait.name", "sprint")

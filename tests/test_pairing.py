@@ -17,12 +17,13 @@ import signal
 import time
 
 from hipwalk_control.ros import topics
-from hipwalk_control.core.params import load_config
+from hipwalk_control.core.config import load_config
+from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import HipSensors, HipTorque, ValveCommand
 
 from graph import wait_until
 
-CONFIG = load_config()
+CONFIG = load_config(CONFIG_DIR)
 
 
 def test_a_force_node_a_torque_behind_still_answers_the_samples_it_took(processes, ros_node):

@@ -25,7 +25,8 @@ from mcap_ros2.decoder import DecoderFactory
 
 from hipwalk_bringup.ros import bag_io
 from hipwalk_bringup.core.leg_metrics import KNEE_RELEASE_RAD
-from hipwalk_control.core.params import load_config
+from hipwalk_control.core.config import load_config
+from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import ForceState, HipTorque
 
 from graph import Processes, executable, python_program, wait_until
@@ -192,7 +193,7 @@ def test_report_metrics_agree_with_the_raw_arrays(two_leg_run, tmp_path):
     assert data["legs"] == ["left", "right"]
     for name in ("tracking.png", "torque.png", "s.png", "force.png"):
         assert (out / name).is_file()
-    config = load_config()
+    config = load_config(CONFIG_DIR)
     _, messages, _ = read_bag(bag)
     for leg in ("left", "right"):
         # One message per sample (a resent sample may be answered again, alike).

@@ -7,7 +7,8 @@ import time
 import numpy as np
 
 from hipwalk_control.ros import topics
-from hipwalk_control.core.params import load_config
+from hipwalk_control.core.config import load_config
+from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import HipSensors, HipTorque, ValveCommand
 
 from graph import wait_until
@@ -15,7 +16,7 @@ from test_graph_lockstep import Recorder
 
 
 def test_lockstep_waits_for_the_command_and_resends_a_sample_left_unanswered(processes, ros_node):
-    centre_a = load_config().actuator.valve_current_center_a
+    centre_a = load_config(CONFIG_DIR).actuator.valve_current_center_a
     received: list[HipSensors] = []
     skipped: set[int] = set()
     commands = ros_node.create_publisher(ValveCommand, "/hip/valve_command", topics.COMMAND_QOS)
@@ -100,7 +101,7 @@ def test_lockstep_takes_the_first_command_for_a_sample_as_its_answer(processes, 
     """A second command for an answered sample (here the safe state, as the force node
     sends when a stall of the sim looks like sensor loss to it) must not replace the answer,
     also while the other leg's answer is still missing."""
-    centre_a = load_config().actuator.valve_current_center_a
+    centre_a = load_config(CONFIG_DIR).actuator.valve_current_center_a
     publishers = {leg: ros_node.create_publisher(ValveCommand, f"/{leg}/hip/valve_command",
                                                  topics.COMMAND_PUBLISHER_QOS)
                   for leg in ("left", "right")}

@@ -17,14 +17,15 @@ from diagnostic_msgs.msg import DiagnosticArray
 
 from hipwalk_control.core import safety
 from hipwalk_control.ros import topics
-from hipwalk_control.core.params import driver_section, load_config
+from hipwalk_control.core.config import driver_section, load_config
+from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import HipSensors, ValveCommand
 
 from graph import wait_until
 
-CONFIG = load_config()
+CONFIG = load_config(CONFIG_DIR)
 CENTRE_A = CONFIG.actuator.valve_current_center_a
-DRIVER = driver_section()
+DRIVER = driver_section(CONFIG_DIR)
 LOW_A, HIGH_A = float(DRIVER["current_min_a"]), float(DRIVER["current_max_a"])
 SIM_VALVE = "sim: hip valve"
 

@@ -14,13 +14,15 @@ setup(
     zip_safe=True,
     maintainer="hipwalk developers",
     maintainer_email="dev@hipwalk.invalid",
-    description="ROS-free leg, pneumatic and sliding-mode controller core of hipwalk, and the trajectory and force controller nodes.",
+    description=("ROS-free leg, pneumatic and sliding-mode controller core of hipwalk, "
+                 "and the trajectory and force controller nodes."),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "trajectory_node = hipwalk_control.ros.trajectory_node:main",
             "force_node = hipwalk_control.ros.force_node:main",
             "controllers_node = hipwalk_control.ros.controllers_node:main",
+            "parameters_doc = hipwalk_control.tools.parameters_doc:main",
         ],
     },
 )

@@ -1,5 +1,5 @@
 # Leg parameters, Table 1 of the paper (SI units). Loaded by
-# hipwalk_control.core.params.load_config and usable as a ROS 2 params file
+# hipwalk_control.core.config.load_config and usable as a ROS 2 params file
 # (`--ros-args --params-file robot.yaml`): `/**` applies to every node.
 /**:
   ros__parameters:

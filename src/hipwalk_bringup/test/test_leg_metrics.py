@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from hipwalk_bringup.core.leg_metrics import RunningRecord, RunRecord, knee_contact
-from hipwalk_control.core.params import load_config
+from hipwalk_control.core.config import load_config
+from source_tree import CONFIG_DIR
 
 PERIOD_NS = 1_000_000
 
@@ -46,10 +47,10 @@ def test_arduino_runs_are_timed_from_the_first_stamp_not_from_its_sequence():
         torque, force = _messages(sequence, t0_ns + k * PERIOD_NS, error=0.01 if k >= 1000 else 1.0)
         record.on_torque("", torque)
         record.on_force("", force)
-    series = record.series("", load_config())
+    series = record.series("", load_config(CONFIG_DIR))
     assert series["t"][0] == 0.0 and series["t"][-1] == pytest.approx(2.999)
     assert series["t"].size == 2999 and np.all(np.diff(series["t"]) > 0)
-    metrics = record.leg_metrics("", load_config(), settle_s=1.0)
+    metrics = record.leg_metrics("", load_config(CONFIG_DIR), settle_s=1.0)
     assert metrics["rms_error_rad"] == pytest.approx(0.01)
     assert metrics["samples"] == 2999
 
@@ -61,11 +62,11 @@ def test_sim_runs_are_timed_by_sequence_so_a_lost_first_message_shifts_nothing()
         record.on_torque("left", torque)
         if k % 2:
             record.on_force("left", force)  # only paired samples count
-    series = record.series("left", load_config())
+    series = record.series("left", load_config(CONFIG_DIR))
     assert series["t"][0] == pytest.approx(0.005) and series["sequence"][0] == 5
     assert series["t"].size == 998  # the odd sequences 5..1999
-    assert record.leg_metrics("right", load_config(), 1.0) == {}
-    table = record.metrics_table(load_config(), 1.0)
+    assert record.leg_metrics("right", load_config(CONFIG_DIR), 1.0) == {}
+    table = record.metrics_table(load_config(CONFIG_DIR), 1.0)
     assert "| left | right |" in table and "n/a" in table
 
 
@@ -78,7 +79,7 @@ def test_an_unknown_time_axis_is_refused():
 def _gait_messages(n: int, seed: int):
     """(torque, force) of n samples of a synthetic average-gait run, knee contacts included."""
     rng = np.random.default_rng(seed)
-    config = load_config()
+    config = load_config(CONFIG_DIR)
     for k in range(n):
         t = k * PERIOD_NS * 1e-9
         torque, force = _messages(k, k * PERIOD_NS, error=float(rng.normal(0.0, 0.01)))
@@ -93,7 +94,7 @@ def _gait_messages(n: int, seed: int):
 
 
 def test_the_running_record_gives_the_record_of_every_sample_in_bounded_memory():
-    config = load_config()
+    config = load_config(CONFIG_DIR)
     full = RunRecord([""], config.control.period_s)
     running = RunningRecord([""], config, 1.0, block_s=0.5)
     rng = np.random.default_rng(7)
@@ -126,7 +127,7 @@ def test_the_running_record_gives_the_record_of_every_sample_in_bounded_memory()
 
 
 def test_a_message_over_a_block_late_is_counted_and_left_out():
-    config = load_config()
+    config = load_config(CONFIG_DIR)
     running = RunningRecord([""], config, 0.0, block_s=0.1)
     messages = list(_gait_messages(1000, 3))
     for torque, force in messages[1:]:
@@ -141,11 +142,11 @@ def test_a_message_over_a_block_late_is_counted_and_left_out():
 @pytest.mark.parametrize("duration_s, last", [(2.0, 1999), (0.0015, 1), (0.001, 0), (10.0, 9999)])
 def test_the_last_sample_of_a_run_is_the_sims_last(duration_s, last):
     # The sim stops once k periods cover the duration: k = ceil(duration / period) samples.
-    assert RunningRecord([""], load_config(), 0.0).last_index(duration_s) == last
+    assert RunningRecord([""], load_config(CONFIG_DIR), 0.0).last_index(duration_s) == last
 
 
 def test_the_end_of_a_run_is_heard_only_when_both_topics_of_every_leg_reached_it():
-    running = RunningRecord(["left", "right"], load_config(), 0.0)
+    running = RunningRecord(["left", "right"], load_config(CONFIG_DIR), 0.0)
     messages = list(_gait_messages(10, 5))
     for leg in ("left", "right"):
         for torque, force in messages[:-1]:

@@ -14,6 +14,7 @@ from rclpy.serialization import serialize_message
 from hipwalk_bringup.ros.bag_io import hipwalk_typestore
 from hipwalk_bringup.ros.monitor import _type_name
 from hipwalk_msgs.msg import ForceState, HipTorque
+from source_tree import CONFIG_DIR
 
 
 def _filled(msg_type):
@@ -51,9 +52,10 @@ def test_yield_puts_the_batch_thread_under_sched_idle_and_nothing_else():
         import json, os, threading
         import rclpy
         from hipwalk_bringup.ros.monitor import Monitor
-        from hipwalk_control.core.params import load_config
+        import sys
+        from hipwalk_control.core.config import load_config
         rclpy.init(args=[])
-        monitor = Monitor([""], load_config(), 1.0)
+        monitor = Monitor([""], load_config(sys.argv[1]), 1.0)
         said = monitor.yield_cpu()
         taker = [t for t in threading.enumerate() if t.name == "monitor_take"][0]
         policies = {int(t): os.sched_getscheduler(int(t)) for t in os.listdir("/proc/self/task")}
@@ -66,7 +68,7 @@ def test_yield_puts_the_batch_thread_under_sched_idle_and_nothing_else():
                           "threads": len(policies), "alive_after_stop": alive}))
     """)
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+    out = subprocess.run([sys.executable, "-c", script, str(CONFIG_DIR)], capture_output=True, text=True,
                          timeout=120, check=True, env=env).stdout
     result = json.loads(out.strip().splitlines()[-1])
     assert result["said"] == "the monitor takes its batches under SCHED_IDLE"

@@ -10,7 +10,9 @@ import pytest
 import cdr_samples
 from hipwalk_bringup.ros import bag_io
 from hipwalk_bringup.tools import report
-from hipwalk_control.core.params import flatten, load_config
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.params import flatten
+from source_tree import CONFIG_DIR
 
 PERIOD_S = 1e-3
 N = 4000
@@ -21,7 +23,7 @@ CONTACT = [(0.2, 0.4), (1.0, 1.3), (2.2, 2.6), (3.1, 3.3)]  # knee on its stop
 
 
 def _arrays():
-    cfg = load_config(overrides={"gait.name": "average"})
+    cfg = load_config(CONFIG_DIR, overrides={"gait.name": "average"})
     amplitude, omega = cfg.gait.amplitude_rad, cfg.gait.omega_radps
     t = np.arange(N) * PERIOD_S
     theta1d = -amplitude * np.sin(omega * t)

@@ -14,14 +14,16 @@ from hipwalk_control.core import estimator as est_mod
 from hipwalk_control.core.estimator import (ESTIMATOR_STATE_SIZE, StateEstimator, estimator_update,
                                        force_rate_update, new_estimator_state, observer_gains)
 from hipwalk_control.core.geometry import piston_position
-from hipwalk_control.core.params import kernel_params, load_config
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.params import kernel_params
+from source_tree import CONFIG_DIR
 
 DT = 1e-3
 
 
 @pytest.fixture(scope="module")
 def cfg():
-    return load_config()
+    return load_config(CONFIG_DIR)
 
 
 def _quantise(values, lo, hi, bits):

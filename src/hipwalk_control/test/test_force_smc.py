@@ -13,7 +13,9 @@ import pytest
 from hipwalk_control.core import force_smc as fsmc
 from hipwalk_control.core import pneumatics as pn
 from hipwalk_control.core.kernel import kernel
-from hipwalk_control.core.params import kernel_params, load_config
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.params import kernel_params
+from source_tree import CONFIG_DIR
 
 # Prescribed piston motion: x = X0 + XA sin(XW t) (a slow gait-like stroke).
 X0, XA, XW = 0.05, 0.01, 2.0 * math.pi * 0.5
@@ -21,7 +23,7 @@ X0, XA, XW = 0.05, 0.01, 2.0 * math.pi * 0.5
 
 @pytest.fixture(scope="module")
 def cfg():
-    return load_config()
+    return load_config(CONFIG_DIR)
 
 
 @pytest.fixture(scope="module")

@@ -8,12 +8,14 @@ import pytest
 
 from hipwalk_control.core.gaits import (SINE_SHAPE, gait_kernel_args, gait_range, gait_reference,
                                    reference_for_gait, shaped_reference)
-from hipwalk_control.core.params import ConfigError, Gait, load_config
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.params import ConfigError, Gait
+from source_tree import CONFIG_DIR
 
 
 @pytest.mark.parametrize("name", ("stroll", "average", "brisk"))
 def test_empty_shape_is_the_sine_bit_for_bit(name):
-    gait = load_config().gaits.get(name)
+    gait = load_config(CONFIG_DIR).gaits.get(name)
     amplitude, omega, shape = gait_kernel_args(gait)
     assert shape.size == 0 and amplitude == gait.amplitude_rad
     for t in np.linspace(0.0, 7.3, 101):
@@ -58,7 +60,7 @@ def test_shaped_gait_mirror_range_and_array_times():
     t = np.linspace(0.0, 2 * math.pi / omega, 5000)
     values = reference_for_gait(t, gait)[0]
     assert lo == pytest.approx(values.min(), abs=1e-4) and hi == pytest.approx(values.max(), abs=1e-4)
-    assert gait_range(load_config().gaits.get("brisk")) == (-0.3, 0.3)
+    assert gait_range(load_config(CONFIG_DIR).gaits.get("brisk")) == (-0.3, 0.3)
     assert SINE_SHAPE.size == 0
 
 
@@ -72,7 +74,7 @@ def test_gait_shape_is_validated():
 def test_matching_phase_keeps_theta1d_continuous_across_a_switch():
     from hipwalk_control.core.gaits import matching_phase
 
-    gaits = load_config().gaits
+    gaits = load_config(CONFIG_DIR).gaits
     average, brisk, passive = gaits.get("average"), gaits.get("brisk"), gaits.get("passive")
     # Sine to sine of one amplitude: the phase itself (the old behaviour).
     assert matching_phase(average, 1.234, brisk) == 1.234
@@ -106,7 +108,8 @@ def test_an_amplitude_ramp_starts_and_ends_at_rest_and_is_smooth_in_between():
     h = 1e-5
     for t in np.linspace(start + 0.01, start + length - 0.01, 37):
         r, dr, ddr = amplitude_ramp(t, start, length, 0.8, 0.0)              # a ramp down
-        lo, hi = amplitude_ramp(t - h, start, length, 0.8, 0.0), amplitude_ramp(t + h, start, length, 0.8, 0.0)
+        lo = amplitude_ramp(t - h, start, length, 0.8, 0.0)
+        hi = amplitude_ramp(t + h, start, length, 0.8, 0.0)
         assert dr == pytest.approx((hi[0] - lo[0]) / (2 * h), rel=1e-6, abs=1e-9)
         assert ddr == pytest.approx((hi[1] - lo[1]) / (2 * h), rel=1e-5, abs=1e-7)
         assert dr <= 0.0 and 0.0 <= r <= 0.8
@@ -115,7 +118,7 @@ def test_an_amplitude_ramp_starts_and_ends_at_rest_and_is_smooth_in_between():
 def test_a_ramped_gait_has_the_rate_and_acceleration_of_its_angle():
     from hipwalk_control.core.gaits import NO_RAMP, amplitude_ramp, ramped_reference
 
-    gait = load_config().gaits.get("brisk")
+    gait = load_config(CONFIG_DIR).gaits.get("brisk")
     amplitude, omega, shape = gait_kernel_args(gait)
 
     def reference(t):

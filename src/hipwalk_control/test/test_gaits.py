@@ -7,14 +7,16 @@ import numpy as np
 import pytest
 
 from hipwalk_control.core.gaits import gait_reference, reference_for_gait
-from hipwalk_control.core.params import Gait, load_config
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.params import Gait
+from source_tree import CONFIG_DIR
 
 GAIT_NAMES = ("stroll", "average", "brisk")
 
 
 @pytest.fixture(scope="module")
 def gaits():
-    return load_config().gaits
+    return load_config(CONFIG_DIR).gaits
 
 
 def test_paper_gaits_in_config(gaits):

@@ -14,6 +14,8 @@ import pytest
 
 from hipwalk_control.core import leg_dynamics as ld
 from hipwalk_control.core import params as P
+from hipwalk_control.core.config import load_config
+from source_tree import CONFIG_DIR
 from hipwalk_control.core.cascade import TRAJECTORY_STATE_SIZE, new_trajectory_state, trajectory_step
 from hipwalk_control.core.estimator import ESTIMATOR_STATE_SIZE
 from hipwalk_control.core.hybrid_smc import (HYBRID_CONTROLLER, HYBRID_STATE_SIZE, PAPER_CONTROLLER,
@@ -24,7 +26,7 @@ from hipwalk_control.core.trajectory_smc import trajectory_smc_law
 
 @pytest.fixture(scope="module")
 def cfg():
-    return P.load_config(overrides={"trajectory.controller": "hybrid"})
+    return load_config(CONFIG_DIR, overrides={"trajectory.controller": "hybrid"})
 
 
 @pytest.fixture(scope="module")
@@ -44,17 +46,17 @@ def knee_count_rad(cfg) -> float:
 # --- configuration ------------------------------------------------------------
 
 def test_controller_parameter_is_encoded_and_validated():
-    assert P.kernel_params(P.load_config().trajectory).controller_id == PAPER_CONTROLLER
-    hybrid = P.load_config(overrides={"trajectory.controller": "hybrid"})
+    assert P.kernel_params(load_config(CONFIG_DIR).trajectory).controller_id == PAPER_CONTROLLER
+    hybrid = load_config(CONFIG_DIR, overrides={"trajectory.controller": "hybrid"})
     assert P.kernel_params(hybrid.trajectory).controller_id == HYBRID_CONTROLLER
     with pytest.raises(P.ConfigError, match="unknown trajectory controller 'smart'"):
-        P.load_config(overrides={"trajectory.controller": "smart"})
+        load_config(CONFIG_DIR, overrides={"trajectory.controller": "smart"})
     with pytest.raises(P.ConfigError, match="knee_lock_exit_rad must exceed"):
-        P.load_config(overrides={"trajectory.knee_lock_exit_rad": 0.001})
+        load_config(CONFIG_DIR, overrides={"trajectory.knee_lock_exit_rad": 0.001})
 
 
 def test_default_is_the_papers_controller():
-    assert P.load_config().trajectory.controller == "paper"
+    assert load_config(CONFIG_DIR).trajectory.controller == "paper"
 
 
 def test_detection_thresholds_are_wider_than_the_sensors_flicker(cfg):

@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 from hipwalk_control.core import leg_dynamics as ld
-from hipwalk_control.core.params import kernel_params, load_config, replace
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.params import kernel_params, replace
+from source_tree import CONFIG_DIR
 
 MODELS = (ld.PHYSICAL_MODEL, ld.PAPER_MODEL)
 # Working range of the leg (theta1, theta2), rad.
@@ -22,7 +24,7 @@ THETA2_RANGE = (-2.5, 0.2)
 
 @pytest.fixture(scope="module")
 def robot():
-    return load_config().robot
+    return load_config(CONFIG_DIR).robot
 
 
 @pytest.fixture(scope="module")

@@ -9,11 +9,13 @@ import pytest
 import yaml
 
 from hipwalk_control.core import params as P
-from hipwalk_control.ros.ros_params import yaml_descriptions
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.param_schema import SCHEMA_FILE
+from source_tree import CONFIG_DIR
 
 
 def test_the_shipped_configuration_loads_with_table_1_values():
-    config = P.load_config()
+    config = load_config(CONFIG_DIR)
     assert config.robot.upper_length_m == 0.408 and config.robot.lower_mass_kg == 0.22
     assert {g: config.gaits.get(g).omega_radps for g in ("stroll", "average", "brisk")} == \
         pytest.approx({"stroll": math.pi / 2, "average": math.pi, "brisk": 2 * math.pi})
@@ -30,37 +32,90 @@ def test_the_shipped_configuration_loads_with_table_1_values():
     ("force.kv_npers", float("nan"), "kv_npers must be > 0"),
     ("sensors.adc_bits", 0, "adc_bits"),
     ("control.foreign_valve_commands", "ignore", "foreign_valve_commands must be one of report"),
+    # Each kind of validator of parameters.schema.yaml, with its one-line reason:
+    ("robot.knee_stop_stiffness_nm_per_rad", -1.0, "RobotParams.knee_stop_stiffness_nm_per_rad "
+                                                   "must be >= 0, got -1.0"),
+    ("robot.knee_stop_angle_rad", math.inf, "RobotParams.knee_stop_angle_rad must be finite"),
+    ("actuator.critical_pressure_ratio", 1.2, "ActuatorParams.critical_pressure_ratio must be < 1"),
+    ("actuator.heat_ratio", 0.9, "ActuatorParams.heat_ratio must be > 1"),
+    ("control.realtime_priority", 100, "ControlParams.realtime_priority must be an integer in 0..99"),
+    ("control.realtime_priority", True, "realtime_priority must be an integer"),
+    ("sim.end_cap_restitution", 1.5, r"SimParams.end_cap_restitution must be in \[0, 1\], got 1.5"),
+    ("gait.ramp_s", 31.0, "GaitTable.ramp_s must be at most 30 s, got 31.0"),
+    ("gait.custom_omega_radps", 0.0, "GaitTable.custom_omega_radps must be > 0"),
+    ("gaits.brisk.omega_radps", -1.0, "Gait.omega_radps must be > 0"),
+    ("trajectory.lambda_per_s", "abc", "lambda_per_s must be > 0, got 'abc'"),
+    ("sensors.pressure_max_pa", -1.0, "pressure_max_pa must exceed pressure_min_pa"),
 ])
 def test_invalid_values_are_refused_with_their_reason(dotted, value, words):
     with pytest.raises(P.ConfigError, match=words.replace("(", r"\(")):
-        P.load_config(overrides={dotted: value})
+        load_config(CONFIG_DIR, overrides={dotted: value})
 
 
-def test_unknown_and_missing_keys_are_errors(tmp_path):
-    source = P.default_config_dir()
-    for name in P.CONFIG_FILES:
-        shutil.copy(source / name, tmp_path / name)
-    robot = yaml.safe_load((tmp_path / "robot.yaml").read_text())
+@pytest.fixture
+def config_copy(tmp_path):
+    """A writable copy of the configuration folder (values and schema)."""
+    for name in (*P.CONFIG_FILES, SCHEMA_FILE):
+        shutil.copy(CONFIG_DIR / name, tmp_path / name)
+    return tmp_path
+
+
+def test_unknown_and_missing_keys_are_errors(config_copy):
+    robot = yaml.safe_load((config_copy / "robot.yaml").read_text())
     section = robot["/**"]["ros__parameters"]["robot"]
     section["upper_mass_kgg"] = section.pop("upper_mass_kg")
-    (tmp_path / "robot.yaml").write_text(yaml.safe_dump(robot))
+    (config_copy / "robot.yaml").write_text(yaml.safe_dump(robot))
     with pytest.raises(P.ConfigError, match="unknown key.*upper_mass_kgg"):
-        P.load_config(tmp_path)
+        load_config(config_copy)
     section.pop("upper_mass_kgg")
-    (tmp_path / "robot.yaml").write_text(yaml.safe_dump(robot))
+    (config_copy / "robot.yaml").write_text(yaml.safe_dump(robot))
     with pytest.raises(P.ConfigError, match="missing key.*upper_mass_kg"):
-        P.load_config(tmp_path)
+        load_config(config_copy)
 
 
-def test_every_parameter_has_a_description_in_the_yaml():
-    descriptions = yaml_descriptions(P.default_config_dir())
-    flat = P.flatten(P.load_config())
-    missing = [name for name in flat if not descriptions.get(name)]
-    assert not missing, f"parameters without a YAML comment: {missing}"
+def _edit_schema(folder, edit) -> None:
+    path = folder / SCHEMA_FILE
+    schema = yaml.safe_load(path.read_text())
+    edit(schema)
+    path.write_text(yaml.safe_dump(schema, sort_keys=False))
+
+
+@pytest.mark.parametrize("edit, words", [
+    (lambda s: s["robot"].pop("upper_mass_kg"), "no entry for the field RobotParams.upper_mass_kg"),
+    (lambda s: s["robot"].update(shin_mass_kg={"type": "double", "unit": "kg",
+                                               "description": "a mass"}),
+     "no field RobotParams.shin_mass_kg for the entry"),
+    (lambda s: s.update(arms={"reach_m": {"type": "double", "unit": "m", "description": "reach"}}),
+     "section\\(s\\) arms describe no configuration"),
+    (lambda s: s.update(arms={}), "arms: declares no parameter"),
+    (lambda s: s["robot"]["upper_mass_kg"].update(type="int"), "upper_mass_kg: type int"),
+    (lambda s: s["robot"]["upper_mass_kg"].pop("description"), "upper_mass_kg: no description"),
+    (lambda s: s["robot"]["upper_mass_kg"].pop("unit"), "upper_mass_kg: a number needs a unit"),
+    (lambda s: s["robot"]["upper_mass_kg"].update(validation={"gt": [0]}), "unknown validator 'gt'"),
+    (lambda s: s["trajectory"]["leg_model"]["validation"].update({"one_of<>": [["physical"]]}),
+     "trajectory.leg_model: one_of<> must list physical, paper"),
+    (lambda s: s["gait"]["ramp_s"]["validation"].update({"lt_eq<>": [20]}), "lt_eq<> must be \\[30\\]"),
+])
+def test_the_schema_declares_exactly_the_fields(config_copy, edit, words):
+    _edit_schema(config_copy, edit)
+    with pytest.raises(P.ConfigError, match=words):
+        load_config(config_copy)
+
+
+def test_a_missing_schema_is_an_error(config_copy):
+    (config_copy / SCHEMA_FILE).unlink()
+    with pytest.raises(P.ConfigError, match="missing parameter schema"):
+        load_config(config_copy)
+
+
+def test_the_range_comes_from_the_schema(config_copy):
+    _edit_schema(config_copy, lambda s: s["force"]["kv_npers"].update(validation={"gt<>": [5000]}))
+    with pytest.raises(P.ConfigError, match="ForceGains.kv_npers must be > 5000, got 3000.0"):
+        load_config(config_copy)
 
 
 def test_kernel_params_mirror_the_dataclass():
-    config = P.load_config()
+    config = load_config(CONFIG_DIR)
     robot = P.kernel_params(config.robot)
     assert robot.upper_length_m == config.robot.upper_length_m
     act = P.kernel_params(config.actuator)

@@ -14,13 +14,15 @@ import numpy as np
 import pytest
 
 from hipwalk_control.core import params as P
+from hipwalk_control.core.config import load_config
+from source_tree import CONFIG_DIR
 from hipwalk_control.core import passive_gait as pg
 from hipwalk_control.core.gaits import gait_kernel_args, shaped_reference
 
 
 @pytest.fixture(scope="module")
 def cfg():
-    return P.load_config()
+    return load_config(CONFIG_DIR)
 
 
 @pytest.fixture(scope="module")
@@ -184,7 +186,7 @@ def test_config_gives_the_passive_gait_and_caches_it(cfg, reference, tmp_path, m
         assert gait == reference.gait
         pg.passive_reference.cache_clear()
         assert cfg.gaits.get("passive") == reference.gait  # from the file
-        selected = P.load_config(overrides={"gait.name": "passive"})
+        selected = load_config(CONFIG_DIR, overrides={"gait.name": "passive"})
         assert selected.gait == reference.gait
         assert "gaits.passive.slope_rad" in P.flatten(selected)
     finally:
@@ -198,4 +200,4 @@ def test_config_gives_the_passive_gait_and_caches_it(cfg, reference, tmp_path, m
 ])
 def test_invalid_passive_parameters_are_refused(dotted, value, words):
     with pytest.raises(P.ConfigError, match=words):
-        P.load_config(overrides={dotted: value})
+        load_config(CONFIG_DIR, overrides={dotted: value})

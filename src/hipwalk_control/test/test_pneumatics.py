@@ -7,12 +7,14 @@ import numpy as np
 import pytest
 
 from hipwalk_control.core import pneumatics as pn
-from hipwalk_control.core.params import ConfigError, kernel_params, load_config, replace
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.params import ConfigError, kernel_params, replace
+from source_tree import CONFIG_DIR
 
 
 @pytest.fixture(scope="module")
 def actuator():
-    return load_config().actuator
+    return load_config(CONFIG_DIR).actuator
 
 
 @pytest.fixture(scope="module")

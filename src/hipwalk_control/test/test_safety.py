@@ -8,7 +8,9 @@ from types import SimpleNamespace
 import pytest
 
 from hipwalk_control.core import safety
-from hipwalk_control.core.params import kernel_params, load_config
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.params import kernel_params
+from source_tree import CONFIG_DIR
 
 
 def _gate() -> safety.ValveGate:
@@ -80,7 +82,7 @@ def test_non_finite_names_the_field():
 
 # --- what a controller can use of a sample ------------------------------------------
 
-CONFIG = load_config()
+CONFIG = load_config(CONFIG_DIR)
 LIMITS = safety.sample_limits(CONFIG)
 
 
@@ -129,7 +131,7 @@ def test_the_first_unusable_field_is_named_and_non_finite_goes_first():
 
 
 def test_the_sensor_ranges_come_from_the_configuration():
-    config = load_config(overrides={"sensors.pressure_max_pa": 2.0e6,
+    config = load_config(CONFIG_DIR, overrides={"sensors.pressure_max_pa": 2.0e6,
                                     "sensors.knee_range_rad": 6.0})
     limits = safety.sample_limits(config)
     assert safety.unusable_sample(_sample(chamber_1_pressure_pa=1.5e6, knee_angle_rad=2.9),
@@ -143,7 +145,7 @@ def test_a_stroke_beyond_the_lever_geometry_narrows_the_usable_piston_range():
 
     # a + b - c0 = 0.12 m: a stroke of 0.2 m reaches past the lever's dead point,
     # where the geometry has no inverse (the law would raise).
-    config = load_config(overrides={"actuator.stroke_m": 0.2})
+    config = load_config(CONFIG_DIR, overrides={"actuator.stroke_m": 0.2})
     limits = safety.sample_limits(config)
     low, high = limits.ranges["piston_position_m"]
     act = kernel_params(config.actuator)

@@ -14,7 +14,9 @@ import pytest
 
 from hipwalk_control.core import leg_dynamics as ld
 from hipwalk_control.core.gaits import gait_reference
-from hipwalk_control.core.params import kernel_params, load_config, replace
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.params import kernel_params, replace
+from source_tree import CONFIG_DIR
 from hipwalk_control.core.trajectory_smc import TrajectoryController, sat, trajectory_smc
 
 GAIT_NAMES = ("stroll", "average", "brisk")
@@ -28,7 +30,7 @@ TORQUE_BOUND_NM = 2.5        # docs/MODEL.md §4: expect 1-2 N m
 
 @pytest.fixture(scope="module")
 def cfg():
-    return load_config()
+    return load_config(CONFIG_DIR)
 
 
 @pytest.fixture(scope="module")

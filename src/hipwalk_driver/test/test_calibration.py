@@ -5,7 +5,9 @@ import math
 
 import pytest
 
-from hipwalk_control.core.params import ConfigError, load_config
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.params import ConfigError
+from source_tree import CONFIG_DIR
 from hipwalk_driver.core import calibration as cal
 from hipwalk_driver.core.calibration import load_driver_config, sanitize_current
 
@@ -53,7 +55,7 @@ def test_unknown_and_missing_keys_are_errors(tmp_path):
 
 def test_sensor_calibration_round_trips_every_count_and_matches_the_simulated_adc():
     leg = load_driver_config().calibration[0]
-    sensors = load_config().sensors
+    sensors = load_config(CONFIG_DIR).sensors
     top = 2 ** sensors.adc_bits - 1
     for counts in (0, 1, 511, 512, top):
         si = leg.to_si((counts, counts, counts, counts))
@@ -77,7 +79,7 @@ def test_valve_calibration_maps_the_current_loop_onto_the_dac():
     assert valve.to_current(2048) == pytest.approx(0.012 + 0.5 / 255937.5, abs=1e-12)
     assert config.dac_range(1) == (0, 4095)
     # The safe set-point's half-count error moves the spool far less than the overlap.
-    act = load_config().actuator
+    act = load_config(CONFIG_DIR).actuator
     spool_error_m = act.spool_max_m * (valve.to_current(2048) - 0.012) / act.valve_current_span_a
     assert abs(spool_error_m) < act.spool_overlap_m / 10
 

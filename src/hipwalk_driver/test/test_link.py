@@ -21,7 +21,8 @@ import time
 import pytest
 import serial
 
-from hipwalk_control.core.params import load_config
+from hipwalk_control.core.config import load_config
+from source_tree import CONFIG_DIR
 from hipwalk_driver.core import codec
 from hipwalk_driver.core.calibration import load_driver_config
 from hipwalk_driver.core.emulator import ArduinoEmulator
@@ -41,7 +42,7 @@ def wait_for(predicate, timeout_s: float, what: str) -> None:
 
 class Rig:
     def __init__(self, tmp_path, start_us: int = 0) -> None:
-        self.config = load_config()
+        self.config = load_config(CONFIG_DIR)
         driver = load_driver_config()
         self.emulator = ArduinoEmulator(self.config, driver, n_legs=2,
                                         link=tmp_path / "arduino", start_us=start_us)
@@ -696,7 +697,7 @@ def test_no_identity_within_the_timeout_is_refused_and_the_request_repeated():
 
 
 def test_the_emulator_answers_the_identity_and_a_refused_one_keeps_its_valves_safe(tmp_path):
-    config = load_config()
+    config = load_config(CONFIG_DIR)
     driver = load_driver_config()
     emulator = ArduinoEmulator(config, driver, n_legs=1, link=tmp_path / "arduino")
     emulator.identity = codec.IdentityFrame(2, codec.BOARD_OTHER, 1, 0)

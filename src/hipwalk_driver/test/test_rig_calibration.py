@@ -6,7 +6,8 @@ import pytest
 import yaml
 
 from hipwalk_control.core import params as P
-from hipwalk_control.core.params import load_config
+from hipwalk_control.core.config import load_config
+from source_tree import CONFIG_DIR
 from hipwalk_driver.core import calibration as cal
 from hipwalk_driver.core import rig_calibration as rc
 from hipwalk_driver.tools.calibrate import (ANGLE_UNITS, PRESSURE_UNITS, LegResult,
@@ -133,7 +134,7 @@ def test_the_file_is_a_parameters_file_whose_record_no_loader_refuses(tmp_path):
     assert record["date_utc"] == "2030-01-02T03:04:05+00:00"  # a string, not a date
     assert record["port"] == "/dev/ttyACM0" and record["legs"] == 1
     # The controllers' configuration (bringup's check) takes the file and ignores its extra sections.
-    load_config(extra_files=[path])
+    load_config(CONFIG_DIR, extra_files=[path])
     # As the driver node takes it: every driver.yaml key a parameter, the file's values
     # replacing theirs one by one (leg slot 1, not in the file, keeps driver.yaml's).
     section = cal.load_driver_sections()
@@ -153,7 +154,7 @@ def test_a_measured_valve_the_dac_cannot_serve_is_refused():
 
 
 def test_the_emulator_takes_the_rig_actions_of_the_calibration(tmp_path):
-    config = load_config()
+    config = load_config(CONFIG_DIR)
     driver = cal.load_driver_config()
     emu = ArduinoEmulator(config, driver, n_legs=1)
     leg = driver.calibration[0]
@@ -193,7 +194,7 @@ def test_with_driver_yamls_calibration_the_emulators_one_adc_is_the_sims():
     calibration, gives the counts the sim's own quantisation gave."""
     from hipwalk_sim.core.simulated_leg import SimulatedLeg
 
-    config = load_config()
+    config = load_config(CONFIG_DIR)
     leg = cal.load_driver_config().calibration[0]
     quantised, analog = SimulatedLeg(config, 5), SimulatedLeg(config, 5)
     for _ in range(2000):

@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from hipwalk_control.core.params import load_config
+from hipwalk_control.core.config import load_config
+from source_tree import CONFIG_DIR
 from hipwalk_sim.core import closed_loop as cl
 
 DURATION_S = 4.0
@@ -15,7 +16,7 @@ SETTLE_S = 2.0
 
 @pytest.fixture(scope="module")
 def cfg():
-    return load_config()
+    return load_config(CONFIG_DIR)
 
 
 @pytest.fixture(scope="module")
@@ -195,7 +196,7 @@ def test_options(cfg):
 def test_force_controller_survives_a_supply_pressure_it_does_not_know(supply_factor):
     """A true supply 30 % above the controller's belief drives the chambers beyond
     the believed Ps; the valve must still act (it once centred for good: RMS 0.36 rad)."""
-    cfg = load_config()
+    cfg = load_config(CONFIG_DIR)
     result = cl.run_closed_loop(cfg, "average", duration_s=4.0, plant_overrides={
         "supply_pressure_pa": supply_factor * cfg.actuator.supply_pressure_pa})
     assert result.metrics["failed"] == 0.0

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import pytest
 
-from hipwalk_control.core.params import load_config
+from hipwalk_control.core.config import load_config
+from source_tree import CONFIG_DIR
 from hipwalk_sim.core.closed_loop import run_closed_loop
 from hipwalk_sim.core.offline import main as offline_main
 
@@ -19,7 +20,7 @@ SETTLE_S = 2.0
 
 
 def rms(gait: str, controller: str, **kwargs) -> dict:
-    cfg = load_config(overrides={"trajectory.controller": controller})
+    cfg = load_config(CONFIG_DIR, overrides={"trajectory.controller": controller})
     return run_closed_loop(cfg, gait, duration_s=DURATION_S, settle_s=SETTLE_S, **kwargs).metrics
 
 
@@ -48,7 +49,7 @@ def test_hybrid_is_no_worse_on_stroll_and_average(results, gait):
 
 def test_passive_gait_is_tracked(results):
     paper, hybrid = results["passive", "paper"], results["passive", "hybrid"]
-    gait = load_config().gaits.get("passive")
+    gait = load_config(CONFIG_DIR).gaits.get("passive")
     for m in (paper, hybrid):
         assert m["failed"] == 0.0
         assert m["rms_error_rad"] < 0.2 * gait.amplitude_rad  # measured 0.029 and 0.0074 rad
@@ -58,7 +59,7 @@ def test_passive_gait_is_tracked(results):
 
 def test_scaling_the_passive_gait_keeps_its_shape():
     from hipwalk_sim.core.closed_loop import resolve_gait
-    cfg = load_config()
+    cfg = load_config(CONFIG_DIR)
     passive = cfg.gaits.get("passive")
     slower = resolve_gait(cfg, "passive", omega_radps=0.5 * passive.omega_radps)
     assert slower.fourier == passive.fourier and slower.amplitude_rad == passive.amplitude_rad

@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from hipwalk_control.core.leg_dynamics import coriolis_matrix, gravity_vector, mass_matrix
-from hipwalk_control.core.params import kernel_params, load_config, replace
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.params import kernel_params, replace
+from source_tree import CONFIG_DIR
 from hipwalk_control.core.pneumatics import chamber_volumes, tube_delay_s
 from hipwalk_sim.core import plant as P
 from hipwalk_sim.core.closed_loop import run_closed_loop
@@ -16,7 +18,7 @@ from hipwalk_sim.core.closed_loop import run_closed_loop
 
 @pytest.fixture(scope="module")
 def cfg():
-    return load_config()
+    return load_config(CONFIG_DIR)
 
 
 def _kp(*objs):
@@ -267,12 +269,12 @@ def test_end_caps_stop_the_piston_with_restitution_and_keep_the_knee_impulse_fre
 def test_a_diverging_plant_raises_plant_failure_naming_what_left_its_range():
     from hipwalk_sim.core.simulated_leg import PlantFailure, SimulatedLeg
 
-    config = load_config(overrides={"actuator.spool_natural_freq_hz": 3000.0})
+    config = load_config(CONFIG_DIR, overrides={"actuator.spool_natural_freq_hz": 3000.0})
     leg = SimulatedLeg(config, seed=0)
     # 2 pi f h = 9.4 for the 0.5 ms RK4 step: the spool's own dynamics blow up first.
     with pytest.raises(PlantFailure, match=r"spool rate = nan\).*diverged"):
         for _ in range(1000):  # within ~0.1 s
             leg.advance(config.actuator.valve_current_center_a + 0.004)
-    nominal = SimulatedLeg(load_config(), seed=0)
+    nominal = SimulatedLeg(load_config(CONFIG_DIR), seed=0)
     for _ in range(1000):
-        nominal.advance(load_config().actuator.valve_current_center_a + 0.004)  # no failure
+        nominal.advance(load_config(CONFIG_DIR).actuator.valve_current_center_a + 0.004)  # no failure

@@ -6,7 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from hipwalk_control.core.params import load_config
+from hipwalk_control.core.config import load_config
+from source_tree import CONFIG_DIR
 from hipwalk_sim.core import robustness
 from hipwalk_sim.core.closed_loop import DRAW_FIELDS
 from hipwalk_sim.core.offline import main as offline_main
@@ -16,7 +17,7 @@ N_DRAWS = 20
 
 @pytest.fixture(scope="module")
 def study():
-    return robustness.run_study(load_config(), N_DRAWS, gaits=("average", "brisk"),
+    return robustness.run_study(load_config(CONFIG_DIR), N_DRAWS, gaits=("average", "brisk"),
                                 duration_s=3.0, settle_s=1.0)
 
 
@@ -26,7 +27,7 @@ def test_every_combination_runs_the_same_draws(study):
         assert set(per_controller) == {"paper", "hybrid"}
         for values in per_controller.values():
             assert values.shape == (N_DRAWS,)
-    cfg = load_config()
+    cfg = load_config(CONFIG_DIR)
     assert set(study["parameters"]) == set(DRAW_FIELDS)
     for name, values in study["parameters"].items():
         nominal = getattr(getattr(cfg, DRAW_FIELDS[name]), name)

@@ -209,9 +209,9 @@ RECORDING_PROFILE = "fastdds_recording.xml"
 
 def recording_profile() -> Path:
     """The installed Fast DDS profile of recorded runs."""
-    from hipwalk_control.core.params import default_config_dir
+    from hipwalk_control.core.config_location import config_dir
 
-    return default_config_dir() / RECORDING_PROFILE
+    return config_dir() / RECORDING_PROFILE
 
 
 def use_recording_profile(environ: dict, recorder: bool) -> str:

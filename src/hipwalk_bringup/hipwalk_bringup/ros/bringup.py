@@ -66,8 +66,10 @@ from hipwalk_bringup.core.children import ChildGroup, executable
 from hipwalk_driver.core.bringup_support import driver_command, legs_parameter
 from hipwalk_control.ros.node_util import (CPUS_ENV, EXECUTOR_ENV, RT_PRIORITY_ENV,
                                        choose_dds_transport)
-from hipwalk_control.core.params import (GAIT_NAMES, MAX_RAMP_S, ConfigError, load_config,
-                                    parameter_overrides)
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.config_location import config_dir
+from hipwalk_control.core.params import GAIT_NAMES, MAX_RAMP_S, ConfigError
+from hipwalk_control.core.rcl_values import parameter_overrides
 
 ROLES = ("trajectory_node", "force_node")
 #: --controllers: one process for every leg, one per leg, two per leg.
@@ -416,13 +418,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         # The configuration every node will build, checked before any starts: the
         # parameter files and the -p values of configuration keys, read as rcl reads
-        # them (params.parameter_overrides), then --gait (forwarded last: it wins).
+        # them (rcl_values.parameter_overrides), then --gait (forwarded last: it wins).
         overrides = parameter_overrides(options.param)
         if options.gait:
             overrides["gait.name"] = options.gait
         if options.ramp is not None:
             overrides["gait.ramp_s"] = float(options.ramp)
-        config = load_config(extra_files=options.params_file, overrides=overrides)
+        config = load_config(config_dir(), extra_files=options.params_file, overrides=overrides)
         group, legs = build_children(options)
         priority = (config.control.realtime_priority if options.rt_priority is None
                     else options.rt_priority)

@@ -57,8 +57,10 @@ from typing import TYPE_CHECKING
 
 from hipwalk_bringup.ros import bag_io
 from hipwalk_bringup.core import cli
-from hipwalk_control.core.params import (GAIT_NAMES, ConfigError, flatten, load_config,
-                                    parameter_overrides)
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.config_location import config_dir
+from hipwalk_control.core.params import GAIT_NAMES, ConfigError, flatten
+from hipwalk_control.core.rcl_values import parameter_overrides
 
 if TYPE_CHECKING:
     from hipwalk_control.ros.node_util import StopSignals, choose_dds_transport
@@ -123,7 +125,7 @@ def run_config(options: argparse.Namespace):
     overrides = parameter_overrides(options.param)  # valued as the nodes get them
     if options.gait:
         overrides["gait.name"] = options.gait
-    return load_config(extra_files=options.params_file, overrides=overrides)
+    return load_config(config_dir(), extra_files=options.params_file, overrides=overrides)
 
 
 def _resolve_unknown(node, names: list[str], stop: StopSignals) -> list[bag_io.TopicSpec]:

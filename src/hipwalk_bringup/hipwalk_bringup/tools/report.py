@@ -39,6 +39,8 @@ from hipwalk_bringup.core import cli
 # bringup's record of the messages, metrics and table rows, reused as they are.
 from hipwalk_bringup.core.leg_metrics import TABLE_ROWS, RunRecord
 from hipwalk_control.core import params as P
+from hipwalk_control.core.config import config_from_sections, read_schema
+from hipwalk_control.core.config_location import config_dir
 
 # The figures are written to files only; never open a window.
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -64,7 +66,8 @@ def config_from_bag(bag: bag_io.Bag, gait: str | None = None) -> tuple[P.Config,
     Bags without it (recorded by another tool) get the current YAML; ``gait``
     overrides the gait in either case.
     """
-    sections = P.load_sections([P.default_config_dir() / name for name in P.CONFIG_FILES])
+    directory = config_dir()
+    sections = P.load_sections([directory / name for name in P.CONFIG_FILES])
     ignored = []
     for key, value in (bag.custom_json("hipwalk.config") or {}).items():
         try:
@@ -75,7 +78,7 @@ def config_from_bag(bag: bag_io.Bag, gait: str | None = None) -> tuple[P.Config,
         gait = bag.custom_data.get("hipwalk.gait")
     if gait:
         P.apply_override(sections, "gait.name", gait)
-    return P.config_from_sections(sections), ignored
+    return config_from_sections(sections, read_schema(directory)), ignored
 
 
 def _stamp_s(message: Any) -> float | None:

@@ -25,9 +25,10 @@ downward vertical at the hip, positive forward) the stance leg is at
 -qs and the swing leg at qw. With d = l - r, I_c = I_h - m r^2,
 h = m l r and sigma = qs + qw, Lagrange's equations of the swing phase are
 
-    [ (M_H + m) l^2 + m d^2 + I_c    h cos(sigma) ] [qs'']   [ h sin(sigma) qw'^2 + (M_H l + m d + m l) g sin(qs) ]
-    [ h cos(sigma)                   I_h          ] [qw''] = [ h sin(sigma) qs'^2 - m g r sin(qw)                ]
+    M11 qs'' + M12 qw'' = h sin(sigma) qw'^2 + (M_H l + m d + m l) g sin(qs)
+    M12 qs'' + I_h qw'' = h sin(sigma) qs'^2 - m g r sin(qw)
 
+with M11 = (M_H + m) l^2 + m d^2 + I_c and M12 = h cos(sigma)
 (:func:`swing_rates`; the tests check them through the conservation of
 :func:`mechanical_energy`). Foot scuffing at mid-stance is ignored, as in
 every compass-gait study (the rig's knees give the clearance).
@@ -546,20 +547,39 @@ def passive_gait(robot: RobotParams, passive: PassiveGaitParams) -> Gait:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Print the limit cycle of gaits.yaml's passive gait (``python -m hipwalk_control.core.passive_gait``)."""
-    import argparse
+    """Print the limit cycle of gaits.yaml's passive gait.
 
-    from hipwalk_control.core.params import load_config
+    Run as ``python -m hipwalk_control.core.passive_gait [--slope RAD] [--config-dir DIR]``.
+    """
+    import argparse
+    import sys
+
+    from hipwalk_control.core.config_location import config_dir
+    from hipwalk_control.core.param_schema import check_values, load_schema
+    from hipwalk_control.core.params import CONFIG_FILES, apply_override, build_section, load_sections
 
     parser = argparse.ArgumentParser(prog="passive_gait", description=main.__doc__)
     parser.add_argument("--slope", type=float, default=None, help="slope (rad), default gaits.yaml")
+    parser.add_argument("--config-dir", default=None,
+                        help="configuration folder (default $HIPWALK_CONFIG_DIR, else the "
+                             "installed share/hipwalk_bringup/config)")
     args = parser.parse_args(argv)
-    cfg = load_config()
-    passive = cfg.gaits.passive
-    if args.slope is not None:
-        from hipwalk_control.core.params import replace
-        passive = replace(passive, slope_rad=args.slope)
-    ref = compute_passive_reference(cfg.robot, passive)
+    try:
+        # Only the two sections needed, checked (hipwalk_control.core.config sits above this).
+        directory = config_dir(args.config_dir)
+        schema = load_schema(directory)
+        sections = load_sections([directory / name for name in CONFIG_FILES])
+        if args.slope is not None:
+            apply_override(sections, "gaits.passive.slope_rad", args.slope)
+        robot = build_section(RobotParams, sections["robot"], "robot",
+                              lambda values: check_values(schema["robot"], values, "RobotParams"))
+        passive = build_section(
+            PassiveGaitParams, sections["gaits"]["passive"], "gaits.passive",
+            lambda values: check_values(schema["gaits.passive"], values, "PassiveGaitParams"))
+        ref = compute_passive_reference(robot, passive)
+    except (ConfigError, KeyError) as exc:
+        print(f"passive_gait: {exc}", file=sys.stderr)
+        return 2
     moduli = [math.hypot(*e) for e in ref.eigenvalues]
     print(f"compass gait, slope {passive.slope_rad} rad, hip mass {passive.hip_mass_kg} kg")
     print("fixed point (qs rad, qs' rad/s, qw' rad/s):",

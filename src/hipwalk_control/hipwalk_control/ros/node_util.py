@@ -309,14 +309,14 @@ def choose_dds_transport(environ: dict[str, str] | None = None) -> str:
     every killed process stayed in /dev/shm (docs/RELIABILITY.md, "DDS
     transport").
     """
-    from hipwalk_control.core.params import default_config_dir
+    from hipwalk_control.core.config_location import config_dir
 
     environ = os.environ if environ is None else environ
     if environ.get(DISCOVERY_RANGE_ENV, "").strip().upper() != "LOCALHOST":
         return "DDS transports: the middleware's defaults (discovery beyond this host)"
     if environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
         return f"DDS transports: {environ['RMW_IMPLEMENTATION']}'s own"
-    profile = default_config_dir() / LOCALHOST_PROFILE
+    profile = config_dir() / LOCALHOST_PROFILE
     chosen = environ.get(PROFILE_ENV) or environ.get("FASTDDS_DEFAULT_PROFILES_FILE")
     if chosen and chosen != str(profile):
         return "DDS transports: the Fast DDS profile already set"

@@ -1,23 +1,23 @@
 """ROS parameters from the configuration dataclasses (the nodes' one bridge).
 
 Every field of the configuration sections a node uses is declared as a ROS
-parameter ``section.field`` with a descriptor: its description is the
-comment beside the key in the YAML file (the one source), and fields that
-the dataclasses require to be non-negative get a range. Defaults come from
-the installed YAML files, so ``--ros-args --params-file <yaml>`` and
-``-p section.field:=value`` override them as usual.
+parameter ``section.field`` with a descriptor made from its entry in
+``parameters.schema.yaml`` (the one declaration: description and unit,
+constraints as text, and for a number of a flat section with a lower bound a
+floating-point range). Defaults come from the installed YAML files
+(:func:`hipwalk_control.core.config_location.config_dir`), so
+``--ros-args --params-file <yaml>`` and ``-p section.field:=value`` override
+them as usual.
 
 Values are validated by building the frozen dataclasses
-(:func:`hipwalk_control.core.params.config_from_sections`): at start-up an invalid
-value stops the node with a one-line reason; at run time a change is
-accepted only if the whole configuration it yields is valid, and is then
-handed to the node's ``apply`` callback.
+(:func:`hipwalk_control.core.config.config_from_sections`, against the
+schema): at start-up an invalid value stops the node with a one-line reason;
+at run time a change is accepted only if the whole configuration it yields
+is valid, and is then handed to the node's ``apply`` callback.
 """
 from __future__ import annotations
 
 import copy
-import re
-from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
@@ -25,28 +25,37 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from hipwalk_control.core import params as P
+from hipwalk_control.core.config import Schema, config_from_sections, read_schema
+from hipwalk_control.core.config_location import config_dir
+from hipwalk_control.core.param_schema import EACH_GAIT, FieldSpec
 
-_KEY = re.compile(r"^(?P<indent>\s*)(?P<key>[A-Za-z_][\w]*):(?P<rest>.*)$")
+#: Upper end of the range of a number bounded only below (rcl ranges are closed).
+RANGE_TOP = 1.0e12
 
 
-def yaml_descriptions(config_dir: Path) -> dict[str, str]:
-    """Dotted key -> the comment written beside it in the YAML files."""
-    descriptions: dict[str, str] = {}
-    for name in P.CONFIG_FILES:
-        stack: list[tuple[int, str]] = []
-        for line in (config_dir / name).read_text(encoding="utf-8").splitlines():
-            match = _KEY.match(line)
-            if not match:
-                continue
-            indent = len(match["indent"])
-            while stack and stack[-1][0] >= indent:
-                stack.pop()
-            stack.append((indent, match["key"]))
-            rest = match["rest"]
-            if "#" in rest:
-                keys = [k for _, k in stack if k not in ("/**", "ros__parameters")]
-                descriptions[".".join(keys)] = rest.split("#", 1)[1].strip()
-    return descriptions
+def field_spec(schema: Schema, dotted: str) -> FieldSpec:
+    """The schema entry of the parameter ``dotted`` (``gaits.brisk.omega_radps``: the gaits' entry)."""
+    section, _, name = dotted.rpartition(".")
+    if section.startswith("gaits.") and section != "gaits.passive":
+        section = f"gaits.{EACH_GAIT}"
+    return schema[section][name]
+
+
+def descriptor(spec: FieldSpec, section: str) -> ParameterDescriptor:
+    """The ROS descriptor of one schema entry of the configuration section ``section``.
+
+    The description carries the unit; numbers of the flat sections
+    (:data:`hipwalk_control.core.params.SECTIONS`) with a lower bound get a
+    floating-point range up to :data:`RANGE_TOP` (the gait tables none: their
+    values reach the validator and its one-line reason).
+    """
+    unit = f" [{spec.unit}]" if spec.unit not in ("", "1") else ""
+    result = ParameterDescriptor(description=spec.description + unit,
+                                 additional_constraints=spec.constraints(), dynamic_typing=True)
+    if spec.type == "double" and section in P.SECTIONS and spec.lower_bound is not None:
+        result.floating_point_range = [FloatingPointRange(
+            from_value=spec.lower_bound, to_value=RANGE_TOP, step=0.0)]
+    return result
 
 
 def _sections_to_flat(sections: dict[str, Any], prefixes: Iterable[str]) -> dict[str, Any]:
@@ -83,23 +92,17 @@ class ConfigParameters:
                  apply: Callable[[P.Config], None] | None = None) -> None:
         self._node = node
         self._apply = apply
-        config_dir = P.default_config_dir()
-        self._sections = P.load_sections([config_dir / f for f in P.CONFIG_FILES])
+        directory = config_dir()
+        self._schema = read_schema(directory)
+        self._sections = P.load_sections([directory / f for f in P.CONFIG_FILES])
         self._names = tuple(sections)
-        descriptions = yaml_descriptions(config_dir)
-        P.load_config(config_dir)  # records which fields are non-negative
         for dotted, default in _sections_to_flat(self._sections, self._names).items():
-            descriptor = ParameterDescriptor(
-                description=descriptions.get(dotted, dotted), dynamic_typing=True)
-            section, _, field = dotted.partition(".")
-            if field in P.NON_NEGATIVE_FIELDS.get(section, ()):
-                descriptor.floating_point_range = [FloatingPointRange(
-                    from_value=0.0, to_value=1.0e12, step=0.0)]
-            node.declare_parameter(dotted, default, descriptor)
+            spec = field_spec(self._schema, dotted)
+            node.declare_parameter(dotted, default, descriptor(spec, dotted.partition(".")[0]))
         # Read back what --params-file and -p set, then validate the whole.
         for dotted in _sections_to_flat(self._sections, self._names):
             P.apply_override(self._sections, dotted, node.get_parameter(dotted).value)
-        self.config = P.config_from_sections(self._sections)  # raises ConfigError
+        self.config = config_from_sections(self._sections, self._schema)  # raises ConfigError
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._applied)
 
@@ -108,7 +111,7 @@ class ConfigParameters:
         for change in changes:
             if change.name.split(".", 1)[0] in self._names:
                 P.apply_override(sections, change.name, change.value)
-        return sections, P.config_from_sections(sections)
+        return sections, config_from_sections(sections, self._schema)
 
     def _validate(self, changes: list[Parameter]) -> SetParametersResult:
         try:

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from hipwalk_control.core import params as P
+from hipwalk_control.core.config_location import config_dir
 from hipwalk_control.core.params import ConfigError
 from hipwalk_control.core.safety import limit_current
 
@@ -301,8 +302,8 @@ def driver_config_from_section(values: Mapping[str, Any]) -> DriverConfig:
 
 
 def default_driver_file() -> Path:
-    """driver.yaml beside the other configuration files (see ``params.default_config_dir``)."""
-    return P.default_config_dir() / DRIVER_FILE
+    """driver.yaml beside the other configuration files (see ``config_location.config_dir``)."""
+    return config_dir() / DRIVER_FILE
 
 
 def load_driver_sections(path: str | Path | None = None) -> dict[str, Any]:

@@ -79,7 +79,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from hipwalk_control.core.params import Config, ConfigError, kernel_params, load_config
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.config_location import config_dir
+from hipwalk_control.core.params import Config, ConfigError, kernel_params
 from hipwalk_driver.core import codec
 from hipwalk_driver.core import rig
 from hipwalk_driver.core.calibration import DriverConfig, load_driver_config
@@ -790,7 +792,7 @@ def main(argv: list[str] | None = None) -> int:
             events.flush()
 
     try:
-        emulator = ArduinoEmulator(load_config(), load_driver_config(options.driver_config),
+        emulator = ArduinoEmulator(load_config(config_dir()), load_driver_config(options.driver_config),
                                    n_legs=options.legs, link=options.link,
                                    start_us=options.start_us, seed=options.seed,
                                    on_event=lambda event: write(event.as_dict()), on_record=write,

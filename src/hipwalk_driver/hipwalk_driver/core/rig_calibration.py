@@ -30,6 +30,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from hipwalk_control.core import params as P
+from hipwalk_control.core.config_location import config_dir
 from hipwalk_control.core.params import ConfigError
 
 SETTINGS_FILE = "calibrate.yaml"
@@ -83,7 +84,7 @@ class CalibrationSettings:
 
 def load_settings(path: str | Path | None = None) -> CalibrationSettings:
     """calibrate.yaml (default: beside the other configuration files) as :class:`CalibrationSettings`."""
-    path = Path(path) if path is not None else P.default_config_dir() / SETTINGS_FILE
+    path = Path(path) if path is not None else config_dir() / SETTINGS_FILE
     if not path.is_file():
         raise ConfigError(f"missing calibration settings file {path}")
     sections = P.load_sections([path])

@@ -343,7 +343,9 @@ def read_available(fd: int, timeout_s: float = 0.0) -> bytes:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from hipwalk_control.core.params import ConfigError, load_config
+    from hipwalk_control.core.config import load_config
+    from hipwalk_control.core.config_location import config_dir
+    from hipwalk_control.core.params import ConfigError
     from hipwalk_driver.core.calibration import load_driver_config
 
     parser = argparse.ArgumentParser(
@@ -363,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
                              "(default 0: off)")
     options = parser.parse_args(sys.argv[1:] if argv is None else argv)
     try:
-        arduino = SimavrArduino(load_config(), load_driver_config(options.driver_config),
+        arduino = SimavrArduino(load_config(config_dir()), load_driver_config(options.driver_config),
                                 board=options.board, build=options.build, link=options.link)
     except (ConfigError, ValueError, FileNotFoundError, RuntimeError) as exc:
         print(f"arduino_simavr: {exc}", file=sys.stderr)

@@ -59,7 +59,9 @@ import numpy as np
 import serial
 import yaml
 
-from hipwalk_control.core.params import Config, ConfigError, load_config
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.config_location import config_dir
+from hipwalk_control.core.params import Config, ConfigError
 from hipwalk_driver.core import calibration as cal
 from hipwalk_driver.core import codec
 from hipwalk_driver.core import rig_calibration as rc
@@ -511,7 +513,7 @@ def check_port(port: str, baud: int) -> None:
 
 
 def run(options: argparse.Namespace, out: TextIO) -> int:
-    config = load_config()
+    config = load_config(config_dir())
     base_path = options.driver_config or str(cal.default_driver_file())
     base_section = cal.load_driver_sections(base_path)
     base = dataclasses.replace(cal.driver_config_from_section(base_section), port=options.port)

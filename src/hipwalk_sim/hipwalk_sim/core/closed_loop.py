@@ -519,7 +519,7 @@ def run_closed_loop(cfg: Config, gait: Gait | str | None = None, duration_s: flo
     Parameters
     ----------
     cfg : Config
-        Configuration (:func:`hipwalk_control.core.params.load_config`).
+        Configuration (:func:`hipwalk_control.core.config.load_config`).
     gait : Gait or str, optional
         The gait (default: the YAML's selected gait); see :func:`resolve_gait`.
     duration_s : float

@@ -32,7 +32,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from hipwalk_control.core.params import CONTROLLERS, GAIT_NAMES, ConfigError, load_config
+from hipwalk_control.core.config import load_config
+from hipwalk_control.core.config_location import config_dir
+from hipwalk_control.core.params import CONTROLLERS, GAIT_NAMES, ConfigError
 
 # The figures are written to files only; never open a window.
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -255,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.controller is not None:
         overrides["trajectory.controller"] = args.controller
     try:
-        cfg = load_config(args.config_dir, overrides=overrides)
+        cfg = load_config(config_dir(args.config_dir), overrides=overrides)
         gait = cl.resolve_gait(cfg, args.gait, args.omega, args.amplitude)
         check_working_range(cfg.actuator, *gait_range(gait))
     except (ConfigError, ValueError, OSError) as exc:

@@ -60,7 +60,9 @@ from hipwalk_control.ros import topics
 from hipwalk_control.core.geometry import theta1_from_piston
 from hipwalk_control.ros.node_util import WriterWatch, run_node, to_stamp
 from hipwalk_control.core import safety
-from hipwalk_control.core.params import Config, ConfigError, driver_section, kernel_params
+from hipwalk_control.core.config import driver_section
+from hipwalk_control.core.config_location import config_dir
+from hipwalk_control.core.params import Config, ConfigError, kernel_params
 from hipwalk_control.ros.ros_params import ConfigParameters
 from hipwalk_msgs.msg import HipSensors, ValveCommand
 from hipwalk_sim.core.simulated_leg import SimulatedLeg, warm_up
@@ -138,7 +140,7 @@ class SimNode(Node):
             "joint_state_divider", 1, _descriptor("publish joint_states every N samples")).value)
         self._events_file = str(self.declare_parameter(
             "events_file", "", _descriptor("write every valve transition (JSON lines) here")).value)
-        driver = driver_section()
+        driver = driver_section(config_dir())
         self._watchdog_ms = self.declare_parameter(
             "driver.watchdog_ms", driver["watchdog_ms"],
             _descriptor("realtime: a valve goes safe after this long without a valid command, ms "

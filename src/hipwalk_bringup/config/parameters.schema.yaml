@@ -1,0 +1,567 @@
+# Declared parameters of hipwalk: per field its type, unit, valid range (or
+# choices) and description, written in the layout of generate_parameter_library
+# (as ros2_controllers' pid_controller/src/pid_controller.yaml). The values live
+# in robot.yaml, actuator.yaml, gains.yaml, gaits.yaml and sim.yaml, one copy
+# each: every key there has exactly one entry here, and every entry a key
+# (hipwalk_control/core/config.py refuses the configuration otherwise).
+#
+# From this file come the validation of every value
+# (hipwalk_control/core/param_schema.py), the ROS parameter descriptors of the
+# nodes (hipwalk_control/ros/ros_params.py) and docs/parameters.md
+# (`python -m hipwalk_control.tools.parameters_doc`, console script
+# `parameters_doc`).
+#
+# type: double | int | bool | string. unit: SI; "1" is dimensionless.
+# validation, checked in the order written (a comparison also needs a finite number):
+#   gt<>: [b]  value > b          gt_eq<>: [b]  value >= b
+#   lt<>: [b]  value < b          lt_eq<>: [b]  value <= b
+#   bounds<>: [lo, hi]  lo <= value <= hi (an integer, for type int)
+#   open_bounds<>: [lo, hi]  lo < value < hi
+#   finite<>: null  any finite number
+#   one_of<>: [[a, b]]  one of the listed words; `refused_as` names the field in
+#   the error ("unknown leg model 'x', expected one of ...").
+# Relations between fields (rod_m < bore_m, ...) are checked by the dataclasses
+# of hipwalk_control/core/params.py and named in the descriptions here.
+robot:
+  gravity_mps2: {
+    type: double,
+    unit: "m/s^2",
+    description: "g, gravitational acceleration",
+    validation: {gt<>: [0]},
+  }
+  upper_length_m: {
+    type: double,
+    unit: "m",
+    description: "l1, hip to knee",
+    validation: {gt<>: [0]},
+  }
+  upper_mass_kg: {
+    type: double,
+    unit: "kg",
+    description: "m1, upper-leg mass",
+    validation: {gt<>: [0]},
+  }
+  upper_com_m: {
+    type: double,
+    unit: "m",
+    description: "lc1, hip to upper-leg centre of mass",
+    validation: {gt<>: [0]},
+  }
+  upper_inertia_kgm2: {
+    type: double,
+    unit: "kg m^2",
+    description: "I1, about the upper-leg centre of mass",
+    validation: {gt<>: [0]},
+  }
+  lower_length_m: {
+    type: double,
+    unit: "m",
+    description: "l2, knee to foot",
+    validation: {gt<>: [0]},
+  }
+  lower_mass_kg: {
+    type: double,
+    unit: "kg",
+    description: "m2, lower-leg mass",
+    validation: {gt<>: [0]},
+  }
+  lower_com_m: {
+    type: double,
+    unit: "m",
+    description: "lc2, knee to lower-leg centre of mass",
+    validation: {gt<>: [0]},
+  }
+  lower_inertia_kgm2: {
+    type: double,
+    unit: "kg m^2",
+    description: "I2, about the lower-leg centre of mass",
+    validation: {gt<>: [0]},
+  }
+  knee_stop_angle_rad: {
+    type: double,
+    unit: "rad",
+    description: "knee stop: largest theta2 (straight leg), rad",
+    validation: {finite<>: null},
+  }
+  knee_stop_stiffness_nm_per_rad: {
+    type: double,
+    unit: "N m/rad",
+    description: "knee stop stiffness while penetrating, N m/rad",
+    validation: {gt_eq<>: [0]},
+  }
+  knee_stop_damping_nms_per_rad: {
+    type: double,
+    unit: "N m s/rad",
+    description: "knee stop damping while penetrating, N m s/rad",
+    validation: {gt_eq<>: [0]},
+  }
+actuator:
+  lever_length_m: {
+    type: double,
+    unit: "m",
+    description: "a, lever length (paper Fig 7, eq 29)",
+    validation: {gt<>: [0]},
+  }
+  leg_attach_m: {
+    type: double,
+    unit: "m",
+    description: "b, distance along the leg from the hip to the cylinder attachment",
+    validation: {gt<>: [0]},
+  }
+  lever_angle_rad: {
+    type: double,
+    unit: "rad",
+    description: "gamma, constant lever angle from the vertical",
+    validation: {finite<>: null},
+  }
+  cylinder_retracted_m: {
+    type: double,
+    unit: "m",
+    description: "cylinder length c at piston position x = 0",
+    validation: {gt<>: [0]},
+  }
+  stroke_m: {
+    type: double,
+    unit: "m",
+    description: "L, usable piston travel",
+    validation: {gt<>: [0]},
+  }
+  bore_m: {
+    type: double,
+    unit: "m",
+    description: "piston diameter -> A1",
+    validation: {gt<>: [0]},
+  }
+  rod_m: {
+    type: double,
+    unit: "m",
+    description: "rod diameter -> Ar, A2 = A1 - Ar; must be smaller than bore_m",
+    validation: {gt<>: [0]},
+  }
+  dead_volume_1_m3: {
+    type: double,
+    unit: "m^3",
+    description: "V01, chamber 1 volume at x = 0 (incl. ports)",
+    validation: {gt<>: [0]},
+  }
+  dead_volume_2_m3: {
+    type: double,
+    unit: "m^3",
+    description: "V02, chamber 2 volume at x = L",
+    validation: {gt<>: [0]},
+  }
+  viscous_friction_nspm: {
+    type: double,
+    unit: "N s/m",
+    description: "beta, viscous piston friction",
+    validation: {gt_eq<>: [0]},
+  }
+  coulomb_friction_n: {
+    type: double,
+    unit: "N",
+    description: "Coulomb piston friction Fc (plant only: the controller models beta alone)",
+    validation: {gt_eq<>: [0]},
+  }
+  supply_pressure_pa: {
+    type: double,
+    unit: "Pa, ambient pressure (absolute)",
+    description: "Ps, supply pressure (absolute; 6 bar); must exceed ambient_pressure_pa",
+    validation: {gt<>: [0]},
+  }
+  ambient_pressure_pa: {
+    type: double,
+    unit: "Pa, ambient pressure (absolute)",
+    description: "Pa, ambient pressure (absolute)",
+    validation: {gt<>: [0]},
+  }
+  temperature_k: {
+    type: double,
+    unit: "K",
+    description: "T, air temperature",
+    validation: {gt<>: [0]},
+  }
+  gas_constant_jpkgk: {
+    type: double,
+    unit: "J/(kg K)",
+    description: "R, specific gas constant of air",
+    validation: {gt<>: [0]},
+  }
+  heat_ratio: {
+    type: double,
+    unit: "1",
+    description: "k, heat capacity ratio of air",
+    validation: {gt<>: [1]},
+  }
+  alpha_in: {
+    type: double,
+    unit: "1",
+    description: "heat-transfer coefficient, filling",
+    validation: {gt<>: [0]},
+  }
+  alpha_out: {
+    type: double,
+    unit: "1",
+    description: "heat-transfer coefficient, venting",
+    validation: {gt<>: [0]},
+  }
+  alpha_work: {
+    type: double,
+    unit: "1",
+    description: "heat-transfer coefficient, piston work",
+    validation: {gt<>: [0]},
+  }
+  discharge_coefficient: {
+    type: double,
+    unit: "1",
+    description: "Cf, discharge coefficient of the valve orifice",
+    validation: {gt<>: [0]},
+  }
+  critical_pressure_ratio: {
+    type: double,
+    unit: "1",
+    description: "Pcr, critical pressure ratio of the orifice flow",
+    validation: {gt<>: [0], lt<>: [1]},
+  }
+  air_viscosity_pas: {
+    type: double,
+    unit: "Pa s",
+    description: "mu, dynamic viscosity of air",
+    validation: {gt<>: [0]},
+  }
+  tube_length_m: {
+    type: double,
+    unit: "m",
+    description: "tube length valve -> chamber, m",
+    validation: {gt_eq<>: [0]},
+  }
+  tube_inner_diameter_m: {
+    type: double,
+    unit: "m",
+    description: "tube inner diameter D, m",
+    validation: {gt<>: [0]},
+  }
+  valve_max_area_m2: {
+    type: double,
+    unit: "m^2",
+    description: "orifice area at full spool travel",
+    validation: {gt<>: [0]},
+  }
+  spool_max_m: {
+    type: double,
+    unit: "m",
+    description: "spool travel from centre to full open",
+    validation: {gt<>: [0]},
+  }
+  spool_overlap_m: {
+    type: double,
+    unit: "m",
+    description: "spool overlap (dead band) each side; must be smaller than spool_max_m",
+    validation: {gt_eq<>: [0]},
+  }
+  valve_current_center_a: {
+    type: double,
+    unit: "A",
+    description: "4..20 mA valve, 12 mA = spool centred",
+    validation: {gt_eq<>: [0]},
+  }
+  valve_current_span_a: {
+    type: double,
+    unit: "A",
+    description: "+-8 mA moves the spool +-spool_max_m",
+    validation: {gt<>: [0]},
+  }
+  spool_natural_freq_hz: {
+    type: double,
+    unit: "Hz",
+    description: "natural frequency of the second-order spool dynamics (plant only)",
+    validation: {gt<>: [0]},
+  }
+  spool_damping_ratio: {
+    type: double,
+    unit: "1",
+    description: "plant only: spool damping ratio",
+    validation: {gt<>: [0]},
+  }
+trajectory:
+  lambda_per_s: {
+    type: double,
+    unit: "1/s",
+    description: "lambda <= rate/5 (Slotine & Li)",
+    validation: {gt<>: [0]},
+  }
+  boundary_layer_radps: {
+    type: double,
+    unit: "rad/s",
+    description: "Phi, |e| <= Phi/lambda inside the layer",
+    validation: {gt<>: [0]},
+  }
+  eta_nm: {
+    type: double,
+    unit: "N m",
+    description: "eta > 0, sliding condition margin (tuned on the full plant, offline_sim)",
+    validation: {gt<>: [0]},
+  }
+  model_error_fraction: {
+    type: double,
+    unit: "1",
+    description: "K = fraction * |M th1r'' + C th1r' + G| + eta (eq 23)",
+    validation: {gt_eq<>: [0]},
+  }
+  mass_factor: {
+    type: double,
+    unit: "1",
+    description: "Mhat = mass_factor * Mtilde (eq 26)",
+    validation: {gt<>: [0]},
+  }
+  coriolis_factor: {
+    type: double,
+    unit: "1",
+    description: "Chat = coriolis_factor * Ctilde (eq 27)",
+    validation: {gt_eq<>: [0]},
+  }
+  gravity_factor: {
+    type: double,
+    unit: "1",
+    description: "Ghat = gravity_factor * Gtilde (eq 28)",
+    validation: {gt_eq<>: [0]},
+  }
+  leg_model: {
+    type: string,
+    description: "controller's leg model",
+    refused_as: "leg model",
+    validation: {one_of<>: [[physical, paper]]},
+  }
+  controller: {
+    type: string,
+    description: "trajectory law: the paper's SMC (eqs 19-28) or the knee-stop-aware hybrid (hipwalk_control/core/hybrid_smc.py)",
+    refused_as: "trajectory controller",
+    validation: {one_of<>: [[paper, hybrid]]},
+  }
+  knee_lock_enter_rad: {
+    type: double,
+    unit: "rad",
+    description: "hybrid: knee on its stop once theta2 >= stop - this, rad",
+    validation: {gt_eq<>: [0]},
+  }
+  knee_lock_exit_rad: {
+    type: double,
+    unit: "rad",
+    description: "hybrid: knee off its stop once theta2 < stop - this, rad; must exceed knee_lock_enter_rad (hysteresis)",
+    validation: {gt<>: [0]},
+  }
+  knee_lock_rate_radps: {
+    type: double,
+    unit: "rad/s",
+    description: "hybrid: not on the stop while flexing faster than this, rad/s",
+    validation: {gt_eq<>: [0]},
+  }
+  impact_horizon_s: {
+    type: double,
+    unit: "s",
+    description: "hybrid: knee impact predicted within this: track the hip momentum, s",
+    validation: {gt_eq<>: [0]},
+  }
+  reach_rate_per_s: {
+    type: double,
+    unit: "1/s",
+    description: "hybrid: extra reaching rate for |s| beyond the layer, 1/s (0: none)",
+    validation: {gt_eq<>: [0]},
+  }
+force:
+  kv_npers: {
+    type: double,
+    unit: "N/s",
+    description: "Kv, sliding gain on ds/dt (reaching rate)",
+    validation: {gt<>: [0]},
+  }
+  boundary_layer_n: {
+    type: double,
+    unit: "N",
+    description: "Phi, boundary layer of the force sliding surface",
+    validation: {gt<>: [0]},
+  }
+control:
+  rate_hz: {
+    type: double,
+    unit: "Hz",
+    description: "control rate, Hz (one sensor sample and one command per period)",
+    validation: {gt<>: [0]},
+  }
+  sensor_timeout_s: {
+    type: double,
+    unit: "s",
+    description: "controllers: no fresh sensor sample for this long is sensor loss (stop commanding), s",
+    validation: {gt<>: [0]},
+  }
+  realtime_priority: {
+    type: int,
+    unit: "1",
+    description: "bringup --timing realtime / --hardware: SCHED_FIFO priority of the sim or driver and the controllers (0: normal scheduler; docs/BENCHMARKS.md, 'Current figures')",
+    validation: {bounds<>: [0, 99]},
+  }
+  foreign_valve_commands: {
+    type: string,
+    description: "what the sim and the driver do while another publisher writes a leg's valve command: report it (WARN on /diagnostics) or refuse every command (valve safe)",
+    validation: {one_of<>: [[report, refuse]]},
+  }
+limits:
+  hip_torque_nm: {
+    type: double,
+    unit: "N m",
+    description: "|tau| limit of the trajectory controller, N m",
+    validation: {gt<>: [0]},
+  }
+  force_n: {
+    type: double,
+    unit: "N",
+    description: "|Fd| limit of the force controller, N (6 bar on 16 mm is ~100 N)",
+    validation: {gt<>: [0]},
+  }
+sim:
+  step_s: {
+    type: double,
+    unit: "s",
+    description: "fixed RK4 integration step (s)",
+    validation: {gt<>: [0]},
+  }
+  seed: {
+    type: int,
+    unit: "1",
+    description: "sensor-noise seed (leg i uses seed + i)",
+  }
+  knee_stop_enabled: {
+    type: bool,
+    description: "false removes the knee stop from the plant",
+  }
+  coulomb_smoothing_mps: {
+    type: double,
+    unit: "m/s",
+    description: "Coulomb piston friction Fc tanh(x'/v): v, smooths the sign",
+    validation: {gt<>: [0]},
+  }
+  end_cap_restitution: {
+    type: double,
+    unit: "1",
+    description: "piston on a cylinder end cap: rebound speed / impact speed (0: stops dead)",
+    validation: {bounds<>: [0, 1]},
+  }
+sensors:
+  adc_bits: {
+    type: int,
+    unit: "bit",
+    description: "ADC resolution of every sensor",
+    validation: {bounds<>: [1, 24]},
+  }
+  pressure_min_pa: {
+    type: double,
+    unit: "Pa, ambient pressure (absolute)",
+    description: "pressure sensor range bottom (mapped onto ADC count 0), Pa",
+  }
+  pressure_max_pa: {
+    type: double,
+    unit: "Pa, ambient pressure (absolute)",
+    description: "pressure sensor range top, Pa; must exceed pressure_min_pa",
+  }
+  pressure_noise_pa: {
+    type: double,
+    unit: "Pa, ambient pressure (absolute)",
+    description: "pressure sensor noise (1 sigma, before quantisation), Pa",
+    validation: {gt_eq<>: [0]},
+  }
+  position_range_m: {
+    type: double,
+    unit: "m",
+    description: "piston sensor range (0 .. range)",
+    validation: {gt<>: [0]},
+  }
+  position_noise_m: {
+    type: double,
+    unit: "m",
+    description: "piston sensor noise (1 sigma), m",
+    validation: {gt_eq<>: [0]},
+  }
+  knee_range_rad: {
+    type: double,
+    unit: "rad",
+    description: "knee sensor range (-range/2 .. range/2)",
+    validation: {gt<>: [0]},
+  }
+  knee_noise_rad: {
+    type: double,
+    unit: "rad",
+    description: "knee sensor noise (1 sigma), rad",
+    validation: {gt_eq<>: [0]},
+  }
+estimator:
+  velocity_cutoff_hz: {
+    type: double,
+    unit: "Hz",
+    description: "pole frequency of the velocity observers (theta1', theta2', x', Fd')",
+    validation: {gt<>: [0]},
+  }
+  acceleration_cutoff_hz: {
+    type: double,
+    unit: "Hz",
+    description: "pole frequency of the piston acceleration observer (x'')",
+    validation: {gt<>: [0]},
+  }
+gait:
+  name: {
+    type: string,
+    description: "the selected gait",
+    refused_as: "gait",
+    validation: {one_of<>: [[stroll, average, brisk, custom, passive]]},
+  }
+  custom_amplitude_rad: {
+    type: double,
+    unit: "rad",
+    description: "amplitude of gait 'custom', rad",
+    validation: {gt_eq<>: [0]},
+  }
+  custom_omega_radps: {
+    type: double,
+    unit: "rad/s",
+    description: "omega of gait 'custom', rad/s",
+    validation: {gt<>: [0]},
+  }
+  ramp_s: {
+    type: double,
+    unit: "s",
+    description: "amplitude ramps from 0 over this long at the start and on a stop, s (0: none; bringup --hardware: 5)",
+    validation: {gt_eq<>: [0], lt_eq<>: [30]},
+  }
+gaits:
+  # Every named gait of gaits.yaml (stroll, average, brisk): the same fields.
+  __each_gait:
+    amplitude_rad: {
+      type: double,
+      unit: "rad",
+      description: "theta1d amplitude, rad",
+      validation: {gt_eq<>: [0]},
+    }
+    omega_radps: {
+      type: double,
+      unit: "rad/s",
+      description: "theta1d angular frequency, rad/s",
+      validation: {gt<>: [0]},
+    }
+  # The compass-gait limit cycle of the 'passive' gait (hipwalk_control/core/passive_gait.py).
+  passive:
+    slope_rad: {
+      type: double,
+      unit: "rad",
+      description: "slope of the passive walker's ramp, rad",
+      validation: {open_bounds<>: [0, 0.3]},
+    }
+    hip_mass_kg: {
+      type: double,
+      unit: "kg",
+      description: "point mass at the walker's hip, kg (Table 1 has none)",
+      validation: {gt_eq<>: [0]},
+    }
+    harmonics: {
+      type: int,
+      unit: "1",
+      description: "Fourier harmonics of the fitted reference",
+      validation: {bounds<>: [1, 40]},
+    }
