@@ -1,6 +1,6 @@
 # Declared parameters of hipwalk: per field its type, unit, valid range (or
-# choices) and description, written in the layout of generate_parameter_library
-# (as ros2_controllers' pid_controller/src/pid_controller.yaml). The values live
+# choices) and description, written in the layout of ROS 2's
+# generate_parameter_library parameter files. The values live
 # in robot.yaml, actuator.yaml, gains.yaml, gaits.yaml and sim.yaml, one copy
 # each: every key there has exactly one entry here, and every entry a key
 # (hipwalk_control/core/config.py refuses the configuration otherwise).
