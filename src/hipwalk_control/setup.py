@@ -23,6 +23,7 @@ setup(
             "trajectory_node = hipwalk_control.ros.trajectory_node:main",
             "force_node = hipwalk_control.ros.force_node:main",
             "controllers_node = hipwalk_control.ros.controllers_node:main",
+            "parameters_doc = hipwalk_control.tools.parameters_doc:main",
         ],
     },
 )
