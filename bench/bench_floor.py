@@ -19,7 +19,7 @@ bookkeeping but nothing of ROS:
 * the samples go over a Unix socket pair, which costs microseconds where
   DDS costs tens of them;
 * both processes pin, hold ``/dev/cpu_dma_latency`` and take SCHED_FIFO as
-  bringup does, with the same functions (``hipwalk_control.ros.node_util``), and
+  bringup does, with the same functions (``hipwalk_control.ros.realtime``), and
   the sim keeps :class:`hipwalk_sim.core.timing.LoopTiming`, so "missed" means
   what it means in ``bench_realtime.py``: the answer arrived after the next
   sample was sent, or never.
@@ -47,8 +47,8 @@ from graph_processes import cpu_ticks, machine
 
 import numpy as np
 
-from hipwalk_control.ros.node_util import (hold_cpu_wake_latency, set_cpu_affinity,
-                                       set_realtime_priority)
+from hipwalk_control.ros.realtime import (hold_cpu_wake_latency, set_cpu_affinity,
+                                          set_realtime_priority)
 from hipwalk_sim.core.timing import LoopTiming
 
 #: One sample or answer on the socket: its leg and its sequence number.

@@ -4,6 +4,7 @@
     python bench/bench_realtime.py --legs 2 --duration 10 --controllers shared
     python bench/bench_realtime.py --lockstep --duration 20   # lockstep throughput instead
     python bench/bench_realtime.py -p joint_state_divider:=1  # any parameter, to every node
+    python bench/bench_realtime.py --legs 1 --executor single # rclpy's Python executor
 
 Runs ``bringup --timing realtime`` (the sim node on the wall clock at the
 control rate) with the controllers of each leg as two processes
@@ -43,6 +44,7 @@ from pathlib import Path
 
 from graph_processes import TAG_ENV, cpu_ticks, machine, tagged
 from hipwalk_bringup.ros.bringup import CONTROLLER_LAYOUTS
+from hipwalk_control.ros.runtime import EXECUTORS
 
 ROOT = Path(__file__).resolve().parents[1]
 BRINGUP = ROOT / "install" / "hipwalk_bringup" / "lib" / "hipwalk_bringup" / "bringup"
@@ -207,6 +209,8 @@ def main() -> int:
                         help="bringup --rt-priority (default: control.realtime_priority)")
     parser.add_argument("--cpu-pinning", choices=("auto", "off"),
                         help="bringup --cpu-pinning (default: bringup's, auto)")
+    parser.add_argument("--executor", choices=EXECUTORS,
+                        help="bringup --executor (default: bringup's, events)")
     parser.add_argument("--cpu-latency", choices=("auto", "off"),
                         help="bringup --cpu-latency (default: bringup's, auto)")
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
@@ -222,6 +226,8 @@ def main() -> int:
                 extra += ["--rt-priority", str(options.rt_priority)]
             if options.cpu_pinning is not None:
                 extra += ["--cpu-pinning", options.cpu_pinning]
+            if options.executor is not None:
+                extra += ["--executor", options.executor]
             if options.cpu_latency is not None:
                 extra += ["--cpu-latency", options.cpu_latency]
             result = run(legs, options.duration, options.lockstep, options.param, extra)

@@ -61,9 +61,9 @@ def synthetic_publisher(legs: int, duration_s: float) -> int:
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
-    from hipwalk_bringup.ros.bag_io import leg_names
+    from hipwalk_bringup.ros.bag_topics import leg_names
     from hipwalk_control.ros import topics
-    from hipwalk_control.ros.node_util import to_stamp
+    from hipwalk_control.ros.stamps import to_stamp
     from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand
 
     rclpy.init()
@@ -112,13 +112,12 @@ def synthetic_publisher(legs: int, duration_s: float) -> int:
 def synthetic_trial(options: argparse.Namespace, folder: Path, index: int) -> dict:
     name = f"synthetic{index}"
     record = ROOT / "install" / "hipwalk_bringup" / "lib" / "hipwalk_bringup" / "record"
-    from hipwalk_bringup.ros import bag_io
-    from hipwalk_control.ros.node_util import choose_dds_transport
+    from hipwalk_control.ros.dds import choose_dds_transport, use_recording_profile
 
     # The publishers of a recorded bringup run get its DDS profile; so does this one.
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     choose_dds_transport(env)
-    bag_io.use_recording_profile(env, recorder=False)
+    use_recording_profile(env, recorder=False)
     recorder = subprocess.Popen([str(record), str(folder), "--name", name, "--legs",
                                  str(options.legs)], stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True, env=env)

@@ -171,10 +171,10 @@ def main(argv: list[str] | None = None) -> int:
             cells.append(f"{late[0, column]:.1f} | {late[-1, column]:.1f} | {slope:+.3f}")
         print(f"| {name} | {' | '.join(cells)} | {len(series)} |")
     print("\n## Message loss (recorder's DDS publication numbers)\n")
-    from hipwalk_bringup.ros import bag_io
+    from hipwalk_bringup.ros import bag_reader
 
     try:
-        metadata = bag_io.read_metadata(bag)
+        metadata = bag_reader.read_metadata(bag)
         reception = json.loads(metadata.get("custom_data", {}).get("hipwalk.reception", "{}"))
         print("| topic | received | lost in transport | missed before first |")
         print("|---|---|---|---|")

@@ -5,7 +5,7 @@ Each module gets a domain of its own, and its own probe node on it:
 * A process some test failed to stop, or a subscription it forgot on the
   probe, cannot reach into the next module's graph.
 * The graph's processes talk over loopback UDP, not shared memory
-  (hipwalk_control.ros.node_util.choose_dds_transport); a fresh domain has fresh
+  (hipwalk_control.ros.dds.choose_dds_transport); a fresh domain has fresh
   ports all the same.
 """
 from __future__ import annotations
@@ -24,7 +24,7 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
 # As bringup and every node do on one host: loopback UDP, no shared memory (the probe,
 # and every process a test starts, inherit it).
-from hipwalk_control.ros.node_util import choose_dds_transport  # noqa: E402
+from hipwalk_control.ros.dds import choose_dds_transport  # noqa: E402
 
 choose_dds_transport()
 #: Domains 1..101 (those whose ports fit on Linux), module after module from a random

@@ -16,16 +16,9 @@ import uuid
 from pathlib import Path
 from typing import Callable, Sequence
 
+from hipwalk_control.ros.install_paths import executable
+
 ROOT = Path(__file__).resolve().parents[1]
-INSTALL = ROOT / "install"
-
-
-def executable(package: str, name: str) -> Path:
-    """``install/<package>/lib/<package>/<name>``, where ``ros2 run`` looks too."""
-    path = INSTALL / package / "lib" / package / name
-    if not path.exists():
-        raise FileNotFoundError(f"{path} is not installed; run `make setup`")
-    return path
 
 
 class Processes:
@@ -186,13 +179,13 @@ RESEND_AFTER_S = 2.0
 
 def call_until_answered(send: Callable[[], object], timeout_s: float, spin: Callable[[], None],
                         what: str, resend_after_s: float = RESEND_AFTER_S):
-    """:func:`hipwalk_control.ros.node_util.call_until_answered`, an AssertionError at the bound.
+    """:func:`hipwalk_control.ros.services.call_until_answered`, an AssertionError at the bound.
 
     Only for requests whose repetition changes nothing: a refused parameter
     value, a value set again, the latching e-stop, a transition refused in the
     current state (see there why a first request can go unanswered).
     """
-    from hipwalk_control.ros.node_util import call_until_answered as call
+    from hipwalk_control.ros.services import call_until_answered as call
 
     answer = call(send, spin, timeout_s, resend_after_s)
     if answer is None:

@@ -18,7 +18,8 @@ import pytest
 
 from hipwalk_control.core.params import ConfigError, ros_parameter_value
 
-from graph import executable, python_program, wait_until
+from graph import python_program, wait_until
+from hipwalk_control.ros.install_paths import executable
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "hipwalk_bringup" / "test"))
 import cdr_samples  # noqa: E402  (the bringup package's test helpers)
@@ -78,13 +79,13 @@ def test_children_stopped_in_the_middle_of_their_imports_end_quietly(processes):
 
 def _cut_bag(tmp_path: Path, keep_metadata: bool) -> Path:
     """A bag of 6000 torque and force samples whose .mcap is cut in the middle of a chunk."""
-    from hipwalk_bringup.ros import bag_io
+    from hipwalk_bringup.ros import bag_topics, bag_writer
 
     whole = tmp_path / "whole"
-    writer = bag_io.BagWriter(whole)
-    torque = writer.add_topic(bag_io.TopicSpec("/hip/torque", "hipwalk_msgs/msg/HipTorque",
+    writer = bag_writer.BagWriter(whole)
+    torque = writer.add_topic(bag_topics.TopicSpec("/hip/torque", "hipwalk_msgs/msg/HipTorque",
                                                True, 1000, ""))
-    force = writer.add_topic(bag_io.TopicSpec("/hip/force", "hipwalk_msgs/msg/ForceState",
+    force = writer.add_topic(bag_topics.TopicSpec("/hip/force", "hipwalk_msgs/msg/ForceState",
                                               True, 1000, ""))
     writer.start()
     for k in range(6000):

@@ -4,7 +4,7 @@ bringup starts every child with the parent-death signal (SIGTERM, hipwalk_bringu
 the kernel sends it the moment bringup dies, and each child stops as on Ctrl-C. The
 bound is the product's promise: every process of the run gone 5 s after the kill
 (measured here: 1.1-1.4 s with two busy loops on the cores, of which 1 s is the nodes'
-bounded wait for their readers' acknowledgements, node_util.FLUSH_AFTER_SIGNAL_S).
+bounded wait for their readers' acknowledgements, spin.FLUSH_AFTER_SIGNAL_S).
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import subprocess
 import sys
 import time
 
-from hipwalk_bringup.ros import bag_io
+from hipwalk_bringup.ros import bag_reader
 from hipwalk_control.core.params import driver_section, load_config
 from hipwalk_msgs.msg import HipTorque
 
@@ -51,7 +51,7 @@ def test_sigkill_of_bringup_stops_every_child_and_the_recorder_closes_its_bag(
     ros_node.destroy_subscription(torque.subscription)
     assert programs == ["bringup", "controllers_node", "record", "sim_node"], programs
     # The recorder took SIGTERM as Ctrl-C: a closed bag, read by rosbags' indexed reader.
-    bag = bag_io.read_bag(tmp_path / "killed")
+    bag = bag_reader.read_bag(tmp_path / "killed")
     assert "recovered" not in bag.metadata and bag.metadata["message_count"] > 0
     assert json.loads(bag.custom_data["hipwalk.recorder"])["stopped_by"] == "SIGTERM"
     sequences = [m.sequence for m in bag.topics["/hip/torque"].messages]
@@ -101,7 +101,7 @@ def test_sigkill_of_bringup_on_hardware_leaves_the_valve_safe(processes, tmp_pat
 # sent again as each thread of the killed bringup ends.
 _SECOND_SIGNAL_INSIDE_SET = """
 import os, signal, threading
-from hipwalk_control.ros.node_util import StopSignals
+from hipwalk_control.ros.spin import StopSignals
 
 class SignalledWhileSetting(threading.Event):
     def set(self):

@@ -19,7 +19,8 @@ import pytest
 import serial
 import yaml
 
-from graph import Processes, executable, wait_until
+from graph import Processes, wait_until
+from hipwalk_control.ros.install_paths import executable
 from hipwalk_control.core import params as P
 from hipwalk_driver.core import calibration as cal
 
@@ -92,7 +93,7 @@ def calibrated(tmp_path_factory):
         try:
             text = lambda: (tmp / "calibrate.log").read_text(encoding="utf-8")  # noqa: E731
             for key, actions, answer in SCRIPT:
-                wait_until(lambda: f"[{key}]" in text() or tool.poll() is not None, 300.0,
+                wait_until(lambda key=key: f"[{key}]" in text() or tool.poll() is not None, 300.0,
                            what=f"calibrate's prompt {key}", explain=text)
                 assert tool.poll() is None, text()
                 for action in actions:

@@ -48,7 +48,7 @@ def test_flush_publishers_waits_until_a_reliable_reader_has_the_message(processe
     import os
     import signal
 
-    from hipwalk_control.ros.node_util import flush_publishers
+    from hipwalk_control.ros.spin import flush_publishers
 
     from test_recording import read_bag
 

@@ -4,12 +4,12 @@ Fast DDS's shared-memory transport hands a dead process's port to the next
 process that opens it without telling the writers that still hold it; a
 controller restarted after a SIGKILL then never heard the sim's sensor
 stream again (2 of 20 restarts under load). bringup chooses loopback UDP
-itself (hipwalk_control.ros.node_util.choose_dds_transport), so this test starts
+itself (hipwalk_control.ros.dds.choose_dds_transport), so this test starts
 it without the choice the test session made for its own processes.
 """
 from __future__ import annotations
 
-from hipwalk_control.ros.node_util import DISCOVERY_RANGE_ENV, PROFILE_ENV
+from hipwalk_control.ros.dds import DISCOVERY_RANGE_ENV, PROFILE_ENV
 from hipwalk_msgs.msg import HipTorque
 
 from graph import python_program, wait_until

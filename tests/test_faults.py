@@ -263,7 +263,8 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
     client = AsyncParameterClient(ros_node, "force_controller")
     assert client.wait_for_services(timeout_sec=30.0)
     for name, value in (("limits.force_n", float("nan")), ("control.sensor_timeout_s", -1.0)):
-        result = call_until_answered(lambda: client.set_parameters([Parameter(name, value=value)]),
+        result = call_until_answered(lambda name=name, value=value:
+                                     client.set_parameters([Parameter(name, value=value)]),
                                      30.0, ros_node.spin_once, f"set {name}")  # refused: resendable
         assert not result.results[0].successful, name
     for entity in (sensors, torques):
@@ -295,7 +296,7 @@ def test_killed_controller_makes_the_valve_safe_within_the_watchdog(processes, r
     figures = []
     for victim in ("force_node", "trajectory_node"):
         newest = max(torque.messages, default=0)
-        wait_until(lambda: max(torque.messages, default=0) > newest + 500, 120.0,
+        wait_until(lambda newest=newest: max(torque.messages, default=0) > newest + 500, 120.0,
                    ros_node.spin_once, f"the loop running before killing {victim}")
         wait_until(lambda: (read_events(events_path) or [{}])[-1].get("event") == "active", 30.0,
                    ros_node.spin_once, "the valve commanded")
@@ -323,8 +324,9 @@ def test_killed_controller_makes_the_valve_safe_within_the_watchdog(processes, r
         restart_ns = time.monotonic_ns()
         processes.start("hipwalk_control", victim, label=victim)
         # Each node says what it has received while it waits: kept in a failure.
-        wait_until(lambda: any(e["event"] == "active" and e["monotonic_ns"] > restart_ns
-                               for e in read_events(events_path)), 120.0,
+        wait_until(lambda restart_ns=restart_ns: any(
+                       e["event"] == "active" and e["monotonic_ns"] > restart_ns
+                       for e in read_events(events_path)), 120.0,
                    ros_node.spin_once, f"commands again from the restarted {victim}",
                    lambda: processes.tails("force_node", "trajectory_node", "sim_node"))
     ros_node.destroy_subscription(torque.subscription)
@@ -342,7 +344,7 @@ def test_restarted_controller_restores_tracking_without_restarting_the_rest(proc
     sim = processes.start("hipwalk_sim", "sim_node", "--ros-args", "-p", "lockstep_timeout_s:=0.2",
                           "-p", "min_sensor_subscribers:=2", "-p", "duration_s:=4.5")
     for victim, at in (("force_node", 800), ("trajectory_node", 1500)):
-        wait_until(lambda: max(torque.messages, default=0) >= at, 120.0, ros_node.spin_once,
+        wait_until(lambda at=at: max(torque.messages, default=0) >= at, 120.0, ros_node.spin_once,
                    f"sample {at}")
         process = _tagged(processes, victim)
         os.kill(process.pid, signal.SIGKILL)
@@ -367,10 +369,10 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
 
     Realtime (the wall clock fills chunks fast). The writer holds the open chunk
     in memory and writes it whole when it closes (at 1 MiB or 0.5 s,
-    bag_io.CHUNK_PERIOD_S), so what SIGKILL loses is that chunk and the
+    bag_writer.CHUNK_PERIOD_S), so what SIGKILL loses is that chunk and the
     writer's queue: a bounded tail.
     """
-    from hipwalk_bringup.ros import bag_io
+    from hipwalk_bringup.ros import bag_reader
 
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
     bringup = processes.start("hipwalk_bringup", "bringup", "--quiet", "--timing", "realtime",
@@ -414,7 +416,7 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
     ros_node.destroy_subscription(torque.subscription)
     assert not (tmp_path / "killed" / "metadata.yaml").exists()  # killed: no metadata, no summary
 
-    recovered = bag_io.read_bag(tmp_path / "killed")
+    recovered = bag_reader.read_bag(tmp_path / "killed")
     report = recovered.metadata["recovered"]
     assert report["decoded_bytes"] == report["file_bytes"] > 2 * 2 ** 20, report  # all on disk
     for name in ("/hip/sensors", "/hip/torque", "/hip/force", "/hip/valve_command", "/clock"):

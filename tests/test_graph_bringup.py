@@ -4,14 +4,14 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import time
 
 import numpy as np
 import pytest
 
 from hipwalk_msgs.msg import HipTorque
 
-from graph import executable, wait_until
+from graph import wait_until
+from hipwalk_control.ros.install_paths import executable
 from test_graph_lockstep import Recorder
 
 
@@ -73,7 +73,8 @@ def test_a_dying_child_stops_the_rest_and_names_it(processes, ros_node, controll
 def test_bad_parameter_is_refused_at_start_with_its_reason():
     for package, name, param, word in (
             ("hipwalk_control", "trajectory_node", "trajectory.lambda_per_s:=0.0", "lambda_per_s"),
-            ("hipwalk_control", "trajectory_node", "trajectory.boundary_layer_radps:=-0.5", "boundary_layer_radps"),
+            ("hipwalk_control", "trajectory_node", "trajectory.boundary_layer_radps:=-0.5",
+             "boundary_layer_radps"),
             ("hipwalk_control", "trajectory_node", "gait.name:=sprint", "unknown gait"),
             ("hipwalk_control", "trajectory_node", "actuator.lever_angle_rad:=0.0", "moment arm vanishes"),
             ("hipwalk_control", "force_node", "force.kv_npers:=-3.0", "kv_npers"),

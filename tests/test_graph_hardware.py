@@ -12,7 +12,8 @@ from __future__ import annotations
 import re
 import subprocess
 
-from graph import executable, wait_until
+from graph import wait_until
+from hipwalk_control.ros.install_paths import executable
 
 
 def _metric(output: str, label: str) -> float:

@@ -294,7 +294,7 @@ def set_parameter(ros_node, name: str, value):
 def test_bad_driver_parameters_are_refused_at_start_with_their_reason():
     import subprocess
 
-    from graph import executable
+    from hipwalk_control.ros.install_paths import executable
 
     cases = (("driver.watchdog_ms:=80", "watchdog_ms must be <= 50"),
              ("driver.baud:=115200", "cannot carry"),
@@ -340,17 +340,17 @@ def graph(ros_node, tmp_path_factory, host_lockstep_s):
     g = Graph(processes, ros_node, folder, host_lockstep_s)
     try:
         # As `bringup --hardware` runs them: rclpy's EventsExecutor on the wall clock.
-        events = {"HIPWALK_EXECUTOR": "events"}
+        events = ["-p", "runtime.executor:=events"]
         processes.start("hipwalk_driver", "arduino_emulator", "--link", str(g.link),
                         "--events", str(g.events_path), "--control", str(g.control_path),
                         *emulator_args(host_lockstep_s))
-        processes.start("hipwalk_control", "trajectory_node", env=events)
-        processes.start("hipwalk_control", "force_node", env=events)
+        processes.start("hipwalk_control", "trajectory_node", "--ros-args", *events)
+        processes.start("hipwalk_control", "force_node", "--ros-args", *events)
         wait_until(lambda: g.link.is_symlink() and g.control_path.exists()
                    and g.subscriptions[0].get_publisher_count() > 0, 60.0, g.spin,
                    "the emulator's pty and the controllers")
         processes.start("hipwalk_driver", "driver_node", "--ros-args",
-                        "-p", f"driver.port:={g.link}", env=events)
+                        "-p", f"driver.port:={g.link}", *events)
         # Commands flow once DDS discovery has matched driver and force node.
         wait_until(lambda: any(e["event"] == "active" for e in g.events()), 60.0, g.spin,
                    "the first valve command at the emulator")

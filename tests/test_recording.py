@@ -23,12 +23,14 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from hipwalk_bringup.ros import bag_io
+from hipwalk_bringup.ros import bag_reader
 from hipwalk_bringup.core.leg_metrics import KNEE_RELEASE_RAD
 from hipwalk_control.core.params import load_config
 from hipwalk_msgs.msg import ForceState, HipTorque
 
-from graph import Processes, executable, python_program, wait_until
+from graph import Processes, python_program, wait_until
+from hipwalk_control.ros.install_paths import executable
+from hipwalk_control.ros.stamps import stamp_ns
 from test_graph_lockstep import Recorder
 
 DURATION_S = 1.5
@@ -53,8 +55,7 @@ def read_bag(path: Path) -> tuple[dict, dict[str, list], dict[str, int]]:
 
 
 def stamp_ms(message) -> int:
-    stamp = message.clock if hasattr(message, "clock") else message.header.stamp
-    return round((stamp.sec * 1_000_000_000 + stamp.nanosec) / 1e6)
+    return round(stamp_ns(message.clock if hasattr(message, "clock") else message.header.stamp) / 1e6)
 
 
 def knee_impacts(theta2: np.ndarray, stop: float, release: float) -> int:
@@ -294,7 +295,7 @@ def test_an_existing_or_unwritable_bag_folder_is_refused_before_the_run(tmp_path
         assert result.returncode == 2 and reason in result.stderr, result.stderr
 
 
-#: The topics of one leg's recording (bag_io.graph_topics of recorder.topic_table).
+#: The topics of one leg's recording (bag_topics.graph_topics of recorder.topic_table).
 ONE_LEG_TOPICS = {f"/{name}" for name in LEG_TOPICS} | {"/clock"}
 
 
@@ -307,10 +308,10 @@ def test_a_recorder_killed_with_sigkill_leaves_its_definitions_and_all_but_its_o
         processes, ros_node, tmp_path):
     """kill -9 of a recorder: at its start, mid-run, and after a pause of the graph.
 
-    What is on disk is read back with bag_io.read_bag (the record-by-record
+    What is on disk is read back with bag_reader.read_bag (the record-by-record
     reader of an unfinished bag). Loss is judged in messages, from the bags
     and what this test heard, never on the wall clock: a recorder killed
-    mid-run loses its open chunk (at most bag_io.CHUNK_PERIOD_S of messages)
+    mid-run loses its open chunk (at most bag_writer.CHUNK_PERIOD_S of messages)
     and its queue; one killed after a pause of the graph longer than that
     has everything on disk.
     """
@@ -321,7 +322,7 @@ def test_a_recorder_killed_with_sigkill_leaves_its_definitions_and_all_but_its_o
                what="the recorder recording")
     os.kill(early.pid, signal.SIGKILL)
     early.wait(timeout=60)
-    bag = bag_io.read_bag(tmp_path / "early")
+    bag = bag_reader.read_bag(tmp_path / "early")
     assert set(bag.topics) == ONE_LEG_TOPICS, bag.topics
     assert bag.topics["/hip/torque"].msgtype == "hipwalk_msgs/msg/HipTorque"
     assert bag.metadata["recovered"]["lost_bytes"] == 0, bag.metadata
@@ -341,7 +342,7 @@ def test_a_recorder_killed_with_sigkill_leaves_its_definitions_and_all_but_its_o
     os.kill(flowing.pid, signal.SIGKILL)
     heard_at_kill = max(torque.messages)  # the newest this test had heard (it may lag)
     flowing.wait(timeout=60)
-    bag = bag_io.read_bag(tmp_path / "flowing")
+    bag = bag_reader.read_bag(tmp_path / "flowing")
     recovered = bag.metadata["recovered"]
     kept = bag.topics["/hip/torque"]
     sequences = [m.sequence for m in kept.messages]
@@ -364,7 +365,7 @@ def test_a_recorder_killed_with_sigkill_leaves_its_definitions_and_all_but_its_o
     try:
         def on_disk() -> bool:
             ros_node.spin_once(timeout_sec=0.05)
-            messages = bag_io.read_bag(tmp_path / "paused", ["/hip/torque"]).topics["/hip/torque"]
+            messages = bag_reader.read_bag(tmp_path / "paused", ["/hip/torque"]).topics["/hip/torque"]
             return set(torque.messages) <= {m.sequence for m in messages.messages}
         wait_until(on_disk, 60.0, what="what the paused graph sent on disk")
         heard = set(torque.messages)
@@ -373,6 +374,6 @@ def test_a_recorder_killed_with_sigkill_leaves_its_definitions_and_all_but_its_o
         os.kill(sims[0], signal.SIGCONT)
     bringup.wait(timeout=60)  # the recorder died: bringup stops the run
     ros_node.destroy_subscription(torque.subscription)
-    bag = bag_io.read_bag(tmp_path / "paused")
+    bag = bag_reader.read_bag(tmp_path / "paused")
     assert bag.metadata["recovered"]["lost_bytes"] == 0, bag.metadata
     assert heard <= {m.sequence for m in bag.topics["/hip/torque"].messages}

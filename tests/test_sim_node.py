@@ -47,14 +47,14 @@ def test_lockstep_waits_for_the_command_and_resends_a_sample_left_unanswered(pro
 
 def _realtime_loop(processes, ros_node, *sim_parameters: str):
     """controllers_node, then a realtime sim_node; returns (the hip/torque recorder, the sim)."""
-    events = {"HIPWALK_EXECUTOR": "events"}
+    events = ["-p", "runtime.executor:=events"]
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
-    processes.start("hipwalk_control", "controllers_node", env=events)
+    processes.start("hipwalk_control", "controllers_node", "--ros-args", *events)
     wait_until(lambda: torque.subscription.get_publisher_count() > 0, 60.0, ros_node.spin_once,
                "controllers_node")
     parameters = [item for name in ("timing_mode:=realtime", "min_sensor_subscribers:=1",
                                     *sim_parameters) for item in ("-p", name)]
-    sim = processes.start("hipwalk_sim", "sim_node", "--ros-args", *parameters, env=events)
+    sim = processes.start("hipwalk_sim", "sim_node", "--ros-args", *parameters, *events)
     return torque, sim
 
 

@@ -2,7 +2,7 @@
 <!--
   Fast DDS profile of a hipwalk graph on one host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST,
   bringup's default): every hipwalk process loads it, unless a Fast DDS profile is set
-  already (hipwalk_control.ros.node_util.choose_dds_transport, which says why).
+  already (hipwalk_control.ros.dds.choose_dds_transport, which says why).
 
   * One transport, UDP bound to 127.0.0.1: nothing leaves this host, and no shared
     memory. (rmw_fastrtps's own LOCALHOST setup adds a shared-memory transport, which

@@ -17,7 +17,7 @@ def test_shared_is_the_default_and_two_legs_run_in_one_controllers_process():
     assert args[:args.index("--ros-args")] == ["--legs", "left", "right", "--mirrored", "right"]
     assert not any(arg.startswith("__ns:=") or arg.startswith("mirror_gait") for arg in args)
     # Two processes on a two-core machine: each gets a CPU of its own.
-    assert cpu_plan(list(children), [0, 1]) == {"sim_node": "0", "controllers_node": "1"}
+    assert cpu_plan(list(children), [0, 1]) == {"sim_node": 0, "controllers_node": 1}
 
 
 def test_one_leg_shared_starts_the_same_processes_as_combined():
@@ -59,3 +59,13 @@ def test_parameters_reach_every_controller_process():
     children = _children("--legs", "2", "--gait", "brisk", "-p", "trajectory.lambda_per_s:=30")
     for name, command in children.items():
         assert "gait.name:=brisk" in command and "trajectory.lambda_per_s:=30" in command, name
+
+
+def test_every_loop_process_spins_the_executor_bringup_is_told_events_by_default():
+    for layout in ("shared", "combined", "separate"):
+        for name, command in _children("--legs", "2", "--controllers", layout).items():
+            args = command[command.index("--ros-args"):]
+            assert "runtime.executor:=events" in args, (layout, name)
+        for name, command in _children("--controllers", layout, "--executor", "single").items():
+            assert "runtime.executor:=single" in command, (layout, name)
+            assert "runtime.executor:=events" not in command, (layout, name)

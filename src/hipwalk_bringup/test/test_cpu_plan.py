@@ -4,10 +4,10 @@ from hipwalk_bringup.ros.bringup import cpu_plan, parse_args
 
 def test_each_process_of_the_loop_gets_a_cpu_of_its_own_the_source_the_first():
     assert cpu_plan(["sim_node", "controllers_node"], [0, 1]) == {
-        "sim_node": "0", "controllers_node": "1"}
+        "sim_node": 0, "controllers_node": 1}
     assert cpu_plan(["sim_node", "left/controllers_node", "right/controllers_node"],
-                    [2, 3, 5, 7]) == {"sim_node": "2", "left/controllers_node": "3",
-                                      "right/controllers_node": "5"}
+                    [2, 3, 5, 7]) == {"sim_node": 2, "left/controllers_node": 3,
+                                      "right/controllers_node": 5}
 
 
 def test_no_pinning_without_a_cpu_for_every_process():

@@ -11,7 +11,7 @@ import textwrap
 import pytest
 from rclpy.serialization import serialize_message
 
-from hipwalk_bringup.ros.bag_io import hipwalk_typestore
+from hipwalk_bringup.ros.typestore import hipwalk_typestore
 from hipwalk_bringup.ros.monitor import _type_name
 from hipwalk_msgs.msg import ForceState, HipTorque
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import cdr_samples
-from hipwalk_bringup.ros import bag_io
+from hipwalk_bringup.ros import bag_topics, bag_writer
 from hipwalk_bringup.tools import report
 from hipwalk_control.core.params import flatten, load_config
 
@@ -45,8 +45,8 @@ def _arrays():
 def synthetic_bag(tmp_path_factory):
     cfg, a = _arrays()
     path = tmp_path_factory.mktemp("report") / "synthetic"
-    writer = bag_io.BagWriter(path)
-    topics = {role: writer.add_topic(bag_io.TopicSpec(name, msgtype, True, 1000, ""))
+    writer = bag_writer.BagWriter(path)
+    topics = {role: writer.add_topic(bag_topics.TopicSpec(name, msgtype, True, 1000, ""))
               for role, name, msgtype in (
                   ("sensors", "/hip/sensors", "hipwalk_msgs/msg/HipSensors"),
                   ("torque", "/hip/torque", "hipwalk_msgs/msg/HipTorque"),

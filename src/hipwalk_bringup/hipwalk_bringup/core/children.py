@@ -24,11 +24,9 @@ every child is forked by one thread that never ends (:func:`start_process`):
 bringup starts its children from a watcher thread that ends before the run
 does. A parent dying thread by thread sends it again as each of its threads
 ends; a node's stop flag counts the first
-(:class:`hipwalk_control.ros.node_util.StopSignals`).
+(:class:`hipwalk_control.ros.spin.StopSignals`).
 """
 from __future__ import annotations
-
-from hipwalk_control.ros.install_paths import executable  # noqa: F401  (re-exported)
 
 import concurrent.futures
 import ctypes
@@ -133,11 +131,8 @@ class Child:
     name: str
     command: list[str]
     process: subprocess.Popen | None = None
-    extra_env: dict[str, str] = field(default_factory=dict)  # on top of the inherited environment
 
     def start(self, env: dict[str, str] | None = None) -> None:
-        if self.extra_env:
-            env = {**(os.environ if env is None else env), **self.extra_env}
         self.process = start_process(self.command, stdin=subprocess.DEVNULL, env=env,
                                      process_group=0)
 

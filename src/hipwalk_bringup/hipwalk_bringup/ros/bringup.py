@@ -60,12 +60,13 @@ import threading
 import time
 
 
-from hipwalk_bringup.ros import bag_io
+from hipwalk_bringup.ros import bag_names, bag_topics
 from hipwalk_bringup.core import cli
-from hipwalk_bringup.core.children import ChildGroup, executable
+from hipwalk_bringup.core.children import ChildGroup
 from hipwalk_driver.core.bringup_support import driver_command, legs_parameter
-from hipwalk_control.ros.node_util import (CPUS_ENV, EXECUTOR_ENV, RT_PRIORITY_ENV,
-                                       choose_dds_transport)
+from hipwalk_control.ros import runtime
+from hipwalk_control.ros.install_paths import executable
+from hipwalk_control.ros.dds import choose_dds_transport, use_recording_profile
 from hipwalk_control.core.params import (GAIT_NAMES, MAX_RAMP_S, ConfigError, load_config,
                                     parameter_overrides)
 
@@ -84,7 +85,7 @@ END_WAIT_S = 30.0
 #: How long bringup waits for the e-stop service to answer before stopping the children anyway.
 ESTOP_TIMEOUT_S = 2.0
 #: An unanswered e-stop request is sent again after this long, s (a new client's
-#: first response can be dropped: node_util.call_until_answered); it latches, so
+#: first response can be dropped: services.call_until_answered); it latches, so
 #: twice is once.
 ESTOP_RESEND_S = 0.5
 # The recorder writes what it still holds before it exits; give it time.
@@ -123,6 +124,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="realtime and --hardware: SCHED_FIFO priority of the sim or driver "
                              "and the controllers, 0 for the normal scheduler (default: "
                              "control.realtime_priority of the configuration)")
+    parser.add_argument("--executor", choices=runtime.EXECUTORS, default="events",
+                        help="the executor the sim or driver and the controllers spin in: "
+                             "events (default: rclpy's C++ EventsExecutor, less than half the "
+                             "CPU per period) or single (its Python SingleThreadedExecutor)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--cpu-pinning", choices=("auto", "off"), default="auto",
                         help="on the wall clock: the sim (or the driver) and each controller "
@@ -175,13 +180,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return options
 
 
-def recorded_topics(options: argparse.Namespace) -> list[bag_io.TopicSpec]:
+def recorded_topics(options: argparse.Namespace) -> list[bag_topics.TopicSpec]:
     """The hipwalk topics the recorder of ``--record`` subscribes."""
     from hipwalk_bringup.ros.recorder import topic_table
 
     per_leg, shared = topic_table()
-    all_topics = bag_io.graph_topics(bag_io.leg_names(options.legs), per_leg, shared)
-    return bag_io.select_topics(all_topics, options.record_topic)[0]
+    all_topics = bag_topics.graph_topics(bag_topics.leg_names(options.legs), per_leg, shared)
+    return bag_topics.select_topics(all_topics, options.record_topic)[0]
 
 
 def build_recorder(options: argparse.Namespace, bag_path: str, gait: str) -> ChildGroup:
@@ -202,7 +207,7 @@ def build_recorder(options: argparse.Namespace, bag_path: str, gait: str) -> Chi
     return group
 
 
-def _recorder_ready(monitor, topics: list[bag_io.TopicSpec]) -> bool:
+def _recorder_ready(monitor, topics: list[bag_topics.TopicSpec]) -> bool:
     """The graph shows the recorder's subscription on every topic it records."""
     return all(any(info.node_name == "recorder"
                    for info in monitor.get_subscriptions_info_by_topic(spec.name))
@@ -210,7 +215,7 @@ def _recorder_ready(monitor, topics: list[bag_io.TopicSpec]) -> bool:
 
 
 def build_children(options: argparse.Namespace) -> tuple[ChildGroup, list[str]]:
-    legs = bag_io.leg_names(options.legs)
+    legs = bag_topics.leg_names(options.legs)
     common: list[str] = []
     for path in options.params_file:
         common += ["--params-file", os.path.abspath(path)]
@@ -220,6 +225,9 @@ def build_children(options: argparse.Namespace) -> tuple[ChildGroup, list[str]]:
         common += ["-p", f"gait.name:={options.gait}"]
     if options.ramp is not None:
         common += ["-p", f"gait.ramp_s:={float(options.ramp)}"]
+    # rclpy's C++ EventsExecutor by default (less than half the CPU per period, and
+    # lockstep 1.3-1.4 sim-s per wall-s instead of 0.76-0.83; spin.make_executor).
+    common += runtime.ros_args(executor=options.executor)
     group = ChildGroup()
     if options.hardware:
         # The Arduino streams from its reset on; bringup starts the driver
@@ -258,9 +266,9 @@ def build_children(options: argparse.Namespace) -> tuple[ChildGroup, list[str]]:
     return group, legs
 
 
-def cpu_plan(children: list[str], cpus: list[int]) -> dict[str, str]:
-    """``HIPWALK_CPUS`` per child: each on a CPU of its own, the first (the sim or the
-    driver) on ``cpus[0]``; nothing unless there is a CPU for every child.
+def cpu_plan(children: list[str], cpus: list[int]) -> dict[str, int]:
+    """The CPU of each child (its ``runtime.cpus``): each on a CPU of its own, the first
+    (the sim or the driver) on ``cpus[0]``; nothing unless there is a CPU for every child.
 
     Two controller processes sharing a core answered later than unpinned ones
     (two legs on two cores, docs/BENCHMARKS.md). Bringup and the recorder are
@@ -268,11 +276,11 @@ def cpu_plan(children: list[str], cpus: list[int]) -> dict[str, str]:
     """
     if len(children) > len(cpus):
         return {}
-    return {name: str(cpu) for name, cpu in zip(children, cpus)}
+    return dict(zip(children, cpus))
 
 
 def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, stop: threading.Event,
-           recorder: ChildGroup | None = None, recorded: list[bag_io.TopicSpec] | None = None,
+           recorder: ChildGroup | None = None, recorded: list[bag_topics.TopicSpec] | None = None,
            yield_cpu: bool = False) -> None:
     """Start the children in order, watch them, print progress; set ``finished`` to the exit code.
 
@@ -335,6 +343,13 @@ def _watch(group: ChildGroup, monitor, options: argparse.Namespace, finished, st
     finished.set_result(code)
 
 
+def client_call(client):
+    """A function that sends ``client`` an empty ``std_srvs/Trigger`` request; its future."""
+    from std_srvs.srv import Trigger
+
+    return lambda: client.call_async(Trigger.Request())
+
+
 def ramp_down(monitor, executor, legs: list[str], ramp_s: float) -> int:
     """Ask every leg's trajectory controller to ramp its gait down; wait for the ramp.
 
@@ -348,7 +363,7 @@ def ramp_down(monitor, executor, legs: list[str], ramp_s: float) -> int:
     """
     from std_srvs.srv import Trigger
 
-    from hipwalk_control.ros.node_util import call_until_answered
+    from hipwalk_control.ros.services import call_until_answered
 
     record = monitor.record
     first = max(record.newest_heard(), 0)
@@ -360,7 +375,7 @@ def ramp_down(monitor, executor, legs: list[str], ramp_s: float) -> int:
             if not client.wait_for_service(timeout_sec=ESTOP_TIMEOUT_S):
                 print(f"bringup: {name} not available", flush=True)
                 continue
-            answer = call_until_answered(lambda: client.call_async(Trigger.Request()),
+            answer = call_until_answered(client_call(client),
                                          lambda: executor.spin_once(timeout_sec=0.01),
                                          ESTOP_TIMEOUT_S, ESTOP_RESEND_S)
             print(f"bringup: {name}: " + (answer.message if answer else "no answer"), flush=True)
@@ -383,7 +398,7 @@ def send_estop(monitor, executor, hardware: bool) -> bool:
     """Call the valve source's ``estop`` (std_srvs/Trigger); True if it answered success."""
     from std_srvs.srv import Trigger
 
-    from hipwalk_control.ros.node_util import call_until_answered
+    from hipwalk_control.ros.services import call_until_answered
     from hipwalk_driver.ros.driver_node import NODE_NAME as DRIVER
     from hipwalk_sim.ros.sim_node import NODE_NAME as SIM
 
@@ -409,9 +424,6 @@ def main(argv: list[str] | None = None) -> int:
     # Before any participant and any child: they inherit it (and a recorded run's
     # profile is set only if this chose none).
     dds_said = choose_dds_transport()
-    # The nodes spin in rclpy's C++ EventsExecutor (less than half the CPU per period,
-    # and lockstep 1.3-1.4 sim-s per wall-s instead of 0.76-0.83; node_util.make_executor).
-    os.environ.setdefault(EXECUTOR_ENV, "events")
     wall_clock = options.timing in ("realtime", "hardware")  # a loop with deadlines
     try:
         # The configuration every node will build, checked before any starts: the
@@ -433,23 +445,23 @@ def main(argv: list[str] | None = None) -> int:
                             sorted(os.sched_getaffinity(0)))
             for child in group.children:
                 if child.name in plan:
-                    child.extra_env[CPUS_ENV] = plan[child.name]
+                    child.command += runtime.ros_args(cpus=[plan[child.name]])
         recorder, recorded, bag_path = None, None, None
         if options.record:
             bag_path = os.path.abspath(os.path.join(
-                options.record, options.bag_name or bag_io.bag_name(config.gait.name, options.legs)))
-            bag_io.check_target(bag_path)  # refused now, not after the run
+                options.record, options.bag_name or bag_names.bag_name(config.gait.name, options.legs)))
+            bag_names.check_target(bag_path)  # refused now, not after the run
             recorder = build_recorder(options, bag_path, config.gait.name)
             recorded = recorded_topics(options)
             # Deeper DDS buffers for every node of a recorded run (inherited by the children).
-            bag_io.use_recording_profile(os.environ, recorder=False)
-    except (ConfigError, FileNotFoundError, bag_io.TargetError) as exc:
+            use_recording_profile(os.environ, recorder=False)
+    except (ConfigError, FileNotFoundError, bag_names.TargetError) as exc:
         print(f"bringup: {exc}", file=sys.stderr)
         return 2
 
     import rclpy
-    from hipwalk_control.ros.node_util import (SPIN_SLICE_S, StopSignals, hold_cpu_wake_latency,
-                                           make_executor, set_realtime_priority)
+    from hipwalk_control.ros.realtime import hold_cpu_wake_latency, set_realtime_priority
+    from hipwalk_control.ros.spin import SPIN_SLICE_S, StopSignals, make_executor
     from rclpy.task import Future
 
     from hipwalk_bringup.ros.monitor import Monitor
@@ -457,7 +469,7 @@ def main(argv: list[str] | None = None) -> int:
     stop_signals = StopSignals().install()  # SIGTERM ends the run like Ctrl-C
     latency_fd = None
     if wall_clock and options.cpu_latency == "auto":
-        # A halted CPU woke late and cold: ~40 % of the loop's CPU time (node_util).
+        # A halted CPU woke late and cold: ~40 % of the loop's CPU time (realtime.py).
         latency_fd, said = hold_cpu_wake_latency(0)
         print(f"bringup: {said}", flush=True)
     if priority:
@@ -471,7 +483,7 @@ def main(argv: list[str] | None = None) -> int:
             for child in group.children:
                 # The loop's processes: on two busy cores the normal scheduler delays
                 # them by ms (docs/BENCHMARKS.md).
-                child.extra_env[RT_PRIORITY_ENV] = str(priority)
+                child.command += runtime.ros_args(realtime_priority=priority)
         else:
             # Not permitted here (no CAP_SYS_NICE, no rtprio limit): said once, and the
             # run goes on as with --rt-priority 0, the monitor's batches yielding.

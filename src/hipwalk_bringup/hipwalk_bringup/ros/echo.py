@@ -20,7 +20,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from hipwalk_bringup.core import cli
-from hipwalk_control.ros.node_util import run_node
+from hipwalk_control.ros.spin import run_node
 
 
 def message_class(type_name: str) -> type:
@@ -85,7 +85,8 @@ def main(args: list[str] | None = None) -> int:
     parser = cli.ArgumentParser(prog="echo", description=__doc__.splitlines()[0])
     parser.add_argument("topic", help="topic name, e.g. /hip/force")
     parser.add_argument("--type", dest="type_name", help="message type, e.g. hipwalk_msgs/msg/ForceState")
-    parser.add_argument("--count", type=int, default=0, help="exit after this many messages (0: run until Ctrl-C)")
+    parser.add_argument("--count", type=int, default=0,
+                        help="exit after this many messages (0: run until Ctrl-C)")
     parser.add_argument("--wait", type=float, default=10.0, help="seconds to wait for the topic to appear")
     ros_args = rclpy.utilities.remove_ros_args(args if args is not None else sys.argv)[1:]
     options = parser.parse_args(ros_args)

@@ -16,7 +16,7 @@ their callbacks; the readers keep what arrives (``LISTENER_QOS``: 10 000
 deep, 10 s at 1 kHz) until the monitor's batch thread takes it.
 
 Each message is taken serialized and decoded by rosbags (the library the
-bags are written with, :func:`hipwalk_bringup.ros.bag_io.hipwalk_typestore`):
+bags are written with, :func:`hipwalk_bringup.ros.typestore.hipwalk_typestore`):
 about 9 us a message instead of 18-23 us for rclpy's take into a message
 object. A batch is a burst of CPU on a core the loop needs, and its length
 showed in the loop's missed deadlines at the batch period
@@ -33,7 +33,7 @@ from typing import Any, Callable
 import rclpy
 from rclpy.node import Node
 
-from hipwalk_bringup.ros.bag_io import hipwalk_typestore
+from hipwalk_bringup.ros.typestore import hipwalk_typestore
 from hipwalk_bringup.core.leg_metrics import RunningRecord
 from hipwalk_control.ros import topics
 from hipwalk_control.core.params import Config

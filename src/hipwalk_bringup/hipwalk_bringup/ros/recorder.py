@@ -8,7 +8,7 @@
 Every message is stored as the CDR bytes that arrived (subscriptions are
 raw: nothing is deserialised or re-serialised), stamped with its reception
 time, in a bag that ``ros2 bag info``, Foxglove, PlotJuggler, ``rosbags``
-and the ``mcap`` tools open (:mod:`hipwalk_bringup.ros.bag_io`).
+and the ``mcap`` tools open (:mod:`hipwalk_bringup.ros.bag_writer`).
 
 Not losing messages:
 
@@ -31,7 +31,7 @@ Not losing messages:
   subscription of the recorder is known to it.
 * On one host Fast DDS talks over loopback UDP with deep socket buffers
   (``config/fastdds_localhost.xml``, as every hipwalk process:
-  :func:`hipwalk_control.ros.node_util.choose_dds_transport`). With
+  :func:`hipwalk_control.ros.dds.choose_dds_transport`). With
   ``--network`` it is pointed at ``config/fastdds_recording.xml`` instead
   (unless ``FASTRTPS_DEFAULT_PROFILES_FILE`` is set): deeper shared-memory
   queues, and no data sharing for the recorder's readers, so that the last
@@ -42,7 +42,7 @@ SIGINT or SIGTERM, at any moment: the recorder takes what is still queued in
 DDS, writes it and closes the bag (MCAP summary and footer, metadata.yaml);
 started by bringup, it gets SIGTERM also when bringup is killed. What SIGKILL
 leaves (everything written but the last 0.5 s at most) is described in
-:mod:`hipwalk_bringup.ros.bag_io`. An existing or unwritable bag folder is
+:mod:`hipwalk_bringup.ros.bag_writer`. An existing or unwritable bag folder is
 refused before anything starts.
 """
 from __future__ import annotations
@@ -55,13 +55,13 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from hipwalk_bringup.ros import bag_io
+from hipwalk_bringup.ros import bag_names, bag_topics, bag_writer, reception, typestore
 from hipwalk_bringup.core import cli
 from hipwalk_control.core.params import (GAIT_NAMES, ConfigError, flatten, load_config,
                                     parameter_overrides)
 
 if TYPE_CHECKING:
-    from hipwalk_control.ros.node_util import StopSignals, choose_dds_transport
+    from hipwalk_control.ros.spin import StopSignals
 
 #: Seconds to wait for the graph to show the type of a requested topic that is not hipwalk's.
 TYPE_WAIT_S = 10.0
@@ -126,7 +126,7 @@ def run_config(options: argparse.Namespace):
     return load_config(extra_files=options.params_file, overrides=overrides)
 
 
-def _resolve_unknown(node, names: list[str], stop: StopSignals) -> list[bag_io.TopicSpec]:
+def _resolve_unknown(node, names: list[str], stop: StopSignals) -> list[bag_topics.TopicSpec]:
     """Types and QoS of requested topics that are not hipwalk's, from the graph."""
     from rclpy.qos import ReliabilityPolicy
 
@@ -139,7 +139,7 @@ def _resolve_unknown(node, names: list[str], stop: StopSignals) -> list[bag_io.T
             if types and publishers:
                 reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE
                                for p in publishers)
-                specs.append(bag_io.TopicSpec(name, types[0], reliable,
+                specs.append(bag_topics.TopicSpec(name, types[0], reliable,
                                               max(p.qos_profile.depth for p in publishers)))
                 break
             if time.monotonic() > deadline or stop.event.is_set():
@@ -149,7 +149,7 @@ def _resolve_unknown(node, names: list[str], stop: StopSignals) -> list[bag_io.T
     return specs
 
 
-def _subscribe(node, specs: list[bag_io.TopicSpec], depth: int) -> list:
+def _subscribe(node, specs: list[bag_topics.TopicSpec], depth: int) -> list:
     """Raw subscriptions, sensors last (see the module docstring); returns (index, sub) pairs."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -170,7 +170,7 @@ def _subscribe(node, specs: list[bag_io.TopicSpec], depth: int) -> list:
     return subs
 
 
-def _take_all(subs, writer: bag_io.BagWriter, stats: list[bag_io.ReceptionStats]) -> int:
+def _take_all(subs, writer: bag_writer.BagWriter, stats: list[reception.ReceptionStats]) -> int:
     """Take every message waiting in every subscription; returns how many."""
     taken = 0
     put = writer.put
@@ -197,31 +197,32 @@ def record(options: argparse.Namespace) -> int:
     except (ConfigError, FileNotFoundError) as exc:
         print(f"record: {exc}", file=sys.stderr, flush=True)
         return 2
-    legs = bag_io.leg_names(options.legs)
-    name = options.name or bag_io.bag_name(config.gait.name, options.legs)
+    legs = bag_topics.leg_names(options.legs)
+    name = options.name or bag_names.bag_name(config.gait.name, options.legs)
     path = Path(options.folder) / name
     per_leg, shared = topic_table()
-    specs, unknown = bag_io.select_topics(bag_io.graph_topics(legs, per_leg, shared), options.topic)
+    specs, unknown = bag_topics.select_topics(bag_topics.graph_topics(legs, per_leg, shared), options.topic)
     try:
-        bag_io.check_target(path)
-        store = bag_io.hipwalk_typestore()
-    except (bag_io.TargetError, FileNotFoundError) as exc:
+        bag_names.check_target(path)
+        store = typestore.hipwalk_typestore()
+    except (bag_names.TargetError, FileNotFoundError) as exc:
         print(f"record: {exc}", file=sys.stderr, flush=True)
         return 2
 
-    from hipwalk_control.ros.node_util import StopSignals, choose_dds_transport
+    from hipwalk_control.ros.dds import choose_dds_transport, use_recording_profile
+    from hipwalk_control.ros.spin import StopSignals
 
     stop = StopSignals().install()  # a flag only: the bag is never cut mid-write
     if not options.network:
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     choose_dds_transport()  # on this host: loopback UDP; else the recording profile below
-    bag_io.use_recording_profile(os.environ, recorder=True)  # before the DDS participant exists
+    use_recording_profile(os.environ, recorder=True)  # before the DDS participant exists
     import rclpy
 
     rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = rclpy.create_node("recorder", start_parameter_services=False)
     writer = None
-    stats = [bag_io.ReceptionStats() for _ in specs]
+    stats = [reception.ReceptionStats() for _ in specs]
     code = 0
     try:
         try:
@@ -236,8 +237,8 @@ def record(options: argparse.Namespace) -> int:
         if stop.event.is_set():
             print("record: interrupted before recording started: no bag written", flush=True)
             return 0
-        stats = [bag_io.ReceptionStats() for _ in specs]
-        writer = bag_io.BagWriter(path, store)
+        stats = [reception.ReceptionStats() for _ in specs]
+        writer = bag_writer.BagWriter(path, store)
         for spec in specs:
             writer.add_topic(spec)
         writer.set_custom_data("hipwalk.gait", config.gait.name)
@@ -272,7 +273,7 @@ def record(options: argparse.Namespace) -> int:
     return code
 
 
-def _close(writer: bag_io.BagWriter, specs, stats, stop: Stop, options) -> int:
+def _close(writer: bag_writer.BagWriter, specs, stats, stop: StopSignals, options) -> int:
     reception = {spec.name: s.as_dict() for spec, s in zip(specs, stats)}
     writer.set_custom_data("hipwalk.reception", json.dumps(reception))
     writer.set_custom_data("hipwalk.recorder", json.dumps({

@@ -22,7 +22,7 @@ import math
 import sys
 from pathlib import Path
 
-from hipwalk_bringup.ros import bag_io
+from hipwalk_bringup.ros import bag_names
 from hipwalk_bringup.core import cli
 
 GAITS = ("stroll", "average", "brisk")
@@ -59,17 +59,18 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     options = parse_args(sys.argv[1:] if argv is None else argv)
-    from hipwalk_bringup.core.children import executable, start_process
+    from hipwalk_bringup.core.children import start_process
+    from hipwalk_control.ros.install_paths import executable
     from hipwalk_bringup.tools.report import load_run, metrics_table, run_robustness, write_report
 
     started = _dt.datetime.now()
     out = Path(options.out or Path("out") / "experiments" / f"{started:%Y-%m-%d_%H-%M-%S}")
-    bags = {gait: out / "bags" / bag_io.bag_name(gait, options.legs, started) for gait in options.gaits}
+    bags = {gait: out / "bags" / bag_names.bag_name(gait, options.legs, started) for gait in options.gaits}
     try:
         for path in bags.values():
-            bag_io.check_target(path)  # every target refused now, not after two runs
+            bag_names.check_target(path)  # every target refused now, not after two runs
         bringup = str(executable("hipwalk_bringup", "bringup"))
-    except (bag_io.TargetError, FileNotFoundError) as exc:
+    except (bag_names.TargetError, FileNotFoundError) as exc:
         print(f"experiments: {exc}", file=sys.stderr)
         return 2
     done: list[str] = []

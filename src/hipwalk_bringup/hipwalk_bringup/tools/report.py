@@ -34,7 +34,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from hipwalk_bringup.ros import bag_io
+from hipwalk_bringup.ros import bag_reader
 from hipwalk_bringup.core import cli
 # bringup's record of the messages, metrics and table rows, reused as they are.
 from hipwalk_bringup.core.leg_metrics import TABLE_ROWS, RunRecord
@@ -58,7 +58,7 @@ COUNT_ROWS = ("knee_impacts", "samples", "samples_missed", "lost_by_recorder")
 # From a bag to arrays and metrics
 # ----------------------------------------------------------------------------
 
-def config_from_bag(bag: bag_io.Bag, gait: str | None = None) -> tuple[P.Config, list[str]]:
+def config_from_bag(bag: bag_reader.Bag, gait: str | None = None) -> tuple[P.Config, list[str]]:
     """The configuration of the run (recorded by the recorder) and the keys that no longer exist.
 
     Bags without it (recorded by another tool) get the current YAML; ``gait``
@@ -87,7 +87,7 @@ def _stamp_s(message: Any) -> float | None:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def topic_statistics(topic: bag_io.TopicData, reception: dict | None = None) -> dict[str, Any]:
+def topic_statistics(topic: bag_reader.TopicData, reception: dict | None = None) -> dict[str, Any]:
     """Messages, rates and gaps of one recorded topic.
 
     Keys: ``messages``; ``rate_hz`` and ``max_gap_ms`` over the reception
@@ -160,16 +160,16 @@ class Run:
         return name or "leg"
 
 
-def time_axis_of(bag: bag_io.Bag) -> str:
+def time_axis_of(bag: bag_reader.Bag) -> str:
     """``"stamp"`` for a run on the Arduino (its sequence is its counter), else ``"sequence"``."""
     return "stamp" if bag.custom_data.get("hipwalk.timing") == "hardware" else "sequence"
 
 
-def bag_damage(bag: bag_io.Bag) -> tuple[str, bool]:
+def bag_damage(bag: bag_reader.Bag) -> tuple[str, bool]:
     """What reading ``bag`` left out, in one sentence, and whether its file was cut.
 
     ('', False) for a closed bag. A bag read record by record
-    (:func:`hipwalk_bringup.ros.bag_io.read_unfinished`) is either one whose
+    (:func:`hipwalk_bringup.ros.bag_reader.read_unfinished`) is either one whose
     recording was killed (no metadata.yaml, the file ends after a complete
     chunk: nothing on disk is cut, what the recorder held in memory is not in
     it) or a cut file (a record cut short, or a metadata.yaml whose MCAP lost
@@ -199,9 +199,9 @@ def bag_damage(bag: bag_io.Bag) -> tuple[str, bool]:
 def load_run(path: str | Path, label: str | None = None, settle_s: float = 2.0,
              gait: str | None = None) -> Run:
     """Read a bag and compute its series, metrics and topic statistics."""
-    bag = bag_io.read_bag(path)
+    bag = bag_reader.read_bag(path)
     config, ignored = config_from_bag(bag, gait)
-    by_leg: dict[str, dict[str, bag_io.TopicData]] = {}
+    by_leg: dict[str, dict[str, bag_reader.TopicData]] = {}
     for topic in bag.topics.values():
         if topic.leg is not None:
             by_leg.setdefault(topic.leg, {})[topic.role] = topic
@@ -238,7 +238,7 @@ def load_run(path: str | Path, label: str | None = None, settle_s: float = 2.0,
     return run
 
 
-def _message_metrics(run: Run, leg: str, topics: dict[str, bag_io.TopicData]) -> None:
+def _message_metrics(run: Run, leg: str, topics: dict[str, bag_reader.TopicData]) -> None:
     metrics = run.metrics.setdefault(leg, {})
     names = [t.name for t in topics.values()]
     sensors = topics.get("sensors")

@@ -242,7 +242,7 @@ class ControlParams:
 
     ``realtime_priority``: SCHED_FIFO priority (1..99, 0: the normal
     scheduler) bringup gives the sim or driver and the controllers of a run
-    on the wall clock (:func:`hipwalk_control.ros.node_util.set_realtime_priority`).
+    on the wall clock (:func:`hipwalk_control.ros.realtime.set_realtime_priority`).
     ``foreign_valve_commands``: one of :data:`FOREIGN_VALVE_COMMANDS`, what
     the sim and the driver do while an unexpected publisher writes a leg's
     valve command.

@@ -37,7 +37,7 @@ from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
 from hipwalk_control.ros.force_node import ForceNode
-from hipwalk_control.ros.node_util import run_node
+from hipwalk_control.ros.spin import run_node
 from hipwalk_control.ros.trajectory_node import TrajectoryNode
 
 PROGRAM = "controllers_node"

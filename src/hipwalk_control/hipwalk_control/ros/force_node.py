@@ -15,7 +15,7 @@ non-finite value, and a non-finite output of the force law, are answered
 with the safe command (``enable`` false, spool centred) and a log line
 naming the source (throttled); the estimator then starts afresh. An
 unexpected exception in a callback is answered the same way and logged with
-its traceback (:class:`hipwalk_control.ros.node_util.CallbackGuard`); the node
+its traceback (:class:`hipwalk_control.ros.callback_guard.CallbackGuard`); the node
 runs on. When no fresh sample came for
 ``control.sensor_timeout_s`` (wall clock; not under ``use_sim_time``, where
 the sim's clock stops with its samples) the node publishes the safe command
@@ -36,7 +36,9 @@ from hipwalk_control.ros import topics
 from hipwalk_control.core.cascade import force_step
 from hipwalk_control.core.estimator import new_estimator_state
 from hipwalk_control.core.geometry import piston_position
-from hipwalk_control.ros.node_util import CallbackGuard, run_node, samples_elapsed, stamp_ns
+from hipwalk_control.ros.callback_guard import CallbackGuard
+from hipwalk_control.ros.spin import run_node
+from hipwalk_control.ros.stamps import samples_elapsed, stamp_ns
 from hipwalk_control.core.params import Config, kernel_params
 from hipwalk_control.ros.ros_params import ConfigParameters
 from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand

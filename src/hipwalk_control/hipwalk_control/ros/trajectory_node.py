@@ -22,7 +22,7 @@ outside its sensor's range or the lever geometry:
 naming the field and value, throttled; the force node answers it with the
 valve's safe state) and the estimator starts afresh. An unexpected
 exception in a callback is logged with its traceback
-(:class:`hipwalk_control.ros.node_util.CallbackGuard`) and that sample answered
+(:class:`hipwalk_control.ros.callback_guard.CallbackGuard`) and that sample answered
 with a NaN torque (the valve goes safe); the node runs on. A non-finite
 torque from the law (logged) is published as NaN, so the force node answers
 that sample with the safe state too, and the estimator starts afresh. When
@@ -44,7 +44,9 @@ from hipwalk_control.ros import topics
 from hipwalk_control.core.cascade import new_trajectory_state, trajectory_step
 from hipwalk_control.core.gaits import NO_RAMP, amplitude_ramp, gait_kernel_args, gait_range, matching_phase
 from hipwalk_control.core.geometry import check_working_range, piston_position
-from hipwalk_control.ros.node_util import CallbackGuard, run_node, samples_elapsed, stamp_ns
+from hipwalk_control.ros.callback_guard import CallbackGuard
+from hipwalk_control.ros.spin import run_node
+from hipwalk_control.ros.stamps import samples_elapsed, stamp_ns
 from hipwalk_control.core.params import Config, kernel_params
 from hipwalk_control.ros.ros_params import ConfigParameters
 from hipwalk_msgs.msg import HipSensors, HipTorque

@@ -66,7 +66,9 @@ from hipwalk_control.core import params as P
 from hipwalk_control.core import safety
 from hipwalk_control.ros import topics
 from hipwalk_control.core.geometry import theta1_from_piston
-from hipwalk_control.ros.node_util import WriterWatch, run_node, to_stamp
+from hipwalk_control.ros.spin import run_node
+from hipwalk_control.ros.stamps import to_stamp
+from hipwalk_control.ros.writer_watch import WriterWatch
 from hipwalk_control.core.params import Config, ConfigError, kernel_params
 from hipwalk_control.ros.ros_params import ConfigParameters
 from hipwalk_driver.core import calibration as cal

@@ -26,7 +26,7 @@ limits) is clamped, logged and counted, and the valve's diagnostics WARN
 with the count; a publisher of a leg's valve command other than its force
 controller is reported (WARN naming it, logged) and, with
 ``control.foreign_valve_commands: refuse``, every command of that leg is
-refused while it publishes (:class:`hipwalk_control.ros.node_util.WriterWatch`;
+refused while it publishes (:class:`hipwalk_control.ros.writer_watch.WriterWatch`;
 rclpy does not say which publisher sent a message); without a valid command for more than
 ``driver.watchdog_ms`` (driver.yaml: the same number the driver gives the
 Arduino) on the sim clock the valve goes safe, and the next command brings
@@ -58,7 +58,9 @@ from std_srvs.srv import Trigger
 
 from hipwalk_control.ros import topics
 from hipwalk_control.core.geometry import theta1_from_piston
-from hipwalk_control.ros.node_util import WriterWatch, run_node, to_stamp
+from hipwalk_control.ros.spin import run_node
+from hipwalk_control.ros.stamps import to_stamp
+from hipwalk_control.ros.writer_watch import WriterWatch
 from hipwalk_control.core import safety
 from hipwalk_control.core.params import Config, ConfigError, driver_section, kernel_params
 from hipwalk_control.ros.ros_params import ConfigParameters

@@ -1,9 +1,7 @@
-"""Bag names, topic selection, target checks, and a bag written by BagWriter read back
-with an independent reader (mcap + mcap-ros2-support), byte for byte."""
+"""A bag written by BagWriter read back with an independent reader (mcap +
+mcap-ros2-support), byte for byte, and by read_bag: also after a SIGKILL or a cut."""
 from __future__ import annotations
 
-import datetime as dt
-import json
 import threading
 import time
 from pathlib import Path
@@ -14,97 +12,14 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 import cdr_samples
-from hipwalk_bringup.ros import bag_io
-
-PER_LEG = [("hip/sensors", "hipwalk_msgs/msg/HipSensors", False, 1),
-           ("hip/torque", "hipwalk_msgs/msg/HipTorque", True, 1000),
-           ("joint_states", "sensor_msgs/msg/JointState", False, 1)]
-SHARED = [("/clock", "rosgraph_msgs/msg/Clock", True, 1)]
-
-
-def test_bag_name_carries_date_gait_and_leg_count():
-    when = dt.datetime(2026, 3, 1, 14, 5, 9)
-    assert bag_io.bag_name("brisk", 2, when) == "2026-03-01_14-05-09_brisk_2leg"
-    assert bag_io.bag_name("stroll", 1, when).endswith("_stroll_1leg")
-    with pytest.raises(ValueError, match="1 or 2"):
-        bag_io.bag_name("brisk", 3, when)
-
-
-def test_graph_topics_per_leg_and_selection():
-    one = bag_io.graph_topics(bag_io.leg_names(1), PER_LEG, SHARED)
-    assert [t.name for t in one] == ["/hip/sensors", "/hip/torque", "/joint_states", "/clock"]
-    two = bag_io.graph_topics(bag_io.leg_names(2), PER_LEG, SHARED)
-    assert [t.name for t in two][:3] == ["/left/hip/sensors", "/left/hip/torque",
-                                         "/left/joint_states"]
-    assert {t.leg for t in two} == {"left", "right", None}
-    assert [t.role for t in two if t.leg == "right"] == ["sensors", "torque", "joint_states"]
-    assert bag_io.select_topics(two, None) == (two, [])
-    chosen, unknown = bag_io.select_topics(two, ["/right/hip/torque", "clock", "/tf", "/clock"])
-    assert [t.name for t in chosen] == ["/right/hip/torque", "/clock"]
-    assert unknown == ["/tf"]
-
-
-def test_existing_or_unwritable_targets_are_refused_with_a_reason(tmp_path):
-    existing = tmp_path / "bag"
-    existing.mkdir()
-    with pytest.raises(bag_io.TargetError, match="exists already"):
-        bag_io.check_target(existing)
-    a_file = tmp_path / "file"
-    a_file.write_text("x")
-    with pytest.raises(bag_io.TargetError, match="Not a directory|not a folder"):
-        bag_io.check_target(a_file / "bag")
-    with pytest.raises(bag_io.TargetError, match="cannot"):
-        bag_io.check_target("/proc/hipwalk-bags/bag")  # not writable, not even for root
-    fine = tmp_path / "new" / "deeper" / "bag"
-    assert bag_io.check_target(fine) == fine
-    assert fine.parent.is_dir() and not fine.exists()
-    assert list(fine.parent.iterdir()) == []  # the write probe is gone
-
-
-def test_hipwalk_type_hashes_equal_what_rosidl_generated():
-    """rosidl writes the RIHS01 hash beside each .msg at build time: an independent source."""
-    store = bag_io.hipwalk_typestore()
-    checked = 0
-    for msgtype in bag_io.HIPWALK_TYPES:
-        description = bag_io.find_msg_file(msgtype).with_suffix(".json")
-        if not description.is_file():
-            continue  # source tree only: the build writes the .json
-        hashes = json.loads(description.read_text())["type_hashes"]
-        expected = next(h["hash_string"] for h in hashes if h["type_name"] == msgtype)
-        assert store.hash_rihs01(msgtype) == expected, msgtype
-        checked += 1
-    if checked == 0:
-        pytest.skip("hipwalk_msgs is not built (no .json type descriptions)")
-
-
-def test_message_definition_is_the_msg_text_with_its_dependencies():
-    store = bag_io.hipwalk_typestore()
-    text = bag_io.message_definition(store, "hipwalk_msgs/msg/HipSensors")
-    own = bag_io.find_msg_file("hipwalk_msgs/msg/HipSensors").read_text()
-    assert text.startswith(own.rstrip("\n"))  # comments kept
-    assert text.count("=" * 80 + "\nMSG: std_msgs/Header\n") == 1
-    assert text.count("=" * 80 + "\nMSG: builtin_interfaces/Time\n") == 1
-
-
-def test_reception_stats_from_publication_numbers():
-    stats = bag_io.ReceptionStats()
-    for n in (1, 2, 3, 4):
-        stats.update(n)
-    assert stats.as_dict()["lost_between"] == 0 and stats.as_dict()["missed_before_first"] == 0
-    stats = bag_io.ReceptionStats()
-    for n in (4, 5, 8, 9):
-        stats.update(n)
-    d = stats.as_dict()
-    assert (d["received"], d["missed_before_first"], d["lost_between"]) == (4, 3, 2)
-    stats.update(6)  # a second publisher: the numbers no longer tell loss
-    assert stats.as_dict()["ordered"] is False and stats.as_dict()["lost_between"] is None
+from hipwalk_bringup.ros import bag_reader, bag_topics, bag_writer
 
 
 def _write_bag(path: Path, n: int) -> dict[str, list[bytes]]:
-    specs = [bag_io.TopicSpec("/hip/sensors", "hipwalk_msgs/msg/HipSensors", False, 1, ""),
-             bag_io.TopicSpec("/hip/torque", "hipwalk_msgs/msg/HipTorque", True, 1000, ""),
-             bag_io.TopicSpec("/clock", "rosgraph_msgs/msg/Clock", True, 1, None)]
-    writer = bag_io.BagWriter(path)
+    specs = [bag_topics.TopicSpec("/hip/sensors", "hipwalk_msgs/msg/HipSensors", False, 1, ""),
+             bag_topics.TopicSpec("/hip/torque", "hipwalk_msgs/msg/HipTorque", True, 1000, ""),
+             bag_topics.TopicSpec("/clock", "rosgraph_msgs/msg/Clock", True, 1, None)]
+    writer = bag_writer.BagWriter(path)
     index = {spec.name: writer.add_topic(spec) for spec in specs}
     writer.set_custom_data("hipwalk.gait", "average")
     writer.start()
@@ -177,26 +92,26 @@ def test_bag_round_trip_through_an_independent_reader(tmp_path):
 
 
 def test_an_empty_recording_is_still_a_complete_bag(tmp_path):
-    writer = bag_io.BagWriter(tmp_path / "empty")
-    writer.add_topic(bag_io.TopicSpec("/hip/force", "hipwalk_msgs/msg/ForceState", True, 1000, ""))
+    writer = bag_writer.BagWriter(tmp_path / "empty")
+    writer.add_topic(bag_topics.TopicSpec("/hip/force", "hipwalk_msgs/msg/ForceState", True, 1000, ""))
     writer.start()
     assert writer.close() == [0]
-    bag = bag_io.read_bag(tmp_path / "empty")
+    bag = bag_reader.read_bag(tmp_path / "empty")
     assert bag.metadata["message_count"] == 0
     assert bag.topics["/hip/force"].messages == []
 
 
 def test_unknown_types_and_killed_recordings_are_refused_or_recovered(tmp_path):
-    writer = bag_io.BagWriter(tmp_path / "bag")
+    writer = bag_writer.BagWriter(tmp_path / "bag")
     with pytest.raises(ValueError, match="unknown to the type store"):
-        writer.add_topic(bag_io.TopicSpec("/x", "nope_msgs/msg/Nope", True, 1))
+        writer.add_topic(bag_topics.TopicSpec("/x", "nope_msgs/msg/Nope", True, 1))
     writer.start()
     # What SIGKILL leaves: the .mcap without metadata.yaml. Its metadata is refused
     # with the reason; read_bag reads what is on disk (nothing yet) and says so.
     with pytest.raises(FileNotFoundError, match="no metadata.yaml"):
-        bag_io.read_metadata(tmp_path / "bag")
+        bag_reader.read_metadata(tmp_path / "bag")
     if list((tmp_path / "bag").glob("*.mcap")):
-        recovered = bag_io.read_bag(tmp_path / "bag")
+        recovered = bag_reader.read_bag(tmp_path / "bag")
         assert recovered.metadata["recovered"]["messages"] == 0
     writer.close()
 
@@ -217,14 +132,14 @@ def test_what_a_sigkill_leaves_definitions_at_once_messages_after_a_chunk_period
     """
     now = [0.0]
     path = tmp_path / "live"
-    writer = bag_io.BagWriter(path, clock=lambda: now[0])
-    torque = writer.add_topic(bag_io.TopicSpec("/hip/torque", "hipwalk_msgs/msg/HipTorque",
+    writer = bag_writer.BagWriter(path, clock=lambda: now[0])
+    torque = writer.add_topic(bag_topics.TopicSpec("/hip/torque", "hipwalk_msgs/msg/HipTorque",
                                                True, 1000, ""))
-    writer.add_topic(bag_io.TopicSpec("/clock", "rosgraph_msgs/msg/Clock", True, 1))
+    writer.add_topic(bag_topics.TopicSpec("/clock", "rosgraph_msgs/msg/Clock", True, 1))
     writer.start()
     try:
         # Before the first message: header, schemas and channels are on disk.
-        bag = bag_io.read_unfinished(path)
+        bag = bag_reader.read_unfinished(path)
         assert {name: t.msgtype for name, t in bag.topics.items()} == {
             "/hip/torque": "hipwalk_msgs/msg/HipTorque", "/clock": "rosgraph_msgs/msg/Clock"}
         assert bag.metadata["recovered"]["messages"] == 0
@@ -235,16 +150,16 @@ def test_what_a_sigkill_leaves_definitions_at_once_messages_after_a_chunk_period
                 theta2=0, s=0, phi=0.5, gain=1))
         _within(lambda: writer.counts == [100, 0])
         # Written into the open chunk, far below 1 MiB, and not yet a period old.
-        assert bag_io.read_unfinished(path).metadata["recovered"]["messages"] == 0
-        now[0] += bag_io.CHUNK_PERIOD_S
-        _within(lambda: bag_io.read_unfinished(path).metadata["recovered"]["messages"] == 100)
-        bag = bag_io.read_unfinished(path)
+        assert bag_reader.read_unfinished(path).metadata["recovered"]["messages"] == 0
+        now[0] += bag_writer.CHUNK_PERIOD_S
+        _within(lambda: bag_reader.read_unfinished(path).metadata["recovered"]["messages"] == 100)
+        bag = bag_reader.read_unfinished(path)
         assert [m.sequence for m in bag.topics["/hip/torque"].messages] == list(range(100))
         assert bag.metadata["recovered"]["chunks"] == 1
         assert bag.metadata["recovered"]["lost_bytes"] == 0
     finally:
         writer.close()
-    assert bag_io.read_bag(path).metadata["message_count"] == 100  # closed as ever
+    assert bag_reader.read_bag(path).metadata["message_count"] == 100  # closed as ever
 
 
 def test_a_cut_bag_is_read_up_to_the_cut_with_or_without_its_metadata(tmp_path):
@@ -257,7 +172,7 @@ def test_a_cut_bag_is_read_up_to_the_cut_with_or_without_its_metadata(tmp_path):
         (cut / "whole.mcap").write_bytes(mcap[:len(mcap) // 2])
         if keep_metadata:
             (cut / "metadata.yaml").write_bytes((path / "metadata.yaml").read_bytes())
-        bag = bag_io.read_bag(cut)
+        bag = bag_reader.read_bag(cut)
         recovered = bag.metadata["recovered"]
         assert 0 < recovered["messages"] < 3 * 12000 and recovered["lost_bytes"] > 0, recovered
         assert ("message_count" in bag.metadata) == keep_metadata
@@ -270,21 +185,21 @@ def test_a_cut_bag_is_read_up_to_the_cut_with_or_without_its_metadata(tmp_path):
             (tiny / "metadata.yaml").write_bytes((path / "metadata.yaml").read_bytes())
         for size in range(40):  # cut inside the header or a length field: no exception
             (tiny / "whole.mcap").write_bytes(mcap[:size])
-            assert bag_io.read_bag(tiny).metadata["recovered"]["messages"] == 0
+            assert bag_reader.read_bag(tiny).metadata["recovered"]["messages"] == 0
 
 
 def test_read_bag_decodes_roles_and_legs(tmp_path):
     path = tmp_path / "two"
-    writer = bag_io.BagWriter(path)
-    left = writer.add_topic(bag_io.TopicSpec("/left/hip/torque", "hipwalk_msgs/msg/HipTorque",
+    writer = bag_writer.BagWriter(path)
+    left = writer.add_topic(bag_topics.TopicSpec("/left/hip/torque", "hipwalk_msgs/msg/HipTorque",
                                              True, 1000, "left"))
-    joints = writer.add_topic(bag_io.TopicSpec("/right/joint_states", "sensor_msgs/msg/JointState",
+    joints = writer.add_topic(bag_topics.TopicSpec("/right/joint_states", "sensor_msgs/msg/JointState",
                                                False, 1, "right"))
     writer.start()
     writer.put(left, 5, cdr_samples.hip_torque(0, 0, torque=1.5, theta1d=0, theta1=0, error=0,
                                                dtheta1=0, theta2=0, s=0, phi=0.5, gain=1))
     writer.close()
-    bag = bag_io.read_bag(path)
+    bag = bag_reader.read_bag(path)
     assert bag.topics["/left/hip/torque"].leg == "left"
     assert bag.topics["/left/hip/torque"].role == "torque"
     assert bag.topics["/right/joint_states"].leg == "right"

@@ -1,0 +1,171 @@
+"""How a process of the loop runs: SCHED_FIFO priority, CPU affinity, CPU wake-up latency, a frozen heap.
+
+Operating-system calls only (no ROS): bringup applies them to itself, and
+:func:`hipwalk_control.ros.spin.run_node` to a node's process as its runtime
+parameters say (:mod:`hipwalk_control.ros.runtime`).
+"""
+from __future__ import annotations
+
+import gc
+import os
+import sys
+from typing import Callable
+
+
+def _threads() -> set[int]:
+    """The thread ids of this process (Linux: ``/proc/self/task``)."""
+    return {int(name) for name in os.listdir("/proc/self/task")}
+
+
+def _for_every_thread(apply: Callable[[int], None]) -> None:
+    """``apply(tid)`` for every thread of this process, also those started meanwhile.
+
+    Raises what ``apply`` raises for the first thread it fails on, except for
+    a thread that ended meanwhile.
+    """
+    done: set[int] = set()
+    while True:
+        todo = _threads() - done
+        if not todo:
+            return
+        for tid in sorted(todo):
+            try:
+                apply(tid)
+            except ProcessLookupError:
+                pass  # ended meanwhile
+        done |= todo
+
+
+def set_realtime_priority(priority: int, every_thread: bool = False) -> str:
+    """Run this thread (or every thread of the process), and every thread it starts from now on,
+    under SCHED_FIFO ``priority``.
+
+    On a 2-core machine with other work, the normal scheduler lets a busy
+    process delay a 1 kHz loop by milliseconds; SCHED_FIFO runs the loop as
+    soon as it is woken (docs/BENCHMARKS.md). The kernel's real-time
+    throttling (``sched_rt_runtime_us``) still leaves the rest of the machine
+    5 %. bringup calls it for itself before ``rclpy.init``, so that its DDS
+    threads and its children inherit it; a node's process calls it with
+    ``every_thread`` once its nodes exist (their parameters say the
+    priority), so that the DDS threads started with the first node run under
+    it too.
+
+    Parameters
+    ----------
+    priority : int
+        1..99 (0: leave the scheduler alone).
+    every_thread : bool
+        Every thread of this process, not only the calling one.
+
+    Returns
+    -------
+    str
+        What was done, for the log: the policy set, or why it could not be
+        (no CAP_SYS_NICE and no ``rtprio`` limit: the process runs on normally).
+    """
+    if priority == 0:
+        return "normal scheduler"
+    param = os.sched_param(priority)
+    try:
+        if every_thread:
+            _for_every_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO, param))
+        else:
+            os.sched_setscheduler(0, os.SCHED_FIFO, param)
+    except PermissionError:
+        return (f"SCHED_FIFO priority {priority} not permitted (needs CAP_SYS_NICE or an "
+                f"rtprio limit, e.g. '@realtime - rtprio 99' in /etc/security/limits.conf): "
+                f"running under the normal scheduler")
+    return f"SCHED_FIFO priority {priority}"
+
+
+def set_cpu_affinity(cpus: set[int], every_thread: bool = False) -> str:
+    """Run this thread (or every thread of the process), and every thread it starts from now on,
+    on ``cpus`` only.
+
+    Two busy 1 kHz processes on two cores answer sooner each on a core of
+    its own than when the scheduler moves them (docs/BENCHMARKS.md). A node's
+    process calls it with ``every_thread`` once its nodes exist, as
+    :func:`set_realtime_priority`.
+
+    Parameters
+    ----------
+    cpus : set of int
+        CPU numbers.
+    every_thread : bool
+        Every thread of this process, not only the calling one.
+
+    Returns
+    -------
+    str
+        What was done, for the log (or why not: a CPU this process may not use).
+    """
+    try:
+        if every_thread:
+            _for_every_thread(lambda tid: os.sched_setaffinity(tid, cpus))
+        else:
+            os.sched_setaffinity(0, cpus)
+    except OSError as exc:
+        return f"CPU affinity {sorted(cpus)} not possible ({exc}): running on every CPU"
+    return f"pinned to CPU {','.join(str(cpu) for cpu in sorted(cpus))}"
+
+
+#: The kernel's PM QoS device for CPU wake-up latency (Linux).
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+
+
+def hold_cpu_wake_latency(latency_us: int = 0, device: str = CPU_LATENCY_DEVICE
+                          ) -> tuple[int | None, str]:
+    """Keep every CPU's wake-up latency at most ``latency_us`` while the returned fd is open.
+
+    The kernel's PM QoS request (what ``cyclictest`` does by default): no CPU
+    enters an idle state that takes longer than ``latency_us`` to leave. At 0
+    an idle CPU polls instead of halting. Measured on this project's 2-core
+    VM (the ``haltpoll`` idle driver): code ran about ten times slower after
+    a vCPU had halted, and the loop spent about 40 % of its CPU time per
+    period on that. Held at 0,
+    one leg's CPU per period went from 0.40-0.48 to 0.24-0.31 ms per process
+    and its latency p99 from 1.09-1.57 to 0.57-0.77 ms (docs/BENCHMARKS.md,
+    "Changes"). The price: idle CPUs spin, so the host sees them busy. The
+    request ends when the fd is closed, also when the process is killed.
+
+    Parameters
+    ----------
+    latency_us : int
+        The longest wake-up latency to allow, microseconds (>= 0).
+    device : str
+        The PM QoS device (a test can pass a plain file).
+
+    Returns
+    -------
+    (int or None, str)
+        The fd to keep open (None if nothing is held) and what was done, for
+        the log (or why not: no device, or no write access to it, which
+        needs root or a udev rule).
+    """
+    if latency_us < 0:
+        raise ValueError(f"latency_us must be >= 0, got {latency_us}")
+    try:
+        fd = os.open(device, os.O_WRONLY)
+    except OSError as exc:
+        return None, (f"CPU wake-up latency left to the system (cannot open {device}: "
+                      f"{exc.strerror or exc})")
+    try:
+        os.write(fd, latency_us.to_bytes(4, sys.byteorder, signed=True))  # an s32, native order
+    except OSError as exc:
+        os.close(fd)
+        return None, f"CPU wake-up latency left to the system ({device}: {exc.strerror or exc})"
+    return fd, f"CPU wake-up latency held at {latency_us} us ({device}) while the run lasts"
+
+
+def freeze_start_up_heap() -> None:
+    """Keep what exists now out of every later garbage collection (``gc.freeze``).
+
+    Call once the nodes are built and their kernels compiled. numba, rclpy
+    and the compiled kernels leave about a million objects behind; Python's
+    full (generation 2) collection walks all of them and was measured to
+    stop a node for 50-250 ms, now and then, in the middle of a 1 kHz run
+    (docs/BENCHMARKS.md). Frozen, a collection only walks what the run
+    itself allocates; reference cycles made later are still collected.
+    """
+    gc.collect()
+    gc.freeze()
