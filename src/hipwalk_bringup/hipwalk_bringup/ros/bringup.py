@@ -16,7 +16,11 @@ process (``--controllers shared``), each leg's trajectory controller
 handing the sample and the torque to its force controller by a call
 (docs/BENCHMARKS.md: less latency and CPU); ``--controllers combined``
 starts one such process per leg, ``--controllers separate`` two per leg,
-talking over DDS. On the wall clock (realtime,
+talking over DDS. The sim or driver and the controllers spin rclpy's
+C++ EventsExecutor (``--executor events``, the default; ``single``: its
+Python executor). These choices, the priority and the CPUs below reach each
+child as its runtime parameters (``--ros-args -p runtime.executor:=...``,
+:mod:`hipwalk_control.ros.runtime`). On the wall clock (realtime,
 ``--hardware``) the sim or driver and the controllers run under SCHED_FIFO
 priority N (``--rt-priority N`` or ``control.realtime_priority``, 50 by
 default; 0: the normal scheduler), bringup and the recorder at N - 1, where
