@@ -10,7 +10,8 @@ import pytest
 
 from hipwalk_msgs.msg import HipTorque
 
-from graph import executable, wait_until
+from graph import wait_until
+from hipwalk_control.ros.install_paths import executable
 from test_graph_lockstep import Recorder
 
 
