@@ -72,9 +72,9 @@ check_registry() {
   if ! out=$("$py" -m pip index versions ros-jazzy-rclpy --retries 1 --timeout 20 \
                --disable-pip-version-check 2>&1); then
     [ -z "$tmp" ] || rm -rf "$tmp"
-    reason=$(echo "$out" | grep -oE "\[Errno -?[0-9]+\][^'\")]*" | tail -n 1)
-    [ -n "$reason" ] || reason=$(echo "$out" | grep -oE "connection broken by .*" | tail -n 1)
-    [ -n "$reason" ] || reason=$(echo "$out" | grep -E '^ERROR' | tail -n 1)
+    reason=$(echo "$out" | grep -oE "\[Errno -?[0-9]+\][^'\")]*" | tail -n 1 || true)
+    [ -n "$reason" ] || reason=$(echo "$out" | grep -oE "connection broken by .*" | tail -n 1 || true)
+    [ -n "$reason" ] || reason=$(echo "$out" | grep -E '^ERROR' | tail -n 1 || true)
     fail "cannot reach the Python package registry: ${reason:-pip index failed} (pip index versions ros-jazzy-rclpy; pip config list shows the index pip uses)"
   fi
   [ -z "$tmp" ] || rm -rf "$tmp"
