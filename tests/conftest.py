@@ -28,7 +28,7 @@ from hipwalk_control.ros.dds import choose_dds_transport  # noqa: E402
 
 choose_dds_transport()
 #: Domains 1..101 (those whose ports fit on Linux), module after module from a random
-#: start (HIPWALK_TEST_DOMAIN_ID to choose it), so that two sessions rarely meet.
+#: start (HIPWALK_TEST_DOMAIN_ID to choose it), so that two test runs at once rarely meet.
 _FIRST_DOMAIN = int(os.environ.get("HIPWALK_TEST_DOMAIN_ID", random.randint(1, 101)))
 _module_index = itertools.count()
 os.environ["ROS_DOMAIN_ID"] = str(_FIRST_DOMAIN)  # before any test imports rclpy

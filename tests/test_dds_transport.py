@@ -5,7 +5,7 @@ process that opens it without telling the writers that still hold it; a
 controller restarted after a SIGKILL then never heard the sim's sensor
 stream again (2 of 20 restarts under load). bringup chooses loopback UDP
 itself (hipwalk_control.ros.dds.choose_dds_transport), so this test starts
-it without the choice the test session made for its own processes.
+it without the choice the test run made for its own processes.
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Graph tests of issue 9: the hybrid controller and the passive gait in the real nodes.
+"""Graph tests of the hybrid controller and the passive gait in the real nodes.
 
 The nodes and the offline simulator run the same cascade.trajectory_step, so
 in lockstep the graph must reproduce the offline run sample for sample with

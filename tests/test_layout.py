@@ -133,5 +133,5 @@ def test_the_checks_see_a_cycle_and_a_ros_import(tmp_path):
     """The import reader finds what the rules are about (a check that cannot fail is none)."""
     source = tmp_path / "m.py"
     source.write_text("def f():\n    import rclpy\n    from hipwalk_control.core import params\n")
-    found = _imports("hipwalk_control.core.m", source)
+    found = _imports("hipwalk_control.core." + source.stem, source)
     assert "rclpy" in found and "hipwalk_control.core.params" in found

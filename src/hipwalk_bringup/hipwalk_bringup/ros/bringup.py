@@ -502,7 +502,7 @@ def main(argv: list[str] | None = None) -> int:
     # rclpy's C++ EventsExecutor in every mode: spun in 0.1 s slices for a whole run,
     # the Python SingleThreadedExecutor grew bringup's native heap by ~50 MiB per
     # minute of two-leg traffic (RssAnon; tracemalloc saw no Python growth), the
-    # EventsExecutor stays flat (docs/RELIABILITY.md, the soak).
+    # EventsExecutor stays flat (docs/SAFETY.md, "Long runs").
     executor = make_executor("events")
     executor.add_node(monitor)
     print(f"bringup: {dds_said}", flush=True)
@@ -511,7 +511,7 @@ def main(argv: list[str] | None = None) -> int:
     finished = Future()
     stop = threading.Event()
     # On the wall clock under the normal scheduler, the monitor's batches yield the CPU to the
-    # loop once it runs (docs/BENCHMARKS.md, "Changes"); in lockstep the loop waits for
+    # loop once it runs (CHANGELOG.md); in lockstep the loop waits for
     # nobody's deadline, and a starved listener could overflow its readers' history.
     yield_cpu = wall_clock and not priority
     watcher = threading.Thread(target=_watch, args=(group, monitor, options, finished, stop,

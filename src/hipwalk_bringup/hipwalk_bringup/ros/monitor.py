@@ -10,7 +10,7 @@ of the monitor's own (:meth:`Monitor.yield_cpu` puts it under SCHED_IDLE),
 not one callback per message: at 1 kHz a callback per message woke bringup 2000
 times a second per leg, and on two cores those wake-ups land on the core
 the loop needs (realtime, one leg, 20 s: missed deadlines 14-42 % with a
-callback per message, 8-14 % batched; docs/BENCHMARKS.md).
+callback per message, 8-14 % batched; CHANGELOG.md).
 The subscriptions belong to a node that no executor spins, so nothing calls
 their callbacks; the readers keep what arrives (``LISTENER_QOS``: 10 000
 deep, 10 s at 1 kHz) until the monitor's batch thread takes it.
@@ -20,7 +20,7 @@ bags are written with, :func:`hipwalk_bringup.ros.typestore.hipwalk_typestore`):
 about 9 us a message instead of 18-23 us for rclpy's take into a message
 object. A batch is a burst of CPU on a core the loop needs, and its length
 showed in the loop's missed deadlines at the batch period
-(docs/BENCHMARKS.md, "Changes").
+(CHANGELOG.md).
 """
 from __future__ import annotations
 
@@ -86,7 +86,7 @@ class Monitor(Node):
         mostly gives way to normal ones; not always: under the kernel's EEVDF
         scheduler it is a low weight, not a lower class, and a loop thread
         that has just run can wait for it for up to ~1 ms (docs/BENCHMARKS.md,
-        "Where the rest goes"). Only this thread: the rest of bringup (the e-stop call,
+        "Where the time goes"). Only this thread: the rest of bringup (the e-stop call,
         the DDS threads that receive) keeps the normal policy. It counts
         only against processes in bringup's session (the kernel's
         autogroups): bringup's children are (:mod:`hipwalk_bringup.ros.children`).

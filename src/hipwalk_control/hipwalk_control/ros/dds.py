@@ -34,7 +34,7 @@ def choose_dds_transport(environ: dict[str, str] | None = None) -> str:
     that opens it without telling the writers that still hold it. A force
     node restarted after a SIGKILL then never heard the sim's sensor stream
     (0 samples in 114 s, 2 of 20 restarts under load), and the segments of
-    every killed process stayed in /dev/shm (docs/RELIABILITY.md, "DDS
+    every killed process stayed in /dev/shm (docs/SAFETY.md, "DDS
     transport").
     """
     from hipwalk_control.core.config_location import config_dir

@@ -124,8 +124,7 @@ def hold_cpu_wake_latency(latency_us: int = 0, device: str = CPU_LATENCY_DEVICE
     a vCPU had halted, and the loop spent about 40 % of its CPU time per
     period on that. Held at 0,
     one leg's CPU per period went from 0.40-0.48 to 0.24-0.31 ms per process
-    and its latency p99 from 1.09-1.57 to 0.57-0.77 ms (docs/BENCHMARKS.md,
-    "Changes"). The price: idle CPUs spin, so the host sees them busy. The
+    and its latency p99 from 1.09-1.57 to 0.57-0.77 ms (CHANGELOG.md). The price: idle CPUs spin, so the host sees them busy. The
     request ends when the fd is closed, also when the process is killed.
 
     Parameters

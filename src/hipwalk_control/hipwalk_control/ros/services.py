@@ -16,8 +16,8 @@ def call_until_answered(send: Callable[[], Future], spin: Callable[[], None], ti
     unanswered for good: ``wait_for_service`` proves only the client's half
     of discovery, and rmw_fastrtps drops a response when the server has not
     matched the client's response reader within 100 ms of the request (the
-    server prints "failed to send response (timeout)"; ros2/rmw_fastrtps#390,
-    #467). Once one response has arrived, that client's later requests are
+    server prints "failed to send response (timeout)"). Once one response
+    has arrived, that client's later requests are
     answered.
 
     Parameters

@@ -3,7 +3,7 @@
 Names are relative, so the same nodes run per leg under a namespace
 (``/left/hip/force``) or un-namespaced for one leg (``/hip/force``).
 
-QoS choices (see README, "Topics"):
+QoS choices (README.md, "Topics and the node graph"):
 
 * Sensor samples and joint states: **read best effort, keep last 1**
   (``SENSOR_QOS``, ``qos_profile_sensor_data`` depth 1). A late sample is
@@ -27,7 +27,7 @@ QoS choices (see README, "Topics"):
   a wall-clock stall of the sim looks like sensor loss to it). With depth 1 on
   either side that second command replaced an answer the stalled sim had not
   yet taken, and the lockstep plant advanced on the safe state: the result
-  depended on machine load (seen in CI). Deep on both sides, the sim takes the
+  depended on machine load. Deep on both sides, the sim takes the
   answer first and ignores what follows for the same sample.
 * Controller state (``hip/force``, and ``hip/torque``, which is the
   trajectory controller's state as well as the force node's command):

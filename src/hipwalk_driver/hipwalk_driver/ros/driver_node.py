@@ -156,7 +156,7 @@ class DriverNode(LifecycleNode):
         super().__init__(NODE_NAME)
         # The Jazzy rclpy pinned here (ros-jazzy-rclpy 7.1.6) lets a transition that
         # is not available in the current state raise out of the executor and end the
-        # process (ros2/rclpy#1209, fixed upstream by #1319): `ros2 lifecycle set
+        # process (fixed in later rclpy releases): `ros2 lifecycle set
         # /arduino_driver configure` while active would kill the driver. Refused here
         # instead, as rclcpp does.
         self._service_change_state.callback = self._refusing_unavailable_transitions(
