@@ -114,8 +114,12 @@ def test_every_reference_exists(path):
     assert stale == []
 
 
-def test_the_check_finds_a_stale_reference():
-    assert _stale_dotted("hipwalk_control.core.cascade.trajectory_step") is None
-    assert _stale_dotted("hipwalk_control.core.cascade.no_such_function")
-    assert _stale_dotted("hipwalk_control.node_util")
-    assert not (ROOT / "docs" / "NO_SUCH.md").exists()
+def test_the_check_finds_a_stale_reference(tmp_path):
+    package = "hipwalk_control"  # spelt apart, or this file would hold the stale names
+    assert _stale_dotted(package + ".core.cascade.trajectory_step") is None
+    assert _stale_dotted(package + ".core.cascade.no_such_function")
+    assert _stale_dotted(package + ".node_util")
+    sample = tmp_path / "sample.md"
+    sample.write_text("see docs/" + "NO_SUCH.md and " + package + ".core.params\n")
+    assert list(_references(sample)) == [(1, "file", "docs/NO_SUCH.md"),
+                                         (1, "object", package + ".core.params")]
