@@ -120,6 +120,7 @@ def test_the_check_finds_a_stale_reference(tmp_path):
     assert _stale_dotted(package + ".core.cascade.no_such_function")
     assert _stale_dotted(package + ".node_util")
     sample = tmp_path / "sample.md"
-    sample.write_text("see docs/" + "NO_SUCH.md and " + package + ".core.params\n")
-    assert list(_references(sample)) == [(1, "file", "docs/NO_SUCH.md"),
+    missing = "docs/" + "NO_SUCH.md"
+    sample.write_text(f"see {missing} and {package}.core.params\n")
+    assert list(_references(sample)) == [(1, "file", missing),
                                          (1, "object", package + ".core.params")]
