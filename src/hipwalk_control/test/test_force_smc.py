@@ -12,7 +12,7 @@ import pytest
 
 from hipwalk_control.core import force_smc as fsmc
 from hipwalk_control.core import pneumatics as pn
-from hipwalk_control.core.kernel import kernel
+from hipwalk_control.core.kernel import kernel, rk4_integrator
 from hipwalk_control.core.params import kernel_params, load_config
 
 # Prescribed piston motion: x = X0 + XA sin(XW t) (a slow gait-like stroke).
@@ -121,26 +121,31 @@ def _reduced_rhs(t, p1, p2, fd_bias, fd_amp, fd_omega, gains, act):
 
 
 @kernel
+def _reduced_rates(x, t, params):
+    # The chamber pressures' rates (the state (P1, P2); the input is the stage time).
+    rates = _reduced_rhs(t, x[0], x[1], *params)
+    return rates[0], rates[1]
+
+
+_reduced_step = rk4_integrator(_reduced_rates)
+
+
+@kernel
 def _simulate_reduced(p1, p2, duration, h, fd_bias, fd_amp, fd_omega, gains, act):
     """RK4 with the controller evaluated continuously (inside every stage)."""
     n = int(round(duration / h))
     s_hist = np.empty(n + 1)
     area_hist = np.empty(n + 1)
+    params = (fd_bias, fd_amp, fd_omega, gains, act)
+    x = (p1, p2)
     t = 0.0
     for i in range(n + 1):
-        k1 = _reduced_rhs(t, p1, p2, fd_bias, fd_amp, fd_omega, gains, act)
+        k1 = _reduced_rhs(t, x[0], x[1], fd_bias, fd_amp, fd_omega, gains, act)
         s_hist[i] = k1[3]
         area_hist[i] = k1[2]
         if i == n:
             break
-        k2 = _reduced_rhs(t + h / 2, p1 + h / 2 * k1[0], p2 + h / 2 * k1[1],
-                          fd_bias, fd_amp, fd_omega, gains, act)
-        k3 = _reduced_rhs(t + h / 2, p1 + h / 2 * k2[0], p2 + h / 2 * k2[1],
-                          fd_bias, fd_amp, fd_omega, gains, act)
-        k4 = _reduced_rhs(t + h, p1 + h * k3[0], p2 + h * k3[1],
-                          fd_bias, fd_amp, fd_omega, gains, act)
-        p1 += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-        p2 += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        x = _reduced_step(x, t, t + h / 2, t + h, params, h)
         t += h
     return s_hist, area_hist
 

@@ -16,6 +16,7 @@ from hipwalk_control.core import leg_dynamics as ld
 from hipwalk_control.core import params as P
 from hipwalk_control.core.cascade import TRAJECTORY_STATE_SIZE, new_trajectory_state, trajectory_step
 from hipwalk_control.core.estimator import ESTIMATOR_STATE_SIZE
+from hipwalk_control.core.kernel import rk4_integrator
 from hipwalk_control.core.hybrid_smc import (HYBRID_CONTROLLER, HYBRID_STATE_SIZE, PAPER_CONTROLLER,
                                         hybrid_smc, impact_weight, knee_on_stop, locked_knee_model,
                                         locked_rate)
@@ -170,11 +171,13 @@ def test_hip_momentum_is_continuous_through_a_knee_impact(cfg, rk):
     hip_torque = -0.4
     h = 1e-6
 
-    def rates(x):
+    def rates(x, _u, _params):
         th1, th2, w1, w2 = x
         knee = -max(0.0, stiffness * th2 + damping * w2) if th2 > 0.0 else 0.0
         a1, a2 = ld.forward_dynamics(th1, th2, w1, w2, hip_torque, knee, rk, ld.PHYSICAL_MODEL)
         return np.array([w1, w2, a1, a2])
+
+    step = rk4_integrator(rates)
 
     def momentum(x):
         m11, m12, _ = ld.mass_matrix(x[0], x[1], rk, ld.PHYSICAL_MODEL)
@@ -186,11 +189,7 @@ def test_hip_momentum_is_continuous_through_a_knee_impact(cfg, rk):
     impulse = 0.0
     for _ in range(int(0.006 / h)):  # 3 ms of approach, the impact, 3 ms on the stop
         g_before = ld.gravity_vector(x[0], x[1], rk, ld.PHYSICAL_MODEL)[0]
-        k1 = rates(x)
-        k2 = rates(x + 0.5 * h * k1)
-        k3 = rates(x + 0.5 * h * k2)
-        k4 = rates(x + h * k3)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = step(x, None, None, None, None, h)
         g_after = ld.gravity_vector(x[0], x[1], rk, ld.PHYSICAL_MODEL)[0]
         impulse += 0.5 * h * ((hip_torque - g_before) + (hip_torque - g_after))
     assert abs(x[3]) < 0.02 and abs(x[1]) < 1e-3  # the knee has stopped on the stop

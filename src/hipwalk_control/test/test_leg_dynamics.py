@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from hipwalk_control.core import leg_dynamics as ld
+from hipwalk_control.core.kernel import rk4_integrator
 from hipwalk_control.core.params import kernel_params, load_config, replace
 
 MODELS = (ld.PHYSICAL_MODEL, ld.PAPER_MODEL)
@@ -89,15 +90,11 @@ def coriolis(x, rk, model):
 def rk4_step(x, dt, torques, rk, model, dynamics=None):
     dynamics = dynamics or ld.forward_dynamics
 
-    def f(state):
-        a1, a2 = dynamics(state[0], state[1], state[2], state[3], torques[0], torques[1], rk, model)
+    def f(state, u, _params):
+        a1, a2 = dynamics(state[0], state[1], state[2], state[3], u[0], u[1], rk, model)
         return np.array([state[2], state[3], a1, a2])
 
-    k1 = f(x)
-    k2 = f(x + 0.5 * dt * k1)
-    k3 = f(x + 0.5 * dt * k2)
-    k4 = f(x + dt * k3)
-    return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return rk4_integrator(f)(x, torques, torques, torques, None, dt)
 
 
 def total_energy(x, rk, model):

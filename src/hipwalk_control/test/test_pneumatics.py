@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from hipwalk_control.core import pneumatics as pn
+from hipwalk_control.core.kernel import rk4_integrator
 from hipwalk_control.core.params import ConfigError, kernel_params, load_config, replace
 
 
@@ -156,11 +157,9 @@ def test_chamber_volumes(act):
 
 
 def _rk4(f, y, t, h):
-    k1 = f(t, y)
-    k2 = f(t + h / 2, y + h / 2 * k1)
-    k3 = f(t + h / 2, y + h / 2 * k2)
-    k4 = f(t + h, y + h * k3)
-    return y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    # f(t, y): the input of the project's integrator is the stage time.
+    return rk4_integrator(lambda state, t_s, _params: f(t_s, state))(y, t, t + h / 2, t + h,
+                                                                      None, h)
 
 
 def test_closed_chambers_follow_polytropic_law(act):

@@ -14,6 +14,7 @@ import pytest
 
 from hipwalk_control.core import leg_dynamics as ld
 from hipwalk_control.core.gaits import gait_reference
+from hipwalk_control.core.kernel import rk4_integrator
 from hipwalk_control.core.params import kernel_params, load_config, replace
 from hipwalk_control.core.trajectory_smc import TrajectoryController, sat, trajectory_smc
 
@@ -44,11 +45,12 @@ def simulate(cfg, gait, gains, flip_switching_sign=False, duration_s=DURATION_S)
     h = dt / SUBSTEPS
     x = np.zeros(4)  # theta1, theta2, dtheta1, dtheta2
 
-    def f(state, tau):
+    def f(state, tau, _params):
         a1, a2 = ld.forward_dynamics(state[0], state[1], state[2], state[3], tau, 0.0, rk,
                                      ld.PHYSICAL_MODEL)
         return np.array([state[2], state[3], a1, a2])
 
+    step = rk4_integrator(f)
     n = int(round(duration_s / dt))
     out = np.full((n, 4), np.nan)
     for k in range(n):
@@ -61,11 +63,7 @@ def simulate(cfg, gait, gains, flip_switching_sign=False, duration_s=DURATION_S)
         if not (abs(x[0]) < 4.0 and abs(x[2]) < 100.0):
             break  # diverged: keep what we have
         for _ in range(SUBSTEPS):  # zero-order hold of tau over the control period
-            k1 = f(x, tau)
-            k2 = f(x + 0.5 * h * k1, tau)
-            k3 = f(x + 0.5 * h * k2, tau)
-            k4 = f(x + h * k3, tau)
-            x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            x = step(x, tau, tau, tau, None, h)
     out = out[~np.isnan(out[:, 0])]
     return out[:, 0], out[:, 1], out[:, 2], out[:, 3]
 

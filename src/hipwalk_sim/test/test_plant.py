@@ -83,8 +83,8 @@ def test_knee_stop_pushes_only_when_penetrating(cfg):
 def test_knee_stop_torque_enters_the_knee_row_only(cfg):
     rk, ak, sk = _kp(cfg.robot, cfg.actuator, cfg.sim)
     th1, th2, w1, w2, p1, p2 = -0.25, cfg.robot.knee_stop_angle_rad + 0.02, 0.4, 0.7, 3e5, 2e5
-    d = P.plant_derivatives(th1, th2, w1, w2, p1, p2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, rk, ak,
-                            sk)
+    d = P.plant_derivatives((th1, th2, w1, w2, p1, p2, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0, 0.0),
+                            P.PlantParams(rk, ak, sk))
     m11, m12, m22 = mass_matrix(th1, th2, rk, 0)
     c11, c12, c21, c22 = coriolis_matrix(th1, th2, w1, w2, rk, 0)
     g1, g2 = gravity_vector(th1, th2, rk, 0)

@@ -21,8 +21,11 @@ import hashlib
 import importlib.util
 import os
 from pathlib import Path
+from typing import Any, Callable
 
 import numba
+from numba.core.dispatcher import Dispatcher
+from numba.extending import overload
 
 KERNEL_PACKAGES = ("hipwalk_control", "hipwalk_sim")
 
@@ -55,3 +58,88 @@ numba.config.CACHE_DIR = _cache_dir()
 kernel = numba.njit(cache=True, nogil=True)
 parallel_kernel = numba.njit(cache=True, nogil=True, parallel=True)
 prange = numba.prange
+
+
+# ----------------------------------------------------------------------------
+# The one fixed-step integrator
+# ----------------------------------------------------------------------------
+
+def _generated_tuple_impl(name: str, args: str, element: str, size: int) -> Callable:
+    # Source of a function returning a tuple of ``size`` elements, element i being
+    # ``element`` with {i}: numba builds no tuple from a loop, so it is written out.
+    body = "".join(element.format(i=i) + ", " for i in range(size))
+    namespace: dict[str, Any] = {}
+    exec(f"def {name}({args}):\n    return ({body})\n", namespace)  # noqa: S102
+    return namespace[name]
+
+
+def axpy(x, a: float, y):
+    """x + a y elementwise, for a tuple (a tuple back) or an ndarray (an ndarray back)."""
+    if isinstance(x, tuple):
+        return tuple([xi + a * yi for xi, yi in zip(x, y)])
+    return x + a * y
+
+
+def rk4_combine(x, h6: float, k1, k2, k3, k4):
+    """x + h6 (k1 + 2 k2 + 2 k3 + k4) elementwise (tuple or ndarray, as :func:`axpy`)."""
+    if isinstance(x, tuple):
+        return tuple([xi + h6 * (a + 2.0 * b + 2.0 * c + d)
+                      for xi, a, b, c, d in zip(x, k1, k2, k3, k4)])
+    return x + h6 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+@overload(axpy)
+def _axpy_overload(x, a, y):
+    if isinstance(x, numba.types.BaseTuple):
+        return _generated_tuple_impl("axpy", "x, a, y", "x[{i}] + a * y[{i}]", len(x))
+    return lambda x, a, y: x + a * y
+
+
+@overload(rk4_combine)
+def _rk4_combine_overload(x, h6, k1, k2, k3, k4):
+    if isinstance(x, numba.types.BaseTuple):
+        return _generated_tuple_impl(
+            "rk4_combine", "x, h6, k1, k2, k3, k4",
+            "x[{i}] + h6 * (k1[{i}] + 2.0 * k2[{i}] + 2.0 * k3[{i}] + k4[{i}])", len(x))
+    return lambda x, h6, k1, k2, k3, k4: x + h6 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def rk4_integrator(rhs: Callable) -> Callable:
+    """The classic Runge-Kutta (RK4) step of x' = rhs(x, u, params), compiled.
+
+    The model's right-hand side is one function of (state, input,
+    parameters), as a nonlinear system of python-control
+    (``control.nlsys``, ``updfcn(t, x, u, params)``; the models here are
+    autonomous, so without t), and this is the one integrator of the
+    project: the plant (:func:`hipwalk_sim.core.plant.plant_step`) and the
+    tests' reference models step with it. The right-hand side is bound when
+    the step is made, not passed at each call: numba cannot cache a kernel
+    that receives a kernel of the plant's parameter types as an argument.
+
+    Parameters
+    ----------
+    rhs : kernel
+        ``rhs(x, u, params) -> dx/dt`` (same type as ``x``), a compiled
+        kernel, or a plain Python function (then the step is not compiled).
+
+    Returns
+    -------
+    kernel
+        ``step(x, u_start, u_mid, u_end, params, h_s) -> x(t + h)``: ``x`` a
+        tuple of float (a tuple back) or an ndarray (a new ndarray back);
+        the input at t, t + h/2 (stages 2 and 3) and t + h (a zero-order
+        hold passes one value thrice); ``params`` handed to ``rhs``
+        unchanged; the step ``h_s`` in s. The result is
+        x + h/6 (k1 + 2 k2 + 2 k3 + k4), in that formula's operation order.
+    """
+
+    def rk4_step(x, u_start, u_mid, u_end, params, h_s: float):
+        hh = 0.5 * h_s
+        k1 = rhs(x, u_start, params)
+        k2 = rhs(axpy(x, hh, k1), u_mid, params)
+        k3 = rhs(axpy(x, hh, k2), u_mid, params)
+        k4 = rhs(axpy(x, h_s, k3), u_end, params)
+        return rk4_combine(x, h_s / 6.0, k1, k2, k3, k4)
+
+    # A plain Python rhs (a test's reference model) runs the same step uncompiled.
+    return kernel(rk4_step) if isinstance(rhs, Dispatcher) else rk4_step

@@ -60,8 +60,10 @@ Physics, and why
   follow the volume change polytropically (P V^alpha_work constant, the
   chambers' own gas law). Within one step the overshoot is far below the
   millimetres of dead volume, so a chamber never vanishes.
-* Integration: classic RK4 with fixed step ``sim.step_s``; the spool
-  command is held over a control period (zero-order hold).
+* Integration: classic RK4 with fixed step ``sim.step_s``
+  (:func:`hipwalk_control.core.kernel.rk4_integrator` of :func:`plant_derivatives`,
+  the right-hand side as one function of state, input and parameters); the
+  spool command is held over a control period (zero-order hold).
 
 Sensors
 -------
@@ -75,12 +77,13 @@ runs are reproducible with a seeded numpy Generator) and then quantised to
 from __future__ import annotations
 
 import math
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from hipwalk_control.core.geometry import (moment_arm, piston_position, piston_velocity,
                                       theta1_from_piston)
-from hipwalk_control.core.kernel import kernel
+from hipwalk_control.core.kernel import kernel, rk4_integrator
 from hipwalk_control.core.leg_dynamics import PHYSICAL_MODEL, forward_dynamics, leg_energy, mass_matrix
 from hipwalk_control.core.params import ActuatorParams, RobotParams, SimParams, kernel_params
 from hipwalk_control.core.pneumatics import (actuator_force, chamber_pressure_rates, chamber_volumes,
@@ -206,42 +209,60 @@ def valve_flows(p1_valve: float, p2_valve: float, spool_m: float, act) -> tuple:
                                tube_attenuation(p2v, act), act)
 
 
+class PlantParams(NamedTuple):
+    """The plant's parameters, as :func:`plant_derivatives` takes them."""
+
+    robot: Any  # kernel_params(RobotParams)
+    act: Any    # kernel_params(ActuatorParams)
+    sim: Any    # kernel_params(SimParams)
+
+
 @kernel
-def plant_derivatives(theta1: float, theta2: float, dtheta1: float, dtheta2: float, p1: float,
-                      p2: float, spool: float, dspool: float, spool_cmd_m: float,
-                      mdot1_in: float, mdot1_out: float, mdot2_in: float, mdot2_out: float,
-                      robot, act, sim) -> tuple:
-    """Right-hand side of the plant for given chamber mass flows.
+def plant_derivatives(x: tuple, u: tuple, params: PlantParams) -> tuple:
+    """Right-hand side of the plant, x' = f(x, u, params), for given chamber mass flows.
 
     Parameters
     ----------
-    theta1, theta2, dtheta1, dtheta2 : float
-        Leg state (rad, rad/s).
-    p1, p2 : float
-        Chamber pressures (Pa).
-    spool, dspool : float
-        Spool position (m) and velocity (m/s).
-    spool_cmd_m : float
-        Commanded spool position (m), already clipped to the travel.
-    mdot1_in, mdot1_out, mdot2_in, mdot2_out : float
-        Mass flows into / out of the chambers (kg/s, >= 0).
-    robot, act, sim
-        ``kernel_params`` of RobotParams, ActuatorParams, SimParams.
+    x : tuple of 8 float
+        state[0:8] (module docstring): theta1, theta2 (rad), theta1', theta2'
+        (rad/s), P1, P2 (Pa), spool position (m) and velocity (m/s).
+    u : tuple of 5 float
+        Commanded spool position (m, already clipped to the travel), then the
+        mass flows into / out of chamber 1, into / out of chamber 2 (kg/s, >= 0).
+    params : PlantParams
 
     Returns
     -------
     tuple of 8 float
-        Time derivatives of state[0:8].
+        Time derivatives of ``x``.
     """
-    force, hip_torque, x, dx = cylinder_force(theta1, dtheta1, p1, p2, act, sim)
+    theta1, theta2, dtheta1, dtheta2, p1, p2, spool, dspool = x
+    spool_cmd_m, mdot1_in, mdot1_out, mdot2_in, mdot2_out = u
+    robot, act, sim = params
+    force, hip_torque, x_m, dx_mps = cylinder_force(theta1, dtheta1, p1, p2, act, sim)
     knee_torque = knee_stop_torque(theta2, dtheta2, robot, sim.knee_stop_enabled)
     dd1, dd2 = forward_dynamics(theta1, theta2, dtheta1, dtheta2, hip_torque, knee_torque,
                                 robot, PHYSICAL_MODEL)
-    dp1, dp2 = chamber_pressure_rates(p1, p2, x, dx, mdot1_in, mdot1_out, mdot2_in, mdot2_out,
-                                      act)
+    dp1, dp2 = chamber_pressure_rates(p1, p2, x_m, dx_mps, mdot1_in, mdot1_out, mdot2_in,
+                                      mdot2_out, act)
     wn = 2.0 * math.pi * act.spool_natural_freq_hz
     ddspool = wn * wn * (spool_cmd_m - spool) - 2.0 * act.spool_damping_ratio * wn * dspool
     return dtheta1, dtheta2, dd1, dd2, dp1, dp2, dspool, ddspool
+
+
+@kernel
+def plant_derivatives_undelayed(x: tuple, u: tuple, params: PlantParams) -> tuple:
+    """:func:`plant_derivatives` with the valve at the chambers (tubes shorter than a step).
+
+    The valve's flows follow from ``x`` (its pressures and spool); only ``u[0]``,
+    the spool command (m), is read.
+    """
+    flows = valve_flows(x[4], x[5], x[6], params.act)
+    return plant_derivatives(x, (u[0], flows[0], flows[1], flows[2], flows[3]), params)
+
+
+_rk4_delayed = rk4_integrator(plant_derivatives)
+_rk4_undelayed = rk4_integrator(plant_derivatives_undelayed)
 
 
 # ----------------------------------------------------------------------------
@@ -367,24 +388,18 @@ def plant_step(state, hist, spool_cmd_m: float, robot, act, sim) -> float:
     k = state[STEP]
     n = hist.shape[0]
     row = int(k) % n
-    th1 = state[THETA1]
-    th2 = state[THETA2]
-    w1 = state[DTHETA1]
-    w2 = state[DTHETA2]
-    p1 = state[P1]
-    p2 = state[P2]
-    u = state[SPOOL]
-    du = state[DSPOOL]
+    x = (state[THETA1], state[THETA2], state[DTHETA1], state[DTHETA2], state[P1], state[P2],
+         state[SPOOL], state[DSPOOL])
+    params = PlantParams(robot, act, sim)
     delay_steps = tube_delay_s(act) / h
-    delayed = delay_steps >= 1.0
-    hist[row, 0] = p1
-    hist[row, 1] = p2
-    if delayed:
+    hist[row, 0] = x[4]
+    hist[row, 1] = x[5]
+    if delay_steps >= 1.0:
         # The valve sees the chamber pressures of Td ago and passes this
         # step's flows into the tubes; the chambers receive those of Td ago.
         p1v = _hist_interp(hist, k - delay_steps, 0)
         p2v = _hist_interp(hist, k - delay_steps, 1)
-        f1i, f1o, f2i, f2o = valve_flows(p1v, p2v, u, act)
+        f1i, f1o, f2i, f2o = valve_flows(p1v, p2v, x[6], act)
         hist[row, 2] = f1i
         hist[row, 3] = f1o
         hist[row, 4] = f2i
@@ -404,43 +419,24 @@ def plant_step(state, hist, spool_cmd_m: float, robot, act, sim) -> float:
         else:
             b1i, b1o, b2i, b2o = _delayed_flows(hist, r1, frac - 0.5)
         c1i, c1o, c2i, c2o = _delayed_flows(hist, r1, frac)
+        x = _rk4_delayed(x, (cmd, a1i, a1o, a2i, a2o),
+                     (cmd, b1i, b1o, b2i, b2o), (cmd, c1i, c1o, c2i, c2o), params, h)
     else:
-        a1i, a1o, a2i, a2o = valve_flows(p1, p2, u, act)
+        a1i, a1o, a2i, a2o = valve_flows(x[4], x[5], x[6], act)
         hist[row, 2] = a1i
         hist[row, 3] = a1o
         hist[row, 4] = a2i
         hist[row, 5] = a2o
-
-    k1 = plant_derivatives(th1, th2, w1, w2, p1, p2, u, du, cmd, a1i, a1o, a2i, a2o,
-                           robot, act, sim)
-    hh = 0.5 * h
-    s1 = (th1 + hh * k1[0], th2 + hh * k1[1], w1 + hh * k1[2], w2 + hh * k1[3],
-          p1 + hh * k1[4], p2 + hh * k1[5], u + hh * k1[6], du + hh * k1[7])
-    if not delayed:
-        b1i, b1o, b2i, b2o = valve_flows(s1[4], s1[5], s1[6], act)
-    k2 = plant_derivatives(s1[0], s1[1], s1[2], s1[3], s1[4], s1[5], s1[6], s1[7], cmd,
-                           b1i, b1o, b2i, b2o, robot, act, sim)
-    s2 = (th1 + hh * k2[0], th2 + hh * k2[1], w1 + hh * k2[2], w2 + hh * k2[3],
-          p1 + hh * k2[4], p2 + hh * k2[5], u + hh * k2[6], du + hh * k2[7])
-    if not delayed:
-        b1i, b1o, b2i, b2o = valve_flows(s2[4], s2[5], s2[6], act)
-    k3 = plant_derivatives(s2[0], s2[1], s2[2], s2[3], s2[4], s2[5], s2[6], s2[7], cmd,
-                           b1i, b1o, b2i, b2o, robot, act, sim)
-    s3 = (th1 + h * k3[0], th2 + h * k3[1], w1 + h * k3[2], w2 + h * k3[3],
-          p1 + h * k3[4], p2 + h * k3[5], u + h * k3[6], du + h * k3[7])
-    if not delayed:
-        c1i, c1o, c2i, c2o = valve_flows(s3[4], s3[5], s3[6], act)
-    k4 = plant_derivatives(s3[0], s3[1], s3[2], s3[3], s3[4], s3[5], s3[6], s3[7], cmd,
-                           c1i, c1o, c2i, c2o, robot, act, sim)
-    h6 = h / 6.0
-    state[THETA1] = th1 + h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-    state[THETA2] = th2 + h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-    state[DTHETA1] = w1 + h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-    state[DTHETA2] = w2 + h6 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
-    state[P1] = p1 + h6 * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
-    state[P2] = p2 + h6 * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
-    state[SPOOL] = u + h6 * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6])
-    state[DSPOOL] = du + h6 * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7])
+        held = (cmd, 0.0, 0.0, 0.0, 0.0)
+        x = _rk4_undelayed(x, held, held, held, params, h)
+    state[THETA1] = x[0]
+    state[THETA2] = x[1]
+    state[DTHETA1] = x[2]
+    state[DTHETA2] = x[3]
+    state[P1] = x[4]
+    state[P2] = x[5]
+    state[SPOOL] = x[6]
+    state[DSPOOL] = x[7]
     state[STEP] = k + 1.0
     end_caps(state, robot, act, sim)
     if sim.knee_stop_enabled != 0.0 and state[THETA2] > robot.knee_stop_angle_rad:
