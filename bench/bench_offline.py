@@ -58,6 +58,7 @@ def main(argv=None) -> int:
 
     from hipwalk_control.core.params import load_config
     from hipwalk_sim.core import closed_loop as cl
+    from hipwalk_sim.core import draws as dr
 
     cfg = load_config()
     sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
@@ -71,7 +72,7 @@ def main(argv=None) -> int:
     cl.run_closed_loop(cfg, args.gait, duration_s=0.01, settle_s=0.0)
     t_single = time.perf_counter() - t0
     t0 = time.perf_counter()
-    cl.run_draws(cfg, cl.nominal_draws(cfg, 2), args.gait, duration_s=0.01, settle_s=0.0)
+    dr.run_draws(cfg, dr.nominal_draws(cfg, 2), args.gait, duration_s=0.01, settle_s=0.0)
     t_many = time.perf_counter() - t0
     what = "cache load" if args.warm_cache else "compile"
     print(f"{what} (first call): single-run kernel {t_single:.2f} s, vectorised kernel "
@@ -90,14 +91,14 @@ def main(argv=None) -> int:
     # --- vectorised mode ----------------------------------------------------------
     print(f"vectorised mode ({args.draw_duration:g} s per draw, +-20 % draws):")
     for n in sizes:
-        draws = cl.draw_parameters(cfg, n, 0.2, seed=1)
+        draws = dr.draw_parameters(cfg, n, 0.2, seed=1)
         reps = 1 if n >= 1000 else max(args.repeats, 1)
         best = float("inf")
         cpu_best = float("inf")
         for _ in range(reps):
             c0 = time.process_time()
             t0 = time.perf_counter()
-            m = cl.run_draws(cfg, draws, args.gait, duration_s=args.draw_duration)
+            m = dr.run_draws(cfg, draws, args.gait, duration_s=args.draw_duration)
             wall = time.perf_counter() - t0
             if wall < best:
                 best, cpu_best = wall, time.process_time() - c0
@@ -121,7 +122,9 @@ def _breakdown(cfg) -> None:
     import numba
     import numpy as np
 
-    from hipwalk_control.core.cascade import TRAJECTORY_STATE_SIZE, force_step, trajectory_step
+    from hipwalk_control.core.cascade import (TRAJECTORY_STATE_SIZE, ForceParams, GaitArgs,
+                                              SensorSample, TrajectoryParams, force_step,
+                                              trajectory_step)
     from hipwalk_control.core.gaits import NO_RAMP
     from hipwalk_control.core.estimator import ESTIMATOR_STATE_SIZE
     from hipwalk_control.core.params import kernel_params
@@ -131,7 +134,7 @@ def _breakdown(cfg) -> None:
     tk, fk, ek = (kernel_params(cfg.trajectory), kernel_params(cfg.force),
                   kernel_params(cfg.estimator))
     snk = kernel_params(cfg.sensors)
-    torque_limit, force_limit = cfg.limits.hip_torque_nm, cfg.limits.force_n
+    torque_limit, force_limit = float(cfg.limits.hip_torque_nm), float(cfg.limits.force_n)
 
     @numba.njit
     def plant_loop(n, state, hist, amp, rk, ak, sk):
@@ -146,14 +149,15 @@ def _breakdown(cfg) -> None:
     def control_loop(n, rk, ak, tk, fk, ek, torque_limit, force_limit):
         e1 = np.zeros(TRAJECTORY_STATE_SIZE)
         e2 = np.zeros(ESTIMATOR_STATE_SIZE)
-        sine = np.zeros(0)  # the gait's Fourier shape: none, the sine
+        sine = GaitArgs(0.3, 3.14, np.zeros(0))  # the gait's Fourier shape: none, the sine
+        traj = TrajectoryParams(tk, rk, ek, ak, torque_limit)
+        force = ForceParams(fk, ek, ak, force_limit)
         acc = 0.0
         for i in range(n):
             t = i * 1e-3
-            x = 0.05 + 0.02 * math.sin(3.0 * t)
-            r = trajectory_step(e1, t, x, -0.1, 3e5, 2e5, 1e-3, 0.3, 3.14, sine, NO_RAMP,
-                                torque_limit, tk, rk, ek, ak)
-            f = force_step(e2, r[0], x, -0.1, 3e5, 2e5, 1e-3, force_limit, fk, ek, ak)
+            sample = SensorSample(0.05 + 0.02 * math.sin(3.0 * t), -0.1, 3e5, 2e5)
+            r = trajectory_step(e1, t, sample, 1e-3, sine, NO_RAMP, traj)
+            f = force_step(e2, r[0], sample, 1e-3, force)
             acc += f[0]
         return acc
 

@@ -117,11 +117,11 @@ def test_the_running_record_gives_the_record_of_every_sample_in_bounded_memory()
         del full.legs[""].torque[k]
     expected = full.leg_metrics("", config, settle_s=1.0)
     got = running.leg_metrics("")
+    # 15 rests on the stop (the first sample heard reads below the stop, so the first counts).
     assert expected["knee_impacts"] == 15 and got["samples"] == expected["samples"]
     assert running.late("") == 0
     for name, value in expected.items():
-        assert (math.isnan(value) and math.isnan(got[name])) or got[name] == pytest.approx(
-            value, rel=1e-12), name
+        assert (math.isnan(value) and math.isnan(got[name])) or got[name] == value, name
     assert "Tracking metrics" in running.metrics_table()
 
 

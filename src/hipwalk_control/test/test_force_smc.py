@@ -270,7 +270,7 @@ def test_force_error_grows_with_frequency_on_realistic_plant(act, gains):
 def test_force_step_flags_the_valve_saturated_exactly_when_the_area_was_clipped(cfg, act, gains):
     # The node's force step (cascade.force_step) reports valve_saturated: the spool at
     # +-spool_max_m, i.e. force_smc_area clipped the area at valve_max_area_m2.
-    from hipwalk_control.core.cascade import force_step
+    from hipwalk_control.core.cascade import ForceParams, SensorSample, force_step
     from hipwalk_control.core.estimator import new_estimator_state
     from hipwalk_control.core.geometry import piston_position
 
@@ -280,8 +280,8 @@ def test_force_step_flags_the_valve_saturated_exactly_when_the_area_was_clipped(
     for torque_nm in np.linspace(-12.0, 12.0, 49):
         state = new_estimator_state()
         for step_torque_nm in (0.0, float(torque_nm), float(torque_nm)):  # a step: F_d' large
-            out = force_step(state, step_torque_nm, x, -0.1, 3.0e5, 3.0e5, 1e-3, math.inf,
-                             gains, ek, act)
+            out = force_step(state, step_torque_nm, SensorSample(x, -0.1, 3.0e5, 3.0e5), 1e-3,
+                             ForceParams(gains, ek, act, math.inf))
             spool, valve_saturated = out[0], out[8]
             assert valve_saturated == (abs(spool) == act.spool_max_m)
             assert abs(spool) <= act.spool_max_m

@@ -14,7 +14,8 @@ import pytest
 
 from hipwalk_control.core import leg_dynamics as ld
 from hipwalk_control.core import params as P
-from hipwalk_control.core.cascade import TRAJECTORY_STATE_SIZE, new_trajectory_state, trajectory_step
+from hipwalk_control.core.cascade import (TRAJECTORY_STATE_SIZE, GaitArgs, SensorSample,
+                                          TrajectoryParams, new_trajectory_state, trajectory_step)
 from hipwalk_control.core.estimator import ESTIMATOR_STATE_SIZE
 from hipwalk_control.core.kernel import rk4_integrator
 from hipwalk_control.core.hybrid_smc import (HYBRID_CONTROLLER, HYBRID_STATE_SIZE, PAPER_CONTROLLER,
@@ -282,8 +283,10 @@ def test_trajectory_step_selects_the_controller(cfg):
         gains = P.kernel_params(P.replace(cfg.trajectory, controller=name))
         state = new_trajectory_state()
         for k in range(30):  # leg at rest at -0.2 rad, knee on its stop
-            out = trajectory_step(state, k * 1e-3, piston_position(-0.2, ak), 0.0, 3e5, 3e5, 1e-3,
-                                  0.3, math.pi, SINE_SHAPE, NO_RAMP, 6.0, gains, rk_, ek, ak)
+            out = trajectory_step(state, k * 1e-3,
+                                  SensorSample(piston_position(-0.2, ak), 0.0, 3e5, 3e5), 1e-3,
+                                  GaitArgs(0.3, math.pi, SINE_SHAPE), NO_RAMP,
+                                  TrajectoryParams(gains, rk_, ek, ak, 6.0))
         results[name] = (out, state[ESTIMATOR_STATE_SIZE:].copy())
     assert results["paper"][1].tolist() == [0.0] * HYBRID_STATE_SIZE   # untouched
     assert results["hybrid"][1][0] == 1.0                               # knee on its stop

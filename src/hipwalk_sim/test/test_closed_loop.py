@@ -8,6 +8,9 @@ import pytest
 
 from hipwalk_control.core.params import load_config
 from hipwalk_sim.core import closed_loop as cl
+from hipwalk_sim.core import draws as dr
+from hipwalk_sim.core import metrics as mt
+from hipwalk_sim.core.loop_kernel import CHANNELS
 
 DURATION_S = 4.0
 SETTLE_S = 2.0
@@ -59,7 +62,7 @@ def test_series_are_consistent(cfg, runs):
     r = runs["average"]
     s = r.series
     n = int(round(DURATION_S * cfg.control.rate_hz))
-    assert set(s) == set(cl.CHANNELS)
+    assert set(s) == set(CHANNELS)
     assert all(v.shape == (n,) for v in s.values())
     assert np.allclose(np.diff(s["t"]), cfg.control.period_s)
     g = cfg.gaits.get("average")
@@ -77,14 +80,48 @@ def test_series_are_consistent(cfg, runs):
 
 
 def test_online_metrics_equal_metrics_of_the_series(cfg, runs):
+    # One implementation: the kernel's metrics and those of its recorded series are equal.
     for key in ("stroll", "brisk", "brisk_no_stop"):
         r = runs[key]
-        offline = cl.compute_metrics(r.series, SETTLE_S, cfg.trajectory.boundary_layer_radps,
+        offline = mt.compute_metrics(r.series, SETTLE_S, cfg.trajectory.boundary_layer_radps,
                                      cfg.force.boundary_layer_n, cfg.control.period_s,
                                      r.gait.omega_radps)
-        for name in cl.METRIC_NAMES:
+        for name in mt.METRIC_NAMES:
             a, b = r.metrics[name], offline[name]
-            assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-9), name
+            assert (math.isnan(a) and math.isnan(b)) or a == b, name
+
+
+def test_a_knee_strike_counts_once_however_it_chatters(runs):
+    # Each strike of the stop bounces and chatters (onsets a few ms apart); a gait
+    # cycle holds one strike: average one in 2 s, brisk one a second.
+    for key, strikes in (("average", 1), ("brisk", 2)):
+        assert runs[key].metrics["knee_impacts_after_settle"] == strikes, key
+    s = runs["average"].series
+    contact = s["knee_contact"] != 0.0
+    onsets = np.flatnonzero(contact[1:] & ~contact[:-1]) + 1
+    assert np.count_nonzero(s["t"][onsets] >= SETTLE_S) > 5   # the chattering onsets
+
+
+def _impacts(t: np.ndarray, contact: np.ndarray, min_free_s: float = mt.KNEE_MIN_FREE_S) -> int:
+    acc = mt.new_accumulator()
+    return sum(bool(mt.knee_impact(acc, float(ti), bool(ci), min_free_s))
+               for ti, ci in zip(t, contact))
+
+
+def test_a_knee_impact_is_an_onset_after_the_minimum_free_time():
+    t = np.arange(2000) * 1e-3
+    contact = np.zeros(t.size, dtype=bool)
+    contact[:50] = True                       # at rest on the stop at the start: no impact
+    contact[400:420] = True                   # a strike ...
+    for start in range(440, 700, 40):         # ... chattering: free 20 ms at a time
+        contact[start:start + 20] = True
+    contact[810:910] = True                   # free 110 ms before: a second strike
+    contact[1000:1010] = True                 # free 90 ms before: that strike's chatter
+    assert _impacts(t, contact) == 2
+    assert _impacts(t, contact, min_free_s=0.0) == 2 + 7 + 1
+    free_start = contact.copy()
+    free_start[:50] = False                   # free since before the first sample
+    assert _impacts(t, free_start, min_free_s=0.2) == 1
 
 
 def test_compute_metrics_on_a_synthetic_series():
@@ -101,7 +138,7 @@ def test_compute_metrics_on_a_synthetic_series():
     series = dict(t=t, theta1d=th1d, error=err, torque=np.where(t > 3, -2.0, 1.0),
                   s_traj=s_traj, s_force=np.ones_like(t), force_desired=np.full_like(t, 3.0),
                   force_measured=np.full_like(t, 1.0), knee_contact=contact)
-    m = cl.compute_metrics(series, 2.0, 0.5, 0.5, dt, w)
+    m = mt.compute_metrics(series, 2.0, 0.5, 0.5, dt, w)
     assert m["knee_impacts"] == 3 and m["knee_impacts_after_settle"] == 2
     assert m["error_pos_peak_rad"] == pytest.approx(0.01, rel=1e-4)
     assert m["error_neg_peak_rad"] == pytest.approx(0.04, rel=1e-4)
@@ -124,7 +161,7 @@ def test_metrics_of_a_series_with_missing_samples_use_its_sample_times():
     series = dict(t=t, theta1d=-0.3 * np.sin(math.pi * t), error=0.0 * t, torque=ones,
                   s_traj=s_traj, s_force=0.0 * t, force_desired=ones, force_measured=ones,
                   knee_contact=0.0 * t)
-    m = cl.compute_metrics(series, 1.0, 0.5, 0.5, dt, math.pi)
+    m = mt.compute_metrics(series, 1.0, 0.5, 0.5, dt, math.pi)
     assert m["t_reach_traj_s"] == pytest.approx(1.5, abs=1.5 * dt)   # index-based: 1.0
     assert m["t_reach_force_s"] == 0.0
     assert m["t_end_s"] == pytest.approx(3.0)
@@ -132,8 +169,8 @@ def test_metrics_of_a_series_with_missing_samples_use_its_sample_times():
 
 def test_vectorised_identical_draws_equal_the_single_run(cfg):
     single = cl.run_closed_loop(cfg, "average", duration_s=2.5, settle_s=1.0)
-    many = cl.run_draws(cfg, cl.nominal_draws(cfg, 3), "average", duration_s=2.5, settle_s=1.0)
-    for name in cl.METRIC_NAMES:
+    many = dr.run_draws(cfg, dr.nominal_draws(cfg, 3), "average", duration_s=2.5, settle_s=1.0)
+    for name in mt.METRIC_NAMES:
         values = many[name]
         assert values.shape == (3,)
         a = single.metrics[name]
@@ -143,16 +180,16 @@ def test_vectorised_identical_draws_equal_the_single_run(cfg):
 
 def test_each_draw_changes_the_plant_only(cfg):
     """A draw must act like the same values given to the plant (controller nominal)."""
-    nominal = cl.nominal_draws(cfg, 1)
+    nominal = dr.nominal_draws(cfg, 1)
     changes = {"upper_mass_kg": 1.15, "lower_mass_kg": 1.2, "upper_inertia_kgm2": 0.85,
                "lower_inertia_kgm2": 1.2, "viscous_friction_nspm": 0.8,
                "coulomb_friction_n": 1.2, "supply_pressure_pa": 0.85}
     draws = {k: np.repeat(v, len(changes) + 1) for k, v in nominal.items()}
     for i, (name, factor) in enumerate(changes.items()):
         draws[name][i] *= factor
-    many = cl.run_draws(cfg, draws, "average", duration_s=1.5, settle_s=0.5)
+    many = dr.run_draws(cfg, draws, "average", duration_s=1.5, settle_s=0.5)
     base = many["rms_error_rad"][-1]
-    for i, (name, factor) in enumerate(changes.items()):
+    for i, name in enumerate(changes):
         value = float(draws[name][i])
         single = cl.run_closed_loop(cfg, "average", duration_s=1.5, settle_s=0.5,
                                     plant_overrides={name: value})
@@ -162,8 +199,8 @@ def test_each_draw_changes_the_plant_only(cfg):
 
 
 def test_random_draws_are_reproducible_and_spread(cfg):
-    d1 = cl.draw_parameters(cfg, 50, 0.2, seed=5)
-    d2 = cl.draw_parameters(cfg, 50, 0.2, seed=5)
+    d1 = dr.draw_parameters(cfg, 50, 0.2, seed=5)
+    d2 = dr.draw_parameters(cfg, 50, 0.2, seed=5)
     for name, section in cl.DRAW_FIELDS.items():
         nominal = getattr(getattr(cfg, section), name)
         assert np.array_equal(d1[name], d2[name])
@@ -188,7 +225,7 @@ def test_options(cfg):
     with pytest.raises(ValueError):
         cl.run_closed_loop(cfg, "stroll", duration_s=1.0, plant_overrides={"bogus": 1.0})
     with pytest.raises(ValueError):
-        cl.run_draws(cfg, {"upper_mass_kg": np.ones(2)}, "stroll", duration_s=1.0)
+        dr.run_draws(cfg, {"upper_mass_kg": np.ones(2)}, "stroll", duration_s=1.0)
 
 
 @pytest.mark.parametrize("supply_factor", [0.8, 1.3])
@@ -219,26 +256,26 @@ def test_metrics_fed_in_chunks_equal_the_metrics_of_the_whole_series(seed):
     dt, w = 1e-3, math.pi
     series = _synthetic_series(5003, dt, seed)
     series["knee_contact"][3495:3510] = 1.0
-    whole = cl.compute_metrics(series, 1.0, 0.5, 0.5, dt, w)
+    whole = mt.compute_metrics(series, 1.0, 0.5, 0.5, dt, w)
     rng = np.random.default_rng(seed)
     # Chunk edges at random, and where a crossing of cos(wt) (between samples 1500 and
     # 1501, 2500 and 2501, ...) or that knee contact (3495 to 3509) spans two chunks.
     edges = sorted(set(rng.integers(1, 5003, 40).tolist()) | {1000, 1501, 2501, 3500})
-    metrics = cl.TrackingMetrics(1.0, 0.5, 0.5, dt, w)
+    metrics = mt.TrackingMetrics(1.0, 0.5, 0.5, dt, w)
     for lo, hi in zip([0] + edges, edges + [5003]):
         metrics.add({key: value[lo:hi] for key, value in series.items()})
     chunked = metrics.result()
     assert whole["knee_impacts"] > 10 and whole["error_pos_peak_rad"] > 0
-    for name in cl.METRIC_NAMES:
+    for name in mt.METRIC_NAMES:
         a, b = whole[name], chunked[name]
-        assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-12), name
+        assert (math.isnan(a) and math.isnan(b)) or a == b, name
 
 
 def test_a_chunk_ending_outside_the_layer_gets_its_reach_time_from_the_next_chunk():
     dt = 1e-3
     series = _synthetic_series(2000, dt, 4)
     series["s_traj"] = np.where(series["t"] < 0.9995, 5.0, 0.0)   # outside to sample 999
-    metrics = cl.TrackingMetrics(0.5, 0.5, 0.5, dt, math.pi)
+    metrics = mt.TrackingMetrics(0.5, 0.5, 0.5, dt, math.pi)
     metrics.add({key: value[:1000] for key, value in series.items()})
     assert math.isnan(metrics.result()["t_reach_traj_s"])          # outside at the last sample
     metrics.add({key: value[1000:] for key, value in series.items()})

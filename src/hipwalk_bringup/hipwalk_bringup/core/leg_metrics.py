@@ -3,16 +3,17 @@
 :class:`RunRecord` keeps, per leg, the trajectory controller's state
 (``hip/torque``, with the measured knee angle) and the force controller's
 state (``hip/force``), aligned by sample, and computes the same metrics as
-the offline simulator (:func:`hipwalk_sim.core.closed_loop.compute_metrics`).
+the offline simulator (:func:`hipwalk_sim.core.metrics.compute_metrics`).
 bringup's listener (:mod:`hipwalk_bringup.ros.monitor`) feeds it from the graph,
 the report (:mod:`hipwalk_bringup.tools.report`) from a bag, so both print the same
 numbers (a bag's record keeps every sample, for the figures).
 :class:`RunningRecord` computes the same metrics in bounded memory, folding
-each second of samples into :class:`hipwalk_sim.core.closed_loop.TrackingMetrics`
+each second of samples into :class:`hipwalk_sim.core.metrics.TrackingMetrics`
 as the run goes: bringup's listener uses it, so that a graph left running
 until Ctrl-C does not grow. Only measured quantities exist in the graph, so the error is the
 controller's measured theta1 - theta1d, and a knee contact is a measured knee
-angle at or beyond the stop.
+angle at or beyond the stop, with hysteresis (:func:`hipwalk_sim.core.metrics.knee_contact`);
+a knee impact is defined once, in :func:`hipwalk_sim.core.metrics.knee_impact`.
 
 Sample index and time axis (``time_axis``):
 
@@ -35,7 +36,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from hipwalk_control.core.params import Config
-from hipwalk_sim.core.closed_loop import TrackingMetrics, compute_metrics
+from hipwalk_control.core.gaits import gait_kernel_args
+from hipwalk_sim.core.metrics import KNEE_RELEASE_RAD, TrackingMetrics, compute_metrics, knee_contact
 
 TABLE_ROWS = (
     ("rms_error_rad", "RMS theta1 error after settling", "rad"),
@@ -51,38 +53,11 @@ TABLE_ROWS = (
 COUNT_KEYS = ("knee_impacts", "samples")
 TIME_AXES = ("sequence", "stamp")
 
-# A measured knee angle this far below the stop ends a contact. Resting on the
-# stop, the 10-bit knee reading flickers by a count or two (3 mrad each);
-# without hysteresis every flicker would count as an impact.
-KNEE_RELEASE_RAD = 0.02
 
 
-def knee_contact(theta2_rad: np.ndarray, stop_rad: float, release_rad: float,
-                 on: bool = False) -> np.ndarray:
-    """1.0 while the measured knee is on its stop: on at >= stop, off below stop - release.
-
-    Parameters
-    ----------
-    theta2_rad : ndarray, shape (n,)
-        Measured knee angle per sample, rad.
-    stop_rad, release_rad : float
-        Knee-stop angle and the release hysteresis, rad.
-    on : bool
-        In contact before the first sample (the last value of the previous chunk).
-
-    Returns
-    -------
-    ndarray, shape (n,)
-        1.0 in contact, 0.0 free.
-    """
-    contact = np.zeros(theta2_rad.size)
-    for i, value in enumerate(theta2_rad):
-        if on and value < stop_rad - release_rad:
-            on = False
-        elif not on and value >= stop_rad:
-            on = True
-        contact[i] = on
-    return contact
+def gait_peaks(config: Config) -> tuple[float, float, np.ndarray]:
+    """(amplitude_rad, omega_radps, shape) of the run's gait, for the metrics' peaks of theta1d."""
+    return gait_kernel_args(config.gait)
 
 
 def _stamp_ns(message: Any) -> int:
@@ -179,13 +154,17 @@ class RunRecord:
         return series
 
     def leg_metrics(self, leg: str, config: Config, settle_s: float) -> dict[str, float]:
-        """The metrics of ``compute_metrics`` plus ``samples``; empty if nothing was heard."""
+        """The metrics of :func:`~hipwalk_sim.core.metrics.compute_metrics` plus ``samples``.
+
+        Empty if nothing was heard.
+        """
         series = self.series(leg, config)
         if series["t"].size == 0:
             return {}
+        amplitude, omega, shape = gait_peaks(config)
         metrics = compute_metrics(series, settle_s, config.trajectory.boundary_layer_radps,
                                   config.force.boundary_layer_n, config.control.period_s,
-                                  config.gait.omega_radps)
+                                  omega, amplitude, shape)
         metrics["samples"] = float(series["t"].size)
         return metrics
 
@@ -217,7 +196,7 @@ class RunningRecord:
     Samples are kept by index for one block (``block_s``) after a newer
     block has begun, so that a leg's two topics and reordered messages meet;
     then the block is folded, in index order, into the leg's
-    :class:`~hipwalk_sim.core.closed_loop.TrackingMetrics` and dropped. Block
+    :class:`~hipwalk_sim.core.metrics.TrackingMetrics` and dropped. Block
     boundaries are fixed sample indices, so a run gives the same numbers
     whatever the timing of its messages. A message of an already folded
     sample (over one block late) is counted in ``late`` and ignored.
@@ -247,9 +226,10 @@ class RunningRecord:
 
     def _new_metrics(self) -> TrackingMetrics:
         config = self._config
+        amplitude, omega, shape = gait_peaks(config)
         return TrackingMetrics(self._settle_s, config.trajectory.boundary_layer_radps,
-                               config.force.boundary_layer_n, self.period_s,
-                               config.gait.omega_radps)
+                               config.force.boundary_layer_n, self.period_s, omega, amplitude,
+                               shape)
 
     def pending_samples(self, leg: str) -> int:
         """Sample indices held for ``leg`` (at most about two blocks)."""

@@ -16,7 +16,7 @@ With ``--robustness N`` the report also holds the robustness study
 controllers and the three gaits, as a box plot and a table.
 
 The metrics are bringup's (:mod:`hipwalk_bringup.core.leg_metrics`: the same
-record of the messages and :func:`hipwalk_sim.core.closed_loop.compute_metrics`,
+record of the messages and :func:`hipwalk_sim.core.metrics.compute_metrics`,
 so a bag's report and bringup's printed table agree), from the configuration the run
 used (stored in the bag by the recorder), plus per topic: messages, rates,
 sequence gaps, reception gaps and what the recorder lost in transport.

@@ -20,6 +20,7 @@ sensor sample with the same code, so both see the same theta1 and rates):
 from __future__ import annotations
 
 import math
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -29,6 +30,7 @@ from hipwalk_control.core.gaits import ramped_reference, shaped_reference
 from hipwalk_control.core.geometry import force_from_torque
 from hipwalk_control.core.hybrid_smc import HYBRID_CONTROLLER, HYBRID_STATE_SIZE, hybrid_smc
 from hipwalk_control.core.kernel import kernel
+from hipwalk_control.core.params import kernel_params
 from hipwalk_control.core.trajectory_smc import trajectory_smc_law
 
 #: Length of the trajectory controller's state: the estimator's, then the hybrid law's.
@@ -50,10 +52,64 @@ def clip(value: float, limit: float) -> tuple:
     return value, False
 
 
+class SensorSample(NamedTuple):
+    """One sensor sample, as both controllers take it."""
+
+    piston_m: float    # piston position, m
+    theta2_rad: float  # knee angle, rad
+    p1_pa: float       # chamber pressures, Pa
+    p2_pa: float
+
+
+class GaitArgs(NamedTuple):
+    """The gait as the kernels take it (:func:`hipwalk_control.core.gaits.gait_kernel_args`)."""
+
+    amplitude_rad: float  # rad; negative: the mirrored leg (sine)
+    omega_radps: float    # rad/s
+    shape: Any            # float64 array; empty for the sine
+
+
+class TrajectoryParams(NamedTuple):
+    """The trajectory controller's parameters (``kernel_params`` tuples and its limit)."""
+
+    gains: Any              # kernel_params(TrajectoryGains)
+    robot: Any              # kernel_params(RobotParams), the controller's model
+    est: Any                # kernel_params(EstimatorParams)
+    act: Any                # kernel_params(ActuatorParams)
+    torque_limit_nm: float  # the torque command is clipped to +-this; inf for none
+
+
+class ForceParams(NamedTuple):
+    """The force controller's parameters (``kernel_params`` tuples and its limit)."""
+
+    gains: Any            # kernel_params(ForceGains)
+    est: Any              # kernel_params(EstimatorParams)
+    act: Any              # kernel_params(ActuatorParams)
+    force_limit_n: float  # the desired force is clipped to +-this; inf for none
+
+
+def gait_args(amplitude_rad: float, omega_radps: float, shape: np.ndarray) -> GaitArgs:
+    """:class:`GaitArgs` of ``gait_kernel_args``' three values (floats, a float64 array)."""
+    return GaitArgs(float(amplitude_rad), float(omega_radps),
+                    np.ascontiguousarray(shape, dtype=np.float64))
+
+
+def trajectory_params(config) -> TrajectoryParams:
+    """:class:`TrajectoryParams` of a ``params.Config`` (its trajectory gains as they are)."""
+    return TrajectoryParams(kernel_params(config.trajectory), kernel_params(config.robot),
+                            kernel_params(config.estimator), kernel_params(config.actuator),
+                            float(config.limits.hip_torque_nm))
+
+
+def force_params(config) -> ForceParams:
+    """:class:`ForceParams` of a ``params.Config``."""
+    return ForceParams(kernel_params(config.force), kernel_params(config.estimator),
+                       kernel_params(config.actuator), float(config.limits.force_n))
+
+
 @kernel
-def trajectory_step(state, t_s: float, piston_m: float, theta2_rad: float, p1_pa: float,
-                    p2_pa: float, dt_s: float, amplitude_rad: float, omega_radps: float, shape,
-                    ramp, torque_limit_nm: float, gains, robot, est, act) -> tuple:
+def trajectory_step(state, t_s: float, sample: SensorSample, dt_s: float, gait: GaitArgs,
+                    ramp, params: TrajectoryParams) -> tuple:
     """Trajectory controller for one sensor sample.
 
     Parameters
@@ -63,33 +119,29 @@ def trajectory_step(state, t_s: float, piston_m: float, theta2_rad: float, p1_pa
         place. The paper's law needs only the first ESTIMATOR_STATE_SIZE.
     t_s : float
         Gait time of the sample (s).
-    piston_m, theta2_rad, p1_pa, p2_pa : float
-        The sensor sample: piston position (m), knee angle (rad), chamber
-        pressures (Pa).
+    sample : SensorSample
+        Piston position (m), knee angle (rad), chamber pressures (Pa).
     dt_s : float
         Time since the previous sample (s).
-    amplitude_rad, omega_radps, shape
-        Gait (rad, rad/s, float64 array; empty for the sine, where a negative
-        amplitude is the mirrored leg): see
+    gait : GaitArgs
+        Amplitude (rad), omega (rad/s), shape: see
         :func:`hipwalk_control.core.gaits.shaped_reference` and ``gait_kernel_args``.
     ramp : ndarray of float64, shape (3,)
         The gait's amplitude scale and its two time derivatives now (1/s, 1/s^2;
         :func:`hipwalk_control.core.gaits.amplitude_ramp`); ``gaits.NO_RAMP`` for none.
-    torque_limit_nm : float
-        The torque command is clipped to +-this (N m); ``inf`` for none.
-    gains, robot, est, act
-        ``kernel_params`` of TrajectoryGains, RobotParams, EstimatorParams,
-        ActuatorParams.
+    params : TrajectoryParams
 
     Returns
     -------
     (hip_torque_nm, s_radps, theta1d_rad, error_rad, switching_gain_nm, theta1_rad,
      dtheta1_radps, saturated) : tuple
     """
+    gains, robot, est, act, torque_limit_nm = params
     theta1, dtheta1, theta2, dtheta2 = estimator_update(
-        state, piston_m, theta2_rad, p1_pa, p2_pa, dt_s, est, act)[:4]
+        state, sample.piston_m, sample.theta2_rad, sample.p1_pa, sample.p2_pa, dt_s, est,
+        act)[:4]
     theta1d, dtheta1d, ddtheta1d = ramped_reference(
-        shaped_reference(t_s, amplitude_rad, omega_radps, shape), ramp)
+        shaped_reference(t_s, gait.amplitude_rad, gait.omega_radps, gait.shape), ramp)
     if gains.controller_id == HYBRID_CONTROLLER:
         torque, s, error, switching_gain = hybrid_smc(
             theta1d, dtheta1d, ddtheta1d, theta1, dtheta1, theta2, dtheta2, gains, robot,
@@ -102,8 +154,8 @@ def trajectory_step(state, t_s: float, piston_m: float, theta2_rad: float, p1_pa
 
 
 @kernel
-def force_step(state, hip_torque_nm: float, piston_m: float, theta2_rad: float, p1_pa: float,
-               p2_pa: float, dt_s: float, force_limit_n: float, gains, est, act) -> tuple:
+def force_step(state, hip_torque_nm: float, sample: SensorSample, dt_s: float,
+               params: ForceParams) -> tuple:
     """Force controller for one sensor sample and the hip torque answering it.
 
     Parameters
@@ -112,12 +164,11 @@ def force_step(state, hip_torque_nm: float, piston_m: float, theta2_rad: float, 
         This controller's estimator state, updated in place.
     hip_torque_nm : float
         Desired hip torque from the trajectory controller (N m).
-    piston_m, theta2_rad, p1_pa, p2_pa, dt_s : float
+    sample : SensorSample
         As for :func:`trajectory_step`.
-    force_limit_n : float
-        The desired force is clipped to +-this (N); ``inf`` for none.
-    gains, est, act
-        ``kernel_params`` of ForceGains, EstimatorParams, ActuatorParams.
+    dt_s : float
+        Time since the previous sample (s).
+    params : ForceParams
 
     Returns
     -------
@@ -127,8 +178,9 @@ def force_step(state, hip_torque_nm: float, piston_m: float, theta2_rad: float, 
         ``valve_saturated``: the spool command is at +-spool_max_m (the valve
         fully open: the law's area was clipped at valve_max_area_m2).
     """
+    gains, est, act, force_limit_n = params
     theta1, dtheta1, theta2, dtheta2, x, dx, ddx, p1, p2 = estimator_update(
-        state, piston_m, theta2_rad, p1_pa, p2_pa, dt_s, est, act)
+        state, sample.piston_m, sample.theta2_rad, sample.p1_pa, sample.p2_pa, dt_s, est, act)
     force_desired, saturated = clip(force_from_torque(hip_torque_nm, theta1, act), force_limit_n)
     dforce_desired = force_rate_update(state, force_desired, dt_s, est)
     spool, current, s, force_measured = force_smc(p1, p2, x, dx, ddx, force_desired,

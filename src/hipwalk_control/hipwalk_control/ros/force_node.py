@@ -33,11 +33,11 @@ from rclpy.node import Node
 
 from hipwalk_control.core import safety
 from hipwalk_control.ros import topics
-from hipwalk_control.core.cascade import force_step
+from hipwalk_control.core.cascade import SensorSample, force_params, force_step
 from hipwalk_control.core.estimator import new_estimator_state
 from hipwalk_control.core.geometry import piston_position
 from hipwalk_control.ros.node_util import CallbackGuard, run_node, samples_elapsed, stamp_ns
-from hipwalk_control.core.params import Config, kernel_params
+from hipwalk_control.core.params import Config
 from hipwalk_control.ros.ros_params import ConfigParameters
 from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand
 
@@ -66,8 +66,9 @@ class ForceNode(Node):
         self._configure(self._params.config)
         self._estimator = new_estimator_state()
         # Compile (or load from numba's cache) before the first sample arrives.
-        force_step(new_estimator_state(), 0.0, piston_position(0.0, self._kernel_args[-1]), 0.0,
-                   3e5, 3e5, self._config.control.period_s, *self._kernel_args)
+        force_step(new_estimator_state(), 0.0,
+                   SensorSample(piston_position(0.0, self._kernel_args.act), 0.0, 3e5, 3e5),
+                   self._config.control.period_s, self._kernel_args)
         self._samples: collections.OrderedDict[int, HipSensors] = collections.OrderedDict()
         # Sequence -> hip torque (N m): the value, not the message (controllers_node's
         # trajectory node reuses its message object).
@@ -113,8 +114,7 @@ class ForceNode(Node):
             self._watch.timeout_s = config.control.sensor_timeout_s
         self._period_ns = round(1e9 / config.control.rate_hz)
         self._limits = safety.sample_limits(config)
-        self._kernel_args = (config.limits.force_n, kernel_params(config.force),
-                             kernel_params(config.estimator), kernel_params(config.actuator))
+        self._kernel_args = force_params(config)
 
     @staticmethod
     def _remember(store: collections.OrderedDict, key: int, value: object) -> None:
@@ -217,9 +217,10 @@ class ForceNode(Node):
         dt_s = samples_elapsed(gap_ns, self._period_ns) * self._config.control.period_s
         (spool, current, s, force_measured, force_desired, p1, p2, saturated,
          valve_saturated) = force_step(
-            self._estimator, hip_torque_nm, sample.piston_position_m,
-            sample.knee_angle_rad, sample.chamber_1_pressure_pa, sample.chamber_2_pressure_pa,
-            dt_s, *self._kernel_args)
+            self._estimator, hip_torque_nm,
+            SensorSample(sample.piston_position_m, sample.knee_angle_rad,
+                         sample.chamber_1_pressure_pa, sample.chamber_2_pressure_pa),
+            dt_s, self._kernel_args)
         if not (math.isfinite(spool) and math.isfinite(current)):
             self.get_logger().error(
                 f"non-finite valve command from the force law for sample {sample.sequence} "

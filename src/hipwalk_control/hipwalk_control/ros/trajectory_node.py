@@ -41,11 +41,12 @@ from rclpy.node import Node
 
 from hipwalk_control.core import safety
 from hipwalk_control.ros import topics
-from hipwalk_control.core.cascade import new_trajectory_state, trajectory_step
+from hipwalk_control.core.cascade import (SensorSample, gait_args, new_trajectory_state,
+                                          trajectory_params, trajectory_step)
 from hipwalk_control.core.gaits import NO_RAMP, amplitude_ramp, gait_kernel_args, gait_range, matching_phase
 from hipwalk_control.core.geometry import check_working_range, piston_position
 from hipwalk_control.ros.node_util import CallbackGuard, run_node, samples_elapsed, stamp_ns
-from hipwalk_control.core.params import Config, kernel_params
+from hipwalk_control.core.params import Config
 from hipwalk_control.ros.ros_params import ConfigParameters
 from hipwalk_msgs.msg import HipSensors, HipTorque
 from std_srvs.srv import Trigger
@@ -88,9 +89,9 @@ class TrajectoryNode(Node):
         self._answer = HipTorque()
         self._configure(self._params.config)
         # Compile (or load from numba's cache) before the first sample arrives.
-        trajectory_step(new_trajectory_state(), 0.0, piston_position(0.0, self._law_args[-1]),
-                        0.0, 3e5, 3e5, self._config.control.period_s, *self._gait_args,
-                        self._ramp, *self._law_args)
+        trajectory_step(new_trajectory_state(), 0.0,
+                        SensorSample(piston_position(0.0, self._law.act), 0.0, 3e5, 3e5),
+                        self._config.control.period_s, self._gait_args, self._ramp, self._law)
         self._publisher = self.create_publisher(HipTorque, topics.TORQUE, topics.STATE_QOS)
         self._guard = CallbackGuard(self)
         self.create_subscription(HipSensors, topics.SENSORS,
@@ -135,10 +136,8 @@ class TrajectoryNode(Node):
         if hasattr(self, "_watch"):
             self._watch.timeout_s = config.control.sensor_timeout_s
         self._period_ns = round(1e9 / config.control.rate_hz)
-        self._gait_args = gait_kernel_args(new_gait, self._mirror)
-        self._law_args = (config.limits.hip_torque_nm, kernel_params(config.trajectory),
-                          kernel_params(config.robot), kernel_params(config.estimator),
-                          kernel_params(config.actuator))
+        self._gait_args = gait_args(*gait_kernel_args(new_gait, self._mirror))
+        self._law = trajectory_params(config)
 
     def _ramp_down(self, _request: Trigger.Request, response: Trigger.Response
                    ) -> Trigger.Response:
@@ -230,9 +229,9 @@ class TrajectoryNode(Node):
             self._ramp[:] = amplitude_ramp((now_ns - self._first_ns) * 1e-9, *self._ramp_plan)
         (torque, s, theta1d, error, switching_gain, theta1, dtheta1,
          saturated) = trajectory_step(
-            self._estimator, (now_ns - self._t0_ns) * 1e-9, msg.piston_position_m,
-            msg.knee_angle_rad, msg.chamber_1_pressure_pa, msg.chamber_2_pressure_pa, dt_s,
-            *self._gait_args, self._ramp, *self._law_args)
+            self._estimator, (now_ns - self._t0_ns) * 1e-9,
+            SensorSample(msg.piston_position_m, msg.knee_angle_rad, msg.chamber_1_pressure_pa,
+                         msg.chamber_2_pressure_pa), dt_s, self._gait_args, self._ramp, self._law)
         out = self._answer
         out.header = msg.header
         out.sequence = msg.sequence

@@ -242,6 +242,8 @@ def main(argv: list[str] | None = None) -> int:
     from hipwalk_control.core.gaits import gait_range
     from hipwalk_control.core.geometry import check_working_range
     from hipwalk_sim.core import closed_loop as cl
+    from hipwalk_sim.core import draws as dr
+    from hipwalk_sim.core.metrics import METRIC_NAMES
 
     overrides = {}
     for item in args.set:
@@ -287,14 +289,14 @@ def main(argv: list[str] | None = None) -> int:
               f"{'ideal' if args.ideal_sensors else 'ADC + noise'}")
     try:
         if args.draws > 0:
-            draws = cl.draw_parameters(cfg, args.draws, args.spread, args.seed)
+            draws = dr.draw_parameters(cfg, args.draws, args.spread, args.seed)
             start = time.perf_counter()
-            metrics = cl.run_draws(cfg, draws, **common)
+            metrics = dr.run_draws(cfg, draws, **common)
             wall = time.perf_counter() - start
             print(header)
             print(f"{args.draws} draws (+-{100 * args.spread:g} % uniform), wall {wall:.2f} s")
             rows = [("metric", "mean          std           min           max")]
-            for name in cl.METRIC_NAMES:
+            for name in METRIC_NAMES:
                 v = metrics[name]
                 ok = v[np.isfinite(v)]
                 if ok.size:

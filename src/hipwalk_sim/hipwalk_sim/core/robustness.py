@@ -3,11 +3,11 @@
 The paper tests its controllers once with the model off by 10-20 %
 (eqs 26-28). Here the *plant* is drawn instead: N uniform draws of the masses,
 inertias, piston friction (viscous and Coulomb) and supply pressure, each
-nominal x U(1 - spread, 1 + spread) (:func:`hipwalk_sim.core.closed_loop.draw_parameters`),
+nominal x U(1 - spread, 1 + spread) (:func:`hipwalk_sim.core.draws.draw_parameters`),
 while the controllers keep the nominal parameters (and the model error of
 gains.yaml). Every gait x controller combination runs the *same* draws and
 the same sensor noise (common random numbers), in the vectorised mode
-(:func:`hipwalk_sim.core.closed_loop.run_draws`), so their differences are the
+(:func:`hipwalk_sim.core.draws.run_draws`), so their differences are the
 controllers', not the luck of the draw.
 
 Output (:func:`write_study`): ``robustness.png`` (the distribution of the
@@ -34,6 +34,7 @@ import numpy as np
 
 from hipwalk_control.core.params import CONTROLLERS, Config, replace
 from hipwalk_sim.core import closed_loop as cl
+from hipwalk_sim.core import draws as dr
 
 #: Statistics of the table, in order.
 STAT_NAMES = ("nominal", "median", "p90", "max", "failures")
@@ -88,7 +89,7 @@ def run_study(cfg: Config, n_draws: int, spread: float = 0.2,
             raise ValueError(f"unknown controller {name!r}, expected some of {', '.join(CONTROLLERS)}")
     if not gaits or not controllers:
         raise ValueError("the study needs at least one gait and one controller")
-    draws = cl.draw_parameters(cfg, n_draws, spread, seed)
+    draws = dr.draw_parameters(cfg, n_draws, spread, seed)
     rms: dict = {}
     summary: dict = {}
     for gait in gaits:
@@ -96,7 +97,7 @@ def run_study(cfg: Config, n_draws: int, spread: float = 0.2,
         for controller in controllers:
             c_cfg = replace(cfg, trajectory=replace(cfg.trajectory, controller=controller))
             start = time.perf_counter()
-            metrics = cl.run_draws(c_cfg, draws, gait, duration_s=duration_s, settle_s=settle_s,
+            metrics = dr.run_draws(c_cfg, draws, gait, duration_s=duration_s, settle_s=settle_s,
                                    seed=seed)
             nominal = cl.run_closed_loop(c_cfg, gait, duration_s=duration_s, settle_s=settle_s,
                                          seed=seed).metrics["rms_error_rad"]
