@@ -128,7 +128,8 @@ def _breakdown(cfg) -> None:
     from hipwalk_control.core.gaits import NO_RAMP
     from hipwalk_control.core.estimator import ESTIMATOR_STATE_SIZE
     from hipwalk_control.core.params import kernel_params
-    from hipwalk_sim.core.plant import new_plant, plant_step, sample_sensors
+    from hipwalk_sim.core.plant import new_plant, plant_step
+    from hipwalk_sim.core.sensors import sample_sensors
 
     rk, ak, sk = (kernel_params(cfg.robot), kernel_params(cfg.actuator), kernel_params(cfg.sim))
     tk, fk, ek = (kernel_params(cfg.trajectory), kernel_params(cfg.force),

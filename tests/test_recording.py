@@ -24,7 +24,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from hipwalk_bringup.ros import bag_io
-from hipwalk_bringup.core.leg_metrics import KNEE_RELEASE_RAD
+from hipwalk_sim.core.metrics import KNEE_MIN_FREE_S, KNEE_RELEASE_RAD
 from hipwalk_control.core.params import load_config
 from hipwalk_msgs.msg import ForceState, HipTorque
 
@@ -57,14 +57,19 @@ def stamp_ms(message) -> int:
     return round((stamp.sec * 1_000_000_000 + stamp.nanosec) / 1e6)
 
 
-def knee_impacts(theta2: np.ndarray, stop: float, release: float) -> int:
-    """Contact onsets: on at theta2 >= stop, off below stop - release (monitor's rule)."""
-    on, onsets = False, 0
-    for value in theta2:
+def knee_impacts(theta2: np.ndarray, stop: float, release: float, period_s: float) -> int:
+    """Contact onsets (on at theta2 >= stop, off below stop - release) after the knee was
+    free for KNEE_MIN_FREE_S; the first sample is no onset (metrics.knee_impact)."""
+    on, onsets, free_samples = False, 0, math.inf
+    for i, value in enumerate(theta2):
         if on and value < stop - release:
-            on = False
+            on, free_samples = False, 0
         elif not on and value >= stop:
-            on, onsets = True, onsets + 1
+            on = True
+            if i > 0 and free_samples * period_s >= KNEE_MIN_FREE_S:
+                onsets += 1
+        if not on:
+            free_samples += 1
     return onsets
 
 
@@ -211,7 +216,7 @@ def test_report_metrics_agree_with_the_raw_arrays(two_leg_run, tmp_path):
             math.sqrt(np.mean(force_error ** 2)), rel=1e-9)
         assert metrics["peak_torque_nm"] == pytest.approx(np.max(np.abs(tau)), rel=1e-9)
         assert metrics["knee_impacts"] == knee_impacts(
-            theta2, config.robot.knee_stop_angle_rad, KNEE_RELEASE_RAD)
+            theta2, config.robot.knee_stop_angle_rad, KNEE_RELEASE_RAD, 1e-3)
         assert metrics["samples"] == N and metrics["lost_by_recorder"] == 0
         assert metrics["sensor_rate_hz"] == pytest.approx(1000.0, rel=1e-9)
     # bringup's own table (its listener) says the same for the left leg.

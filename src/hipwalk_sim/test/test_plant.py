@@ -11,6 +11,7 @@ from hipwalk_control.core.leg_dynamics import coriolis_matrix, gravity_vector, m
 from hipwalk_control.core.params import kernel_params, load_config, replace
 from hipwalk_control.core.pneumatics import chamber_volumes, tube_delay_s
 from hipwalk_sim.core import plant as P
+from hipwalk_sim.core import sensors as S
 from hipwalk_sim.core.closed_loop import run_closed_loop
 
 
@@ -187,18 +188,18 @@ def test_quantise_and_sensors(cfg):
     sk, ak = _kp(s, cfg.actuator)
     lsb = s.position_range_m / (2 ** s.adc_bits - 1)
     values = np.linspace(-0.01, 0.11, 5001)
-    q = np.array([P.quantise(v, 0.0, s.position_range_m, float(s.adc_bits)) for v in values])
+    q = np.array([S.quantise(v, 0.0, s.position_range_m, float(s.adc_bits)) for v in values])
     assert np.unique(q).size <= 2 ** s.adc_bits
     assert q.min() == 0.0 and q.max() == pytest.approx(s.position_range_m)
     inside = (values > 0) & (values < s.position_range_m)
     assert np.max(np.abs(q - values)[inside]) <= 0.5 * lsb + 1e-15
     state, _ = P.new_plant(cfg.robot, cfg.actuator, cfg.sim, theta1_rad=0.1, theta2_rad=-0.3)
-    exact = P.sample_sensors(state, 0.0, 0.0, 0.0, 0.0, sk, ak, True)
+    exact = S.sample_sensors(state, 0.0, 0.0, 0.0, 0.0, sk, ak, True)
     assert exact == (P.piston_position(0.1, ak), -0.3, state[P.P1], state[P.P2])
     # Noise: 1-sigma from the parameters, then quantised (statistics over draws).
     rng = np.random.default_rng(0)
     draws = rng.standard_normal((4000, 4))
-    meas = np.array([P.sample_sensors(state, *d, sk, ak, False) for d in draws])
+    meas = np.array([S.sample_sensors(state, *d, sk, ak, False) for d in draws])
     p_sigma_expected = math.hypot(s.pressure_noise_pa,
                                   (s.pressure_max_pa - s.pressure_min_pa)
                                   / (2 ** s.adc_bits - 1) / math.sqrt(12))
@@ -206,7 +207,7 @@ def test_quantise_and_sensors(cfg):
     assert abs(np.mean(meas[:, 2]) - state[P.P1]) < 100.0
     # Fewer bits, coarser steps.
     coarse = replace(s, adc_bits=6)
-    m6 = P.sample_sensors(state, 0.0, 0.0, 0.0, 0.0, kernel_params(coarse), ak, False)
+    m6 = S.sample_sensors(state, 0.0, 0.0, 0.0, 0.0, kernel_params(coarse), ak, False)
     step6 = s.position_range_m / 63
     assert abs(m6[0] / step6 - round(m6[0] / step6)) < 1e-9
 

@@ -2,7 +2,7 @@
 
 Every control period (1 ms, zero-order hold):
 
-1. sample the sensors of the plant (:func:`hipwalk_sim.core.plant.sample_sensors`:
+1. sample the sensors of the plant (:func:`hipwalk_sim.core.sensors.sample_sensors`:
    quantised, noisy piston position, knee angle, pressures);
 2. trajectory controller (:func:`hipwalk_control.core.cascade.trajectory_step`:
    estimator -> trajectory SMC -> hip torque);

@@ -18,7 +18,8 @@ from hipwalk_control.core.pneumatics import spool_from_current
 from hipwalk_control.core.geometry import piston_position
 from hipwalk_sim.core import plant
 from hipwalk_sim.core.plant import (DSPOOL, DTHETA1, P1, P2, THETA1, THETA2, new_plant, plant_advance,
-                               plant_in_range, sample_sensors)
+                               plant_in_range)
+from hipwalk_sim.core.sensors import sample_sensors
 
 
 class PlantFailure(ValueError):
