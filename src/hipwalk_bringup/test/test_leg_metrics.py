@@ -84,8 +84,8 @@ def _gait_messages(n: int, seed: int):
         torque, force = _messages(k, k * PERIOD_NS, error=float(rng.normal(0.0, 0.01)))
         torque.theta1_desired_rad = -0.3 * math.sin(config.gait.omega_radps * t)
         torque.s_radps = 5.0 if k < 700 else float(rng.normal(0.0, 0.1))
-        # The knee rests on its stop for a while every 0.4 s (with ADC flicker).
-        on_stop = (k % 400) < 120
+        # The knee rests on its stop for a while every 0.5 s (with ADC flicker).
+        on_stop = (k % 500) < 120
         torque.theta2_rad = (config.robot.knee_stop_angle_rad - (0.003 if k % 3 else 0.0)
                              if on_stop else -0.4)
         force.force_measured_n = 5.0 + float(rng.normal(0.0, 1.0))
@@ -117,8 +117,8 @@ def test_the_running_record_gives_the_record_of_every_sample_in_bounded_memory()
         del full.legs[""].torque[k]
     expected = full.leg_metrics("", config, settle_s=1.0)
     got = running.leg_metrics("")
-    # 15 rests on the stop (the first sample heard reads below the stop, so the first counts).
-    assert expected["knee_impacts"] == 15 and got["samples"] == expected["samples"]
+    # 12 rests on the stop (the first sample heard reads below the stop, so the first counts).
+    assert expected["knee_impacts"] == 12 and got["samples"] == expected["samples"]
     assert running.late("") == 0
     for name, value in expected.items():
         assert (math.isnan(value) and math.isnan(got[name])) or got[name] == value, name

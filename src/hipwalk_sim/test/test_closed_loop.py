@@ -115,13 +115,14 @@ def test_a_knee_impact_is_an_onset_after_the_minimum_free_time():
     contact[400:420] = True                   # a strike ...
     for start in range(440, 700, 40):         # ... chattering: free 20 ms at a time
         contact[start:start + 20] = True
-    contact[810:910] = True                   # free 110 ms before: a second strike
-    contact[1000:1010] = True                 # free 90 ms before: that strike's chatter
+    contact[1100:1200] = True                 # free 400 ms before: a second strike
+    contact[1450:1460] = True                 # free 250 ms before: that strike's rebound
+    assert mt.KNEE_MIN_FREE_S == 0.3
     assert _impacts(t, contact) == 2
     assert _impacts(t, contact, min_free_s=0.0) == 2 + 7 + 1
     free_start = contact.copy()
     free_start[:50] = False                   # free since before the first sample
-    assert _impacts(t, free_start, min_free_s=0.2) == 1
+    assert _impacts(t, free_start, min_free_s=0.5) == 1
 
 
 def test_compute_metrics_on_a_synthetic_series():
@@ -243,7 +244,7 @@ def _synthetic_series(n: int, dt: float, seed: int) -> dict:
     rng = np.random.default_rng(seed)
     t = np.arange(n) * dt
     th1d = -0.3 * np.sin(math.pi * t)
-    contact = (rng.random(n) < 0.01).astype(float)   # short contacts, some on chunk edges
+    contact = (rng.random(n) < 0.003).astype(float)  # short contacts, some on chunk edges
     s_traj = np.where(rng.random(n) < 0.002, 5.0, 0.0)
     return dict(t=t, theta1d=th1d, error=rng.normal(0.0, 0.01, n),
                 torque=rng.normal(0.0, 1.0, n), s_traj=s_traj, s_force=rng.normal(0.0, 0.3, n),
@@ -265,7 +266,7 @@ def test_metrics_fed_in_chunks_equal_the_metrics_of_the_whole_series(seed):
     for lo, hi in zip([0] + edges, edges + [5003]):
         metrics.add({key: value[lo:hi] for key, value in series.items()})
     chunked = metrics.result()
-    assert whole["knee_impacts"] > 10 and whole["error_pos_peak_rad"] > 0
+    assert whole["knee_impacts"] > 3 and whole["error_pos_peak_rad"] > 0
     for name in mt.METRIC_NAMES:
         a, b = whole[name], chunked[name]
         assert (math.isnan(a) and math.isnan(b)) or a == b, name

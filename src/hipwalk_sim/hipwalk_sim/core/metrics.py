@@ -56,7 +56,7 @@ N_METRICS = len(METRIC_NAMES)
 
 #: A knee off its stop for less than this (s) and back on is still the same impact
 #: (see :func:`knee_impact`).
-KNEE_MIN_FREE_S = 0.1
+KNEE_MIN_FREE_S = 0.3
 
 #: A measured knee angle this far below the stop ends a contact (rad, see
 #: :func:`knee_contact`).
@@ -100,7 +100,7 @@ def knee_impact(acc, t_s: float, contact: bool, min_free_s: float) -> bool:
 
     A knee impact is a contact onset of the knee with its stop (a sample in
     contact whose previous sample was free) after the knee had been free for
-    at least ``min_free_s`` (:data:`KNEE_MIN_FREE_S`, 0.1 s), counted from
+    at least ``min_free_s`` (:data:`KNEE_MIN_FREE_S`, 0.3 s), counted from
     its first free sample to the onset. The first sample of a run is no
     onset: the leg starts at rest (on its stop or free), it has struck
     nothing. A knee free since before the first sample has been free long
@@ -108,13 +108,16 @@ def knee_impact(acc, t_s: float, contact: bool, min_free_s: float) -> bool:
 
     Why a minimum free time: the stop is stiff and damped, and a knee that
     strikes it bounces and chatters on it, and leaves it chattering, for up
-    to a second (offline runs of stroll, average, brisk, 10 s: free
-    intervals of 2-52 ms within such a cluster, each a "contact onset"); the
-    free swing between two strikes lasts 0.5-2.1 s (0.7 s for brisk). So
-    every per-sample onset counted each bounce as an impact (stroll 31,
-    average 44 after settling, for 2 and 4 strikes). With 0.1 s each strike
-    counts once; the report's measured knee angle with hysteresis
-    (:func:`knee_contact`) finds the same strikes.
+    to a second: offline runs (paper and hybrid controller, stroll, average,
+    brisk, passive, and plant draws of +-20 %) show free intervals of
+    1-60 ms within such a cluster at the nominal plant and up to 0.21 s in
+    the draws, each a per-sample "contact onset"; the free swing between two
+    strikes lasts 0.45-2.2 s (0.6-0.8 s for brisk, 0.54 s for passive).
+    Counting every per-sample onset counted each bounce as an impact
+    (stroll 31, average 44 after settling in 10 s, for 2 and 4 strikes).
+    With 0.3 s, between the two, each strike counts once; the report's
+    measured knee angle with hysteresis (:func:`knee_contact`) finds the
+    same strikes.
 
     Parameters
     ----------
