@@ -12,7 +12,7 @@ import pytest
 
 from hipwalk_control.core import force_smc as fsmc
 from hipwalk_control.core import pneumatics as pn
-from hipwalk_control.core.kernel import kernel
+from hipwalk_control.core.kernel import kernel, rk4_integrator
 from hipwalk_control.core.config import load_config
 from hipwalk_control.core.params import kernel_params
 from source_tree import CONFIG_DIR
@@ -123,26 +123,31 @@ def _reduced_rhs(t, p1, p2, fd_bias, fd_amp, fd_omega, gains, act):
 
 
 @kernel
+def _reduced_rates(x, t, params):
+    # The chamber pressures' rates (the state (P1, P2); the input is the stage time).
+    rates = _reduced_rhs(t, x[0], x[1], *params)
+    return rates[0], rates[1]
+
+
+_reduced_step = rk4_integrator(_reduced_rates)
+
+
+@kernel
 def _simulate_reduced(p1, p2, duration, h, fd_bias, fd_amp, fd_omega, gains, act):
     """RK4 with the controller evaluated continuously (inside every stage)."""
     n = int(round(duration / h))
     s_hist = np.empty(n + 1)
     area_hist = np.empty(n + 1)
+    params = (fd_bias, fd_amp, fd_omega, gains, act)
+    x = (p1, p2)
     t = 0.0
     for i in range(n + 1):
-        k1 = _reduced_rhs(t, p1, p2, fd_bias, fd_amp, fd_omega, gains, act)
+        k1 = _reduced_rhs(t, x[0], x[1], fd_bias, fd_amp, fd_omega, gains, act)
         s_hist[i] = k1[3]
         area_hist[i] = k1[2]
         if i == n:
             break
-        k2 = _reduced_rhs(t + h / 2, p1 + h / 2 * k1[0], p2 + h / 2 * k1[1],
-                          fd_bias, fd_amp, fd_omega, gains, act)
-        k3 = _reduced_rhs(t + h / 2, p1 + h / 2 * k2[0], p2 + h / 2 * k2[1],
-                          fd_bias, fd_amp, fd_omega, gains, act)
-        k4 = _reduced_rhs(t + h, p1 + h * k3[0], p2 + h * k3[1],
-                          fd_bias, fd_amp, fd_omega, gains, act)
-        p1 += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-        p2 += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        x = _reduced_step(x, t, t + h / 2, t + h, params, h)
         t += h
     return s_hist, area_hist
 
@@ -267,7 +272,7 @@ def test_force_error_grows_with_frequency_on_realistic_plant(act, gains):
 def test_force_step_flags_the_valve_saturated_exactly_when_the_area_was_clipped(cfg, act, gains):
     # The node's force step (cascade.force_step) reports valve_saturated: the spool at
     # +-spool_max_m, i.e. force_smc_area clipped the area at valve_max_area_m2.
-    from hipwalk_control.core.cascade import force_step
+    from hipwalk_control.core.cascade import ForceParams, SensorSample, force_step
     from hipwalk_control.core.estimator import new_estimator_state
     from hipwalk_control.core.geometry import piston_position
 
@@ -277,8 +282,8 @@ def test_force_step_flags_the_valve_saturated_exactly_when_the_area_was_clipped(
     for torque_nm in np.linspace(-12.0, 12.0, 49):
         state = new_estimator_state()
         for step_torque_nm in (0.0, float(torque_nm), float(torque_nm)):  # a step: F_d' large
-            out = force_step(state, step_torque_nm, x, -0.1, 3.0e5, 3.0e5, 1e-3, math.inf,
-                             gains, ek, act)
+            out = force_step(state, step_torque_nm, SensorSample(x, -0.1, 3.0e5, 3.0e5), 1e-3,
+                             ForceParams(gains, ek, act, math.inf))
             spool, valve_saturated = out[0], out[8]
             assert valve_saturated == (abs(spool) == act.spool_max_m)
             assert abs(spool) <= act.spool_max_m
