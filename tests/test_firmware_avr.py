@@ -139,7 +139,7 @@ class FirmwareOnSimavr:
         """Run ``periods`` control periods, then read every frame the AVR sent in them."""
         import time
 
-        from hipwalk_driver.core.simavr import read_available
+        from hipwalk_driver.core.pty_port import read_available
 
         for _ in range(periods):
             self.arduino.step()

@@ -200,7 +200,7 @@ class LinkOnSimavr:
 
 
 def test_the_link_takes_the_build_it_expects_from_the_real_binary(built, tmp_path):
-    from hipwalk_driver.core.link import LinkState
+    from hipwalk_driver.core.link_status import LinkState
 
     rig = LinkOnSimavr(tmp_path, f"{built['uno']:016x}")
     try:
@@ -212,7 +212,8 @@ def test_the_link_takes_the_build_it_expects_from_the_real_binary(built, tmp_pat
 
 
 def test_the_link_refuses_another_build_and_the_valve_stays_at_mid_scale(built, tmp_path):
-    from hipwalk_driver.core.link import ERROR, LinkState, diagnose
+    from hipwalk_driver.core.link_diagnosis import ERROR, diagnose
+    from hipwalk_driver.core.link_status import LinkState
 
     expected = built["uno"] ^ 1
     rig = LinkOnSimavr(tmp_path, f"{expected:016x}")

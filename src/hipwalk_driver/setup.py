@@ -14,7 +14,9 @@ setup(
     zip_safe=True,
     maintainer="hipwalk developers",
     maintainer_email="dev@hipwalk.invalid",
-    description="Bridge between the hipwalk Arduino (sensors in, valve current out, over serial) and the ROS graph.",
+    description=(
+        "Bridge between the hipwalk Arduino (sensors in, valve current out, over serial) "
+        "and the ROS graph."),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

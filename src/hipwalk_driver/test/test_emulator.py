@@ -9,7 +9,7 @@ import pytest
 
 from hipwalk_control.core.geometry import piston_position
 from hipwalk_control.core.params import kernel_params, load_config
-from hipwalk_driver.core import codec
+from hipwalk_driver.core import codec, host_lockstep
 from hipwalk_driver.core.calibration import load_driver_config
 from hipwalk_driver.core.emulator import ArduinoEmulator
 
@@ -33,17 +33,17 @@ def read_frames(emu: ArduinoEmulator, expected: int, timeout_s: float = 5.0) -> 
     frames: list[codec.Frame] = []
     deadline = time.monotonic() + timeout_s
     while len(frames) < expected and time.monotonic() < deadline:
-        ready, _, _ = select.select([emu._slave], [], [], 0.05)
+        ready, _, _ = select.select([emu.pty.slave], [], [], 0.05)
         if ready:
             try:
-                frames += decoder.feed(os.read(emu._slave, 4096))
+                frames += decoder.feed(os.read(emu.pty.slave, 4096))
             except BlockingIOError:
                 pass
     return frames
 
 
 def test_frames_carry_sequence_and_the_wrapping_microsecond_clock(emulator):
-    os.set_blocking(emulator._slave, False)
+    os.set_blocking(emulator.pty.slave, False)
     for _ in range(5):
         emulator.tick()
     identity, *frames = read_frames(emulator, expected=6)
@@ -52,22 +52,22 @@ def test_frames_carry_sequence_and_the_wrapping_microsecond_clock(emulator):
     # start_us = 2^32 - 2000: the third sample is at 0 after the wrap.
     assert [f.t_us for f in frames] == [(1 << 32) - 2000, (1 << 32) - 1000, 0, 1000, 2000]
     assert all(f.safe_mask == 1 and not f.status & codec.STATUS_CONFIGURED for f in frames)
-    assert emulator.link.is_symlink() and os.path.realpath(emulator.link) == emulator.slave_name
+    assert emulator.link.is_symlink() and os.path.realpath(emulator.link) == emulator.pty.slave_name
 
 
 def test_an_identify_request_is_answered_at_the_next_tick_and_an_identity_from_the_host_refused(
         emulator):
-    os.set_blocking(emulator._slave, False)
+    os.set_blocking(emulator.pty.slave, False)
     emulator.tick()
     assert isinstance(read_frames(emulator, expected=2)[0], codec.IdentityFrame)  # the boot's
     emulator.identity = codec.IdentityFrame(2, codec.BOARD_ATMEGA328P, 1, 0x0123456789ABCDEF)
-    os.write(emulator._slave, codec.encode(codec.IdentifyFrame()))
+    os.write(emulator.pty.slave, codec.encode(codec.IdentifyFrame()))
     emulator.tick()
     emulator.tick()
     answer, first, second = read_frames(emulator, expected=3)
     assert answer == emulator.identity  # any version: the layout never changes
     assert isinstance(first, codec.SensorFrame) and first.rx_errors == 0
-    os.write(emulator._slave, codec.encode(emulator.identity))  # the host never sends one
+    os.write(emulator.pty.slave, codec.encode(emulator.identity))  # the host never sends one
     emulator.tick()
     (frame,) = read_frames(emulator, expected=1)
     assert isinstance(frame, codec.SensorFrame) and frame.rx_errors == 1
@@ -84,23 +84,24 @@ def test_the_cylinder_end_caps_stop_the_piston_and_keep_the_gas_consistent(emula
         for _ in range(700):  # full flow one way for 0.7 s: the piston hits the cap
             heartbeat = (heartbeat + 1) & 0xFF
             emulator._apply(codec.CommandFrame(0, heartbeat, 1, 1, (setpoint,)),
-                            emulator.clock_us, 0)
+                            emulator.clock.clock_us, 0)
             emulator.tick()
-        assert piston_position(emulator._plants[0].theta1_rad, act) == pytest.approx(end, abs=1e-9)
-        p1, p2 = emulator._plants[0].state[4], emulator._plants[0].state[5]
+        assert piston_position(emulator.rig.plants[0].theta1_rad, act) == pytest.approx(end, abs=1e-9)
+        p1, p2 = emulator.rig.plants[0].state[4], emulator.rig.plants[0].state[5]
         # Pressed on the cap: the filled chamber near supply, the other near ambient.
         high, low = (p1, p2) if setpoint else (p2, p1)
         assert high == pytest.approx(config.actuator.supply_pressure_pa, rel=0.05)
         assert low < 1.3 * config.actuator.ambient_pressure_pa
-    assert emulator.counters.end_stops > 0 and emulator.counters.plant_failures == 0
+    assert emulator.rig.counters.end_stops > 0 and emulator.rig.counters.plant_failures == 0
 
 
 def test_control_commands_switch_the_faults(emulator):
-    assert emulator.control("corrupt 0.5") == "ok" and emulator.corrupt_rate == 0.5
-    assert emulator.control("drop 0.25") == "ok" and emulator.drop_rate == 0.25
+    assert emulator.control("corrupt 0.5") == "ok" and emulator.faults.corrupt_rate == 0.5
+    assert emulator.control("drop 0.25") == "ok" and emulator.faults.drop_rate == 0.25
     assert emulator.control("drop 2") .startswith("bad command")
     assert emulator.control("unplug 0.1 reboot").startswith("unknown command")
-    assert emulator.control("clear") == "ok" and (emulator.corrupt_rate, emulator.drop_rate) == (0, 0)
+    assert emulator.control("clear") == "ok"
+    assert (emulator.faults.corrupt_rate, emulator.faults.drop_rate) == (0, 0)
     assert [r["command"] for r in emulator.records if r["event"] == "fault"] == [
         "corrupt 0.5", "drop 0.25", "clear"]
 
@@ -111,8 +112,7 @@ def test_an_answer_needs_a_fresh_set_point_for_every_leg_the_host_enables(tmp_pa
     emu = ArduinoEmulator(load_config(), load_driver_config(), n_legs=2, host_lockstep_s=0.05)
 
     def answered(*frames: codec.CommandFrame) -> bool:
-        emu._pending = list(frames)
-        return emu._answered(7)
+        return host_lockstep.answered(frames, 7, emu.n_legs)
 
     assert not answered()
     assert not answered(codec.CommandFrame(6, 1, 0b01, 0b01, (0, 0)))  # answers frame 6, not 7
@@ -130,8 +130,6 @@ def test_an_answer_needs_a_fresh_set_point_for_every_leg_the_host_enables(tmp_pa
 def test_host_lockstep_holds_the_clock_for_each_answer_and_stalls_on_the_emulator_clock(
         tmp_path, monkeypatch):
     import tty
-
-    from hipwalk_driver.core import emulator as emulator_module
 
     records = []
     # Held at most 5 s per period: no wait below can outlast it, however loaded the machine.
@@ -183,7 +181,7 @@ def test_host_lockstep_holds_the_clock_for_each_answer_and_stalls_on_the_emulato
         assert emu.counters.host_waits >= 5 and emu.counters.host_missed == 0
         # A timed fault counts on the emulator's clock: exactly 0.2 s x 1 kHz periods unsent.
         stalled = emu.counters.frames_stalled
-        emu.stall(0.2)
+        emu.faults.stall(0.2)
         os.write(host, codec.encode(codec.CommandFrame(last.seq, 6, 1, 1, (safe + 100,))))
         # No frame sent, nothing to hold for: the watchdog trips on the emulator's clock.
         after = frames(10.0, expected=1)
@@ -193,7 +191,7 @@ def test_host_lockstep_holds_the_clock_for_each_answer_and_stalls_on_the_emulato
         assert 50.0 < trip.elapsed_ms <= 51.0
         # A host that stops answering: each period held up to S, a miss; gone after
         # HOST_GONE_S of misses (here 4 x 0.05 s), then the emulator's own clock (1 kHz).
-        monkeypatch.setattr(emulator_module, "HOST_GONE_S", 0.19)
+        monkeypatch.setattr(host_lockstep, "HOST_GONE_S", 0.19)
         emu.host_lockstep_s = 0.05
         waits = emu.counters.host_waits
         os.write(host, codec.encode(codec.CommandFrame(after[0].seq, 7, 1, 1, (safe + 100,))))

@@ -25,8 +25,12 @@ from hipwalk_control.core.params import load_config
 from hipwalk_driver.core import codec
 from hipwalk_driver.core.calibration import load_driver_config
 from hipwalk_driver.core.emulator import ArduinoEmulator
-from hipwalk_driver.core.link import (CONFIG_RETRY_S, ERROR, OK, RESYNC_FRAMES, WARN, ArduinoClock,
-                                 LinkState, SerialLink, diagnose)
+from hipwalk_driver.core import serial_io
+from hipwalk_driver.core.link import CONFIG_RETRY_S, SerialLink
+from hipwalk_driver.core.link_clock import ArduinoClock
+from hipwalk_driver.core.link_diagnosis import ERROR, OK, WARN, diagnose
+from hipwalk_driver.core.link_status import LinkState
+from hipwalk_driver.core.stream_sequence import RESYNC_FRAMES
 
 CENTRE_A = 0.012
 
@@ -68,7 +72,7 @@ class Rig:
             return len(self.samples)
 
     def streaming(self, frames: int = 50) -> None:
-        self.emulator.clear_faults()
+        self.emulator.faults.clear()
         start = self.count()
         wait_for(lambda: self.link.state == LinkState.STREAMING and self.count() >= start + frames,
                  10.0, "the link streaming")
@@ -173,11 +177,11 @@ def test_corrupted_bytes_are_counted_and_the_stream_goes_on(rig):
     rig.streaming()
     before = dataclasses.replace(rig.link.counters)
     snapshot = rig.link.snapshot()
-    rig.emulator.set_faults(corrupt=0.2)
+    rig.emulator.faults.set_faults(corrupt=0.2)
     start = rig.count()
     wait_for(lambda: rig.link.counters.crc_failures > before.crc_failures + 10
              and rig.count() > start + 300, 10.0, "corrupted frames")
-    rig.emulator.clear_faults()
+    rig.emulator.faults.clear()
     now = rig.link.counters
     assert now.framing_errors > before.framing_errors
     assert now.sequence_gaps > before.sequence_gaps  # each damaged frame is a lost one
@@ -191,9 +195,9 @@ def test_dropped_frames_are_counted_as_sequence_gaps(rig):
     rig.streaming()
     before = dataclasses.replace(rig.link.counters)
     dropped = rig.emulator.counters.frames_dropped
-    rig.emulator.set_faults(drop=0.1)
+    rig.emulator.faults.set_faults(drop=0.1)
     wait_for(lambda: rig.link.counters.frames_lost > before.frames_lost + 20, 10.0, "lost frames")
-    rig.emulator.clear_faults()
+    rig.emulator.faults.clear()
     rig.streaming()
     now = rig.link.counters
     # Every dropped frame is a lost one, and a drop is not a corruption.
@@ -205,7 +209,7 @@ def test_dropped_frames_are_counted_as_sequence_gaps(rig):
 def test_a_stalled_stream_is_an_error_and_streaming_resumes(rig):
     rig.streaming()
     before = rig.link.snapshot()
-    rig.emulator.stall(0.5)
+    rig.emulator.faults.stall(0.5)
     wait_for(lambda: rig.link.state == LinkState.STALLED, 2.0, "the stall detected")
     reports = diagnose(rig.link.snapshot(), before, rig.driver, ["left", "right"], True)
     assert reports[0].level == ERROR and "stalled" in reports[0].message
@@ -220,7 +224,7 @@ def test_an_unplugged_port_is_an_error_then_the_link_reconnects_and_streams(rig,
     rig.streaming()
     before = rig.link.snapshot()
     last = rig.recent()[0]
-    rig.emulator.unplug(0.6, reset=reset)
+    rig.emulator.faults.unplug(0.6, reset=reset)
     wait_for(lambda: rig.link.state == LinkState.DISCONNECTED, 2.0, "the loss detected")
     reports = diagnose(rig.link.snapshot(), before, rig.driver, ["left", "right"], True)
     assert reports[0].level == ERROR and "not open" in reports[0].message
@@ -298,9 +302,9 @@ def test_a_frame_written_whole_is_sent_even_if_the_writer_was_late(monkeypatch):
         time.sleep(0.03)  # the thread descheduled right after the write
         return written
 
-    monkeypatch.setattr("hipwalk_driver.core.link.os.write", late_write)
+    monkeypatch.setattr("hipwalk_driver.core.serial_io.os.write", late_write)
     try:
-        SerialLink._write_all(port, b"\x01\x02\x03\x00")
+        serial_io.write_all(port, b"\x01\x02\x03\x00")
         assert os.read(port.read_fd, 16) == b"\x01\x02\x03\x00"
     finally:
         port.close()
@@ -315,7 +319,7 @@ def test_a_port_without_room_is_a_write_timeout():
             except BlockingIOError:
                 break
         with pytest.raises(serial.SerialTimeoutException):
-            SerialLink._write_all(port, b"\x01" * 64)
+            serial_io.write_all(port, b"\x01" * 64)
     finally:
         port.close()
 

@@ -164,8 +164,8 @@ def test_the_emulator_takes_the_rig_actions_of_the_calibration(tmp_path):
     def mean_counts(periods=200):
         counts = []
         for _ in range(periods):
-            emu.advance_plant(0, None)
-            counts.append(emu.sample_counts(0))
+            emu.rig.advance_plant(0, None)
+            counts.append(emu.rig.sample_counts(0))
         return np.mean(counts, axis=0)
 
     for command in ("supply off", "piston 0 retracted", "knee 0 -0.7", "gauge 0 2 450000"):

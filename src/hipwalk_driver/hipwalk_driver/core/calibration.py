@@ -237,6 +237,28 @@ def sanitize_current(current_a: float, config: DriverConfig) -> tuple[float | No
     return limit_current(current_a, config.current_min_a, config.current_max_a)
 
 
+def adc_out_of_range(legs: tuple[tuple[int, ...], ...], adc_bits: int) -> str:
+    """'' if every ADC count of a sensor frame is in 0 .. 2^adc_bits - 1, else the first one
+    that is not (a count the ADC cannot give: no sensor reading, never converted).
+
+    Parameters
+    ----------
+    legs : tuple of tuple of int
+        Per leg, the counts of :data:`SENSORS` (``SensorFrame.legs``).
+    adc_bits : int
+        The ADC's resolution (bits).
+    """
+    top = (1 << adc_bits) - 1
+    if max(map(max, legs)) <= top:
+        return ""
+    for i, counts in enumerate(legs):
+        for name, count in zip(SENSORS, counts):
+            if count > top:
+                return f"leg {i} {name} count {count} outside the {adc_bits}-bit ADC " \
+                       f"range 0..{top}"
+    return ""  # (not reached)
+
+
 def required_bit_rate(n_legs: int, rate_hz: float) -> float:
     """Serial bit rate (bit/s) the busier direction needs at ``rate_hz``.
 

@@ -1,136 +1,86 @@
 """Arduino emulator: the firmware's behaviour on a pseudo-terminal, backed by the plant.
 
-ROS-free. It opens a pty, speaks protocol version 1 (docs/PROTOCOL.md) on
-it exactly as the firmware does, and stands in for the rig: the sensors are
-those of :class:`hipwalk_sim.core.simulated_leg.SimulatedLeg` (truth plant and
-sensor noise of sim.yaml), turned into ADC counts once, with the inverse of
-driver.yaml's calibration (rounded and clipped to the ADC), and the valve set-point it receives
-(DAC counts) is turned back into a valve current with the inverse of the
-valve calibration and drives the plant. So the real driver, through real
+ROS-free. It opens a pty (:class:`~hipwalk_driver.core.pty_port.PtyPort`),
+speaks protocol version 1 (docs/PROTOCOL.md) on it exactly as the firmware
+does, and stands in for the rig with
+:class:`~hipwalk_driver.core.arduino_rig.ArduinoRig`: the sensors are those of
+:class:`hipwalk_sim.core.simulated_leg.SimulatedLeg` (truth plant and sensor
+noise of sim.yaml), turned into ADC counts with the inverse of driver.yaml's
+calibration, and the valve set-point it receives (DAC counts) is turned back
+into a valve current that drives the plant. So the real driver, through real
 serial I/O, runs the full graph::
 
     arduino_emulator --link /tmp/hipwalk_arduino &
     bringup --hardware --port /tmp/hipwalk_arduino
 
 Like the Arduino it runs on the wall clock: one sample per period at
-absolute deadlines (a late tick is caught up, never skipped unless the
-process was stopped for over a second). Per tick: read what the host sent
-and apply it through :class:`~hipwalk_driver.core.supervisor.ValveSupervisor`
-(the firmware's failsafe, same rules), run the watchdog, sample the plant
-and send the frame, then advance the plant one period with the valve
-set-points held. Its clock (``t_us`` of the frames) is that of the plant:
-``start_us + k * period_us``, wrapping at 2^32 like ``micros()``.
+absolute deadlines (:class:`~hipwalk_driver.core.emulator_clock.Pacer`: a
+late tick is caught up, never skipped unless the process was stopped for
+over a second). Per tick: read what the host sent and apply it through
+:class:`~hipwalk_driver.core.supervisor.ValveSupervisor` (the firmware's
+failsafe, same rules), run the watchdog, sample the plant and send the
+frame, then advance the plant one period with the valve set-points held. Its
+clock (``t_us`` of the frames) is that of the plant: ``start_us + k *
+period_us``, wrapping at 2^32 like ``micros()``
+(:class:`~hipwalk_driver.core.emulator_clock.EmulatorClock`).
 
 With ``--host-lockstep S`` it runs in **host lockstep** instead (as
-``arduino_simavr --host-lockstep S``; see :meth:`ArduinoEmulator.run`):
-once the host speaks, each period that sent a sensor frame holds the
-emulator's clock until the host's command answering that frame is on the
-pty (at most S seconds of wall clock, then counted as a miss), never
-running ahead of the wall clock; a host silent for
-:data:`~hipwalk_driver.core.simavr.HOST_GONE_S` of holding has gone (no holding
-until it speaks again), so the watchdog, a stall or an unplug play out on
-the emulator's own clock. That clock is the plant's: every bound (watchdog
-+ one period) is then measured on it, whatever the host's load.
+``arduino_simavr --host-lockstep S``; see :meth:`ArduinoEmulator.run` and
+:mod:`hipwalk_driver.core.host_lockstep`): once the host speaks, each period
+that sent a sensor frame holds the emulator's clock until the host's command
+answering that frame is on the pty (at most S seconds of wall clock, then
+counted as a miss), never running ahead of the wall clock; a host silent for
+:data:`~hipwalk_driver.core.host_lockstep.HOST_GONE_S` of holding has gone (no
+holding until it speaks again), so the watchdog, a stall or an unplug play
+out on the emulator's own clock. That clock is the plant's: every bound
+(watchdog + one period) is then measured on it, whatever the host's load.
 
-Faults, switchable at run time (methods, or datagrams on ``--control``):
-
-* ``corrupt P``: each frame is damaged with probability P (a flipped byte,
-  or a burst of garbage bytes before it);
-* ``drop P``: each frame is dropped with probability P;
-* ``stall S``: no frame is sent for S seconds (the Arduino keeps running:
-  its watchdog makes the valve safe when the commands stop);
-* ``unplug S [reset]``: the pty is closed (the host sees a hang-up) and its
-  link removed for S seconds, then a new pty appears under the same link;
-  with ``reset`` the Arduino restarts (sequence and clock from 0,
-  unconfigured);
-
-  (the S of ``stall`` and ``unplug`` is wall-clock time when the emulator
-  runs on the wall clock, and **emulator-clock time in host lockstep**:
-  S x rate_hz periods, which never take less than S seconds of wall clock);
-* ``clear``: no fault.
-
-Rig actions (what a person does to the rig by hand, for ``calibrate``;
-:mod:`hipwalk_driver.core.rig`): ``supply on|off``, ``piston L
-retracted|extended|free``, ``knee L stop|ANGLE|free``, ``gauge L C PA|off``.
-
-Every safe-state transition of a leg is an :class:`ValveEvent`, with the
-time since that leg's last valid command on the emulator's clock and on the
-wall clock (``--events`` writes them as JSON lines): that is how the
-watchdog bound (safe within watchdog + one period of the last command) is
-measured.
+Faults (:mod:`hipwalk_driver.core.faults`: ``corrupt P``, ``drop P``, ``stall S``,
+``unplug S [reset]``, ``clear``) and rig actions (what a person does to the
+rig by hand, for ``calibrate``; :mod:`hipwalk_driver.core.rig`) are switched
+at run time by datagrams on ``--control``. An unplug closes the pty (the host
+sees a hang-up) and removes its link; a new pty appears under the same link
+after S seconds. The S of ``stall`` and ``unplug`` is wall-clock time on the
+wall clock, and **emulator-clock time in host lockstep** (S x rate_hz
+periods, never less than S seconds of wall clock). Every safe-state
+transition of a leg is a :class:`~hipwalk_driver.core.valve_events.ValveEvent`
+(``--events`` writes them as JSON lines).
 """
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import errno
 import json
-import math
 import os
-import random
 import select
 import signal
 import socket
 import sys
 import threading
 import time
-import tty
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from hipwalk_control.core.params import Config, ConfigError, kernel_params, load_config
-from hipwalk_driver.core import codec
-from hipwalk_driver.core import rig
+from hipwalk_control.core.params import Config, ConfigError, load_config
+from hipwalk_driver.core import codec, faults, host_lockstep, rig
+from hipwalk_driver.core.arduino_rig import ArduinoRig
 from hipwalk_driver.core.calibration import DriverConfig, load_driver_config
-from hipwalk_driver.core.simavr import HOST_GONE_S  # (one rule for both harnesses)
+from hipwalk_driver.core.emulator_clock import EmulatorClock, Pacer
+from hipwalk_driver.core.pty_port import PtyPort
 from hipwalk_driver.core.supervisor import ValveSupervisor
+from hipwalk_driver.core.valve_events import ValveEvent, ValveEventLog
 
 _U32 = 0xFFFFFFFF
 #: DAC mid-scale: the firmware's safe output before configuration (the V/I stage centres the spool there).
 DEFAULT_SAFE_FRACTION = 0.5
-#: A process stopped for longer than this (s) resynchronises instead of catching up.
-RESYNC_AFTER_S = 1.0
 #: The emulator's build identity in its identity frame (no firmware build: no hash).
 EMULATOR_BUILD_ID = 0
 
 
-@dataclass(frozen=True)
-class ValveEvent:
-    """A leg's valve entering (``safe``) or leaving (``active``) its safe state."""
-
-    event: str                  # "safe" | "active"
-    leg: int
-    reason: str                 # safe: "watchdog" | "disabled" | "configured" | "reset"; active: "command"
-    t_us: int                   # emulator clock at the transition (us since start, not wrapped)
-    wall_ns: int                # time.monotonic_ns() at the transition
-    last_command_t_us: int | None
-    last_command_wall_ns: int | None
-
-    @property
-    def elapsed_ms(self) -> float | None:
-        """Emulator-clock time from the leg's last valid command to this event (ms)."""
-        if self.last_command_t_us is None:
-            return None
-        return (self.t_us - self.last_command_t_us) * 1e-3
-
-    @property
-    def elapsed_wall_ms(self) -> float | None:
-        """Wall-clock time from the leg's last valid command to this event (ms)."""
-        if self.last_command_wall_ns is None:
-            return None
-        return (self.wall_ns - self.last_command_wall_ns) * 1e-6
-
-    def as_dict(self) -> dict:
-        out = dataclasses.asdict(self)
-        out["elapsed_ms"] = self.elapsed_ms
-        out["elapsed_wall_ms"] = self.elapsed_wall_ms
-        return out
-
-
 @dataclass
 class EmulatorCounters:
-    """What the emulator did (for tests and the exit summary)."""
+    """What the emulator did (for tests and the exit summary; the plant's are
+    :attr:`ArduinoEmulator.rig`'s counters)."""
 
     ticks: int = 0
     frames_sent: int = 0
@@ -142,8 +92,6 @@ class EmulatorCounters:
     configs: int = 0              # configurations accepted
     rx_errors: int = 0            # frames refused (as reported in SensorFrame.rx_errors)
     resyncs: int = 0              # the process was stopped and the clock jumped
-    end_stops: int = 0            # periods that ended with the piston on an end cap (_end_stops)
-    plant_failures: int = 0       # a leg's plant state became unusable and was reset to rest
     errors: int = 0               # unexpected exceptions in a tick (reported, not fatal)
     host_waits: int = 0           # periods held until the host's answer arrived (host lockstep)
     host_missed: int = 0          # periods whose answer did not come within host_lockstep_s
@@ -169,7 +117,8 @@ class ArduinoEmulator:
     seed : int, optional
         Faults' random seed; the sensor noise uses sim.seed + leg as the sim node does.
     on_event : callable, optional
-        Called with every :class:`ValveEvent` (from the emulator's thread).
+        Called with every :class:`~hipwalk_driver.core.valve_events.ValveEvent`
+        (from the emulator's thread).
     on_record : callable, optional
         Called with a dict for every other notable event (fault switched,
         unplugged, plugged), for logs.
@@ -183,161 +132,76 @@ class ArduinoEmulator:
                  on_event: Callable[[ValveEvent], None] | None = None,
                  on_record: Callable[[dict], None] | None = None,
                  host_lockstep_s: float = 0.0) -> None:
-        # numba compile/cache load: not at import, and not in the first tick either
-        # (a cold cache would stall the Arduino's first period by seconds).
-        from hipwalk_sim.core.simulated_leg import SimulatedLeg, warm_up
-
-        warm_up(config)
-
-        if not 1 <= n_legs <= len(driver.calibration):
-            raise ConfigError(f"n_legs must be in 1..{len(driver.calibration)} (calibration slots "
-                              f"of driver.yaml), got {n_legs}")
+        self.rig = ArduinoRig(config, driver, n_legs, on_failure=self._plant_failure)
         if not host_lockstep_s >= 0.0:
             raise ValueError(f"host_lockstep_s must be >= 0, got {host_lockstep_s!r}")
         self.config = config
         self.driver = driver
         self.host_lockstep_s = float(host_lockstep_s)
         self.n_legs = n_legs
-        self.link = Path(link) if link is not None else None
+        self.pty = PtyPort(link)
+        self.link = self.pty.link
         self.period_us = round(config.control.period_s * 1e6)
-        self._start_us = start_us & _U32
-        self._rng = random.Random(seed)
-        self._on_event = on_event
+        self.clock = EmulatorClock(self.period_us, start_us)
         self._on_record = on_record
-        self._act = kernel_params(config.actuator)
-        self._new_plant = lambda leg: SimulatedLeg(config, config.sim.seed + leg)
-        self._plants = [self._new_plant(i) for i in range(n_legs)]
-        self.rig = rig.RigState(config, n_legs)  # human actions on the rig (calibrate's steps)
         self._default_safe = round(((1 << driver.dac_bits) - 1) * DEFAULT_SAFE_FRACTION + 0.5)
-        self.events: list[ValveEvent] = []
         self.counters = EmulatorCounters()
-        self.slave_name: str | None = None
-        self._master: int | None = None
-        self._slave: int | None = None
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
-        # Faults (plain attributes: set from any thread).
-        self.corrupt_rate = 0.0
-        self.drop_rate = 0.0
-        self._stall_until_us = 0
-        self._unplug_until_us = 0
-        self._unplug_reset = False
+        self.faults = faults.FaultInjector(seed, self.fault_clock_us, self._lock)
         # Host lockstep: frames read while holding (applied at the next tick), whether the
-        # host spoke on this pty, seconds of unanswered holding since it last did, and the
-        # sequence of this tick's intact sensor frame (None: none sent, nothing to answer).
+        # host spoke on this pty, its silence, and the sequence of this tick's intact
+        # sensor frame (None: none sent, nothing to answer).
         self._pending: list[codec.Frame] = []
         self._host_spoke = False
-        self._silent_s = 0.0
+        self._silence = host_lockstep.HostSilence()
         self._awaiting: int | None = None
         #: What the identity frame says (tests replace it to play another firmware).
         self.identity = codec.IdentityFrame(codec.PROTOCOL_VERSION, codec.BOARD_OTHER, n_legs,
                                             EMULATOR_BUILD_ID)
+        self.valves = ValveEventLog(n_legs, 0, on_event)
+        self.events = self.valves.events
         self._reset_arduino()
+        self.valves.prev_safe_mask = self.supervisor.safe_mask
 
     # --- Arduino state ----------------------------------------------------------
     def _reset_arduino(self) -> None:
+        """The firmware's state after a reset (the valve events keep their last safe mask)."""
         self.supervisor = ValveSupervisor(self.n_legs, self._default_safe)
         self._decoder = codec.FrameDecoder(skip_partial=False)
         self._decoder_errors = 0
         self._decoder_length_errors = 0
         self._seq = 0
-        self._k = 0                 # samples since reset (the clock)
+        self.clock.restart()
         self._rx_overflow = False
         self._overrun = False
         self._rx_errors = 0
-        self._last_command_t_us = [None] * self.n_legs
-        self._last_command_wall_ns = [None] * self.n_legs
-        self._prev_safe_mask = self.supervisor.safe_mask
+        self.valves.forget_commands()
         self._identity_due = True  # the firmware's setup() sends it at boot
 
-    @property
-    def t_us(self) -> int:
-        """The emulator's clock, us since start (not wrapped)."""
-        return self._k * self.period_us
-
-    @property
-    def clock_us(self) -> int:
-        """The Arduino's ``micros()`` now: start_us + t_us, wrapped to 32 bits."""
-        return (self._start_us + self.t_us) & _U32
+    def fault_clock_us(self) -> int:
+        """Microseconds on the clock the timed faults (stall, unplug) count on
+        (:meth:`~hipwalk_driver.core.emulator_clock.EmulatorClock.fault_us`)."""
+        return self.clock.fault_us(self.host_lockstep_s > 0.0)
 
     # --- pty ----------------------------------------------------------------------
     def open_port(self) -> str:
         """Create the pty (and its link); returns the slave's device path."""
-        master, slave = os.openpty()
-        tty.setraw(slave)  # no echo, no line editing: a raw byte pipe like a UART
-        os.set_blocking(master, False)
-        self._master, self._slave = master, slave
         self._host_spoke = False  # a new port: no host has spoken on it yet
         self._pending = []
-        self.slave_name = os.ttyname(slave)
-        if self.link is not None:
-            temporary = self.link.with_name(self.link.name + ".new")
-            temporary.unlink(missing_ok=True)
-            os.symlink(self.slave_name, temporary)
-            os.replace(temporary, self.link)  # atomic: the host never sees a half-made link
-        return self.slave_name
+        return self.pty.open()
 
     def close_port(self) -> None:
         """Close the pty (the host's open port hangs up) and remove the link."""
-        if self.link is not None and self.link.is_symlink():
-            self.link.unlink(missing_ok=True)
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
-        self._master = self._slave = None
+        self.pty.close()
 
     @property
     def port(self) -> str:
         """Where the host opens the port: the link if there is one, else the slave device."""
-        if self.link is not None:
-            return str(self.link)
-        if self.slave_name is None:
-            raise RuntimeError("open_port() first")
-        return self.slave_name
+        return self.pty.port
 
-    # --- faults -------------------------------------------------------------------
-    def set_faults(self, corrupt: float | None = None, drop: float | None = None) -> None:
-        """Probability per frame of corrupting / dropping it (None: unchanged)."""
-        for name, value in (("corrupt", corrupt), ("drop", drop)):
-            if value is not None and not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} probability must be in 0..1, got {value!r}")
-        if corrupt is not None:
-            self.corrupt_rate = corrupt
-        if drop is not None:
-            self.drop_rate = drop
-
-    def fault_clock_us(self) -> int:
-        """Microseconds on the clock the timed faults (stall, unplug) count on.
-
-        The wall clock (``time.monotonic_ns()``); in host lockstep the
-        emulator's own clock: periods run since the start x period (never
-        reset, unlike ``t_us``), so S seconds are S x rate_hz periods.
-        """
-        if self.host_lockstep_s > 0.0:
-            return self.counters.ticks * self.period_us
-        return time.monotonic_ns() // 1000
-
-    def stall(self, seconds: float) -> None:
-        """Send nothing for ``seconds`` (the Arduino keeps running; see :meth:`fault_clock_us`)."""
-        with self._lock:  # between two ticks: exactly S x rate_hz periods in lockstep
-            self._stall_until_us = self.fault_clock_us() + round(seconds * 1e6)
-
-    def unplug(self, seconds: float, reset: bool = False) -> None:
-        """Pull the cable for ``seconds``; ``reset``: the Arduino restarts when it is back."""
-        with self._lock:
-            self._unplug_reset = reset
-            self._unplug_until_us = self.fault_clock_us() + round(seconds * 1e6)
-
-    def clear_faults(self) -> None:
-        with self._lock:
-            self.corrupt_rate = self.drop_rate = 0.0
-            self._stall_until_us = 0
-            self._unplug_until_us = min(self._unplug_until_us, self.fault_clock_us())
-
+    # --- control ------------------------------------------------------------------
     def control(self, line: str) -> str:
         """Apply one control command (``corrupt 0.05``, ``stall 0.5``, ``clear``, ...)."""
         words = line.split()
@@ -345,32 +209,24 @@ class ArduinoEmulator:
             return "empty"
         name, args = words[0], words[1:]
         try:
-            if name == "corrupt" and len(args) == 1:
-                self.set_faults(corrupt=float(args[0]))
-            elif name == "drop" and len(args) == 1:
-                self.set_faults(drop=float(args[0]))
-            elif name == "stall" and len(args) == 1:
-                self.stall(float(args[0]))
-            elif name == "unplug" and len(args) in (1, 2) and args[1:] in ([], ["reset"]):
-                self.unplug(float(args[0]), reset=args[1:] == ["reset"])
-            elif name == "clear" and not args:
-                self.clear_faults()
+            if self.faults.control(name, args):
+                pass
             elif name == "quit" and not args:
                 self.request_stop()
             elif name in rig.COMMANDS:
-                self.rig.control(name, args)
+                self.rig.holds.control(name, args)
             else:
                 return f"unknown command {line!r}"
         except ValueError as exc:
             return f"bad command {line!r}: {exc}"
-        self._emit_raw({"event": "fault", "command": line.strip(), "t_us": self.t_us,
+        self._emit_raw({"event": "fault", "command": line.strip(), "t_us": self.clock.t_us,
                         "wall_ns": time.monotonic_ns()})
         return "ok"
 
     # --- running ------------------------------------------------------------------
     def start(self) -> str:
         """Open the port and run in a thread; returns the port path."""
-        if self._master is None:
+        if not self.pty.is_open:
             self.open_port()
         self._stop.clear()
         self._thread = threading.Thread(target=self.run, name="arduino_emulator", daemon=True)
@@ -400,28 +256,20 @@ class ArduinoEmulator:
         caught up, the deadlines start again from then: the emulator's clock
         never runs ahead of the wall clock, and a loaded host slows it
         instead of leaving periods unanswered. A host whose
-        holds went unanswered for :data:`HOST_GONE_S` in all has gone: no
-        holding until it sends a byte again.
+        holds went unanswered for
+        :data:`~hipwalk_driver.core.host_lockstep.HOST_GONE_S` in all has
+        gone: no holding until it sends a byte again.
         """
-        if self._master is None:
+        if not self.pty.is_open:
             self.open_port()
-        period_s = self.period_us * 1e-6
+        pacer = Pacer(self.period_us * 1e-6)
         lockstep = self.host_lockstep_s > 0.0
-        next_time = time.monotonic()
         while not self._stop.is_set():
-            next_time += period_s
-            delay = next_time - time.monotonic()
-            if delay > 0.0:
-                time.sleep(delay)
-            elif lockstep and delay < -period_s:
-                next_time = time.monotonic()  # held for the host: no catching up
-            elif delay < -RESYNC_AFTER_S:
-                # The process was stopped: the Arduino's clock ran on without samples.
-                skipped = int(-delay / period_s)
-                self._k += skipped
+            skipped = pacer.wait(lockstep)
+            if skipped is not None:
+                self.clock.skip(skipped)
                 self._overrun = True
                 self.counters.resyncs += 1
-                next_time = time.monotonic()
             try:
                 if poll is not None:
                     poll()
@@ -433,7 +281,7 @@ class ArduinoEmulator:
                 if self.counters.errors == 1:
                     print(f"arduino_emulator: error in a tick: {exc!r} (counted, not repeated)",
                           file=sys.stderr, flush=True)
-                self._emit_raw({"event": "error", "error": repr(exc), "t_us": self.t_us,
+                self._emit_raw({"event": "error", "error": repr(exc), "t_us": self.clock.t_us,
                                 "wall_ns": time.monotonic_ns()})
 
     def tick(self) -> None:
@@ -446,40 +294,39 @@ class ArduinoEmulator:
         """After a tick in host lockstep: wait for the answer to its frame (see :meth:`run`)."""
         if self._awaiting is None or not self._host_spoke:
             return
-        if self._silent_s >= HOST_GONE_S:
+        if self._silence.gone:
             return  # gone: the emulator's own clock until the host speaks again
         if self.wait_for_host(self._awaiting, self.host_lockstep_s):
             self.counters.host_waits += 1
             return
         self.counters.host_missed += 1
-        self._silent_s += self.host_lockstep_s
-        self._emit_raw({"event": "host_missed", "seq": self._awaiting, "t_us": self.t_us,
+        gone = self._silence.missed(self.host_lockstep_s)
+        self._emit_raw({"event": "host_missed", "seq": self._awaiting, "t_us": self.clock.t_us,
                         "wall_ns": time.monotonic_ns()})
-        if self._silent_s >= HOST_GONE_S:
+        if gone:
             self.counters.host_gone += 1
-            self._emit_raw({"event": "host_gone", "t_us": self.t_us,
+            self._emit_raw({"event": "host_gone", "t_us": self.clock.t_us,
                             "wall_ns": time.monotonic_ns()})
 
     def wait_for_host(self, seq: int, timeout_s: float) -> bool:
         """Hold until the host's command answering sensor frame ``seq`` is on the pty.
 
-        Answered: command frames for ``seq`` or later carry a fresh set-point
-        for every leg the newest of them enables (with no leg enabled, one
-        such frame). What is read is kept and applied at the next tick, as
-        if it had arrived during the period. False after ``timeout_s`` (s of
-        wall clock), or when the port is closed or the emulator stops.
+        Answered: see :func:`~hipwalk_driver.core.host_lockstep.answered`.
+        What is read is kept and applied at the next tick, as if it had
+        arrived during the period. False after ``timeout_s`` (s of wall
+        clock), or when the port is closed or the emulator stops.
         """
         deadline = time.monotonic() + timeout_s
         while True:
             with self._lock:
-                if self._master is None:
+                if not self.pty.is_open:
                     return False
                 data = self._receive()
                 if data:
                     self._pending += self._decoder.feed(data)
-                    if self._answered(seq):
+                    if host_lockstep.answered(self._pending, seq, self.n_legs):
                         return True
-                master = self._master
+                master = self.pty.master
             remaining = deadline - time.monotonic()
             if remaining <= 0.0 or self._stop.is_set():
                 return False
@@ -490,20 +337,12 @@ class ArduinoEmulator:
             if ready and not data:
                 time.sleep(0.0002)  # readable but nothing came (hang-up): do not spin
 
-    def _answered(self, seq: int) -> bool:
-        fresh = 0
-        enabled = None
-        for frame in self._pending:
-            if isinstance(frame, codec.CommandFrame) and (frame.seq - seq) & _U32 < 1 << 31:
-                fresh |= frame.fresh_mask
-                enabled = frame.enable_mask
-        return enabled is not None and not enabled & ~fresh & ((1 << self.n_legs) - 1)
-
+    # --- the firmware's loop() ----------------------------------------------------
     def _tick(self) -> None:
         now = self.fault_clock_us()
         self._handle_unplug(now)
         wall_ns = time.monotonic_ns()
-        t_wire = self.clock_us
+        t_wire = self.clock.clock_us
         # 1. What the host sent since the last tick (with what came while holding for it).
         frames, self._pending = self._pending, []
         for frame in frames + self._decoder.feed(self._receive()):
@@ -527,66 +366,22 @@ class ArduinoEmulator:
                     | (codec.STATUS_RX_OVERFLOW if self._rx_overflow else 0)),
             safe_mask=self.supervisor.safe_mask, watchdog_mask=self.supervisor.watchdog_mask,
             rx_errors=self._rx_errors & 0xFFFF, cmd_seq=self.supervisor.cmd_seq & _U32,
-            legs=tuple(self._sample(i) for i in range(self.n_legs)))
+            legs=tuple(self.rig.sample_counts(i) for i in range(self.n_legs)))
         self._overrun = self._rx_overflow = False
         self._seq += 1
         self._awaiting = frame.seq if self._send(codec.encode(frame), now) else None
         # 4. The plant over the next period, valve set-points held.
         for i in range(self.n_legs):
-            self.advance_plant(i, self.supervisor.outputs[i] if self.supervisor.configured
-                               else None)  # DAC mid-scale before configuration: spool centred
-        self._k += 1
+            self.rig.advance_plant(i, self.supervisor.outputs[i] if self.supervisor.configured
+                                   else None)  # DAC mid-scale before configuration: spool centred
+        self.clock.advance()
         self.counters.ticks += 1
         self.counters.rx_errors = self._rx_errors
 
-    def _end_stops(self, leg: int) -> None:
-        """Count a period that ended with the piston on an end cap.
-
-        The caps themselves are the plant's (:func:`hipwalk_sim.core.plant.end_caps`).
-        """
-        from hipwalk_control.core.geometry import piston_position
-        from hipwalk_sim.core.plant import THETA1
-
-        x = piston_position(float(self._plants[leg].state[THETA1]), self._act)
-        if x <= 1e-9 or x >= self._act.stroke_m - 1e-9:  # on a cap (within a nanometre)
-            self.counters.end_stops += 1
-
     def _plant_failure(self, leg: int, exc: ValueError) -> None:
-        """The plant refused its state: put the leg back at rest, as an operator would."""
-        self.counters.plant_failures += 1
-        self._plants[leg] = self._new_plant(leg)
+        """The rig put a leg whose plant failed back at rest: log it."""
         self._emit_raw({"event": "plant_failure", "leg": leg, "error": str(exc),
-                        "t_us": self.t_us, "wall_ns": time.monotonic_ns()})
-
-    def advance_plant(self, leg: int, dac_counts: int | None) -> None:
-        """Advance leg ``leg``'s plant one period with the valve at ``dac_counts``.
-
-        Parameters
-        ----------
-        leg : int
-            Leg slot (its calibration slot in driver.yaml).
-        dac_counts : int or None
-            The valve DAC's output, turned into a current with the inverse of
-            the valve calibration; None: spool centred (no current set).
-        """
-        current = None if dac_counts is None else self.driver.calibration[leg].valve.to_current(dac_counts)
-        try:
-            self._plants[leg].advance(current)
-            self.rig.hold(leg, self._plants[leg].state)
-            self._end_stops(leg)
-        except ValueError as exc:
-            self._plant_failure(leg, exc)
-
-    def sample_counts(self, leg: int) -> tuple[int, int, int, int]:
-        """Leg ``leg``'s sensors now as raw ADC counts (chamber 1, chamber 2, piston, knee)."""
-        return self._sample(leg)
-
-    def _sample(self, leg: int) -> tuple[int, int, int, int]:
-        # One ADC, the calibration's: the sim's own quantisation (sim.yaml's ranges) on top
-        # would put a calibration other than that grid up to half a count off its own inverse.
-        piston_m, theta2_rad, p1_pa, p2_pa = self._plants[leg].sample_analog()
-        return self.driver.calibration[leg].to_adc(p1_pa, p2_pa, piston_m, theta2_rad,
-                                                   self.driver.adc_bits)
+                        "t_us": self.clock.t_us, "wall_ns": time.monotonic_ns()})
 
     def _identity_frame_handled(self, frame: codec.Frame) -> bool:
         """True if ``frame`` is about the identity: a request is answered at this tick (as
@@ -623,32 +418,13 @@ class ArduinoEmulator:
                 for i in range(self.n_legs):
                     bit = 1 << i
                     if frame.enable_mask & bit and frame.fresh_mask & bit:
-                        self._last_command_t_us[i] = self.t_us
-                        self._last_command_wall_ns[i] = wall_ns
+                        self.valves.commanded(i, self.clock.t_us, wall_ns)
                 self._record_transitions(wall_ns, "disabled")
         else:
             self._rx_errors += 1  # a sensor frame sent to the Arduino
 
     def _record_transitions(self, wall_ns: int, safe_reason: str) -> None:
-        now_mask = self.supervisor.safe_mask
-        changed = now_mask ^ self._prev_safe_mask
-        self._prev_safe_mask = now_mask
-        for i in range(self.n_legs):
-            bit = 1 << i
-            if not changed & bit:
-                continue
-            if now_mask & bit:
-                event = ValveEvent("safe", i, safe_reason, self.t_us, wall_ns,
-                                   self._last_command_t_us[i], self._last_command_wall_ns[i])
-            else:
-                event = ValveEvent("active", i, "command", self.t_us, wall_ns,
-                                   self._last_command_t_us[i], self._last_command_wall_ns[i])
-            self.events.append(event)
-            self._emit(event)
-
-    def _emit(self, event: ValveEvent) -> None:
-        if self._on_event is not None:
-            self._on_event(event)
+        self.valves.record(self.supervisor.safe_mask, self.clock.t_us, wall_ns, safe_reason)
 
     def _emit_raw(self, record: dict) -> None:
         if self._on_record is not None:
@@ -656,86 +432,48 @@ class ArduinoEmulator:
 
     # --- I/O ----------------------------------------------------------------------
     def _receive(self) -> bytes:
-        data = self._read_host()
+        data = self.pty.read()
         if data:
             self._host_spoke = True
-            self._silent_s = 0.0
+            self._silence.spoke()
             self.counters.rx_bytes += len(data)
         return data
 
-    def _read_host(self) -> bytes:
-        if self._master is None:
-            return b""
-        chunks = []
-        while True:
-            try:
-                data = os.read(self._master, 4096)
-            except BlockingIOError:
-                break
-            except OSError as exc:
-                if exc.errno == errno.EIO:  # no one has the slave open
-                    break
-                raise
-            if not data:
-                break
-            chunks.append(data)
-        return b"".join(chunks)
-
     def _send(self, wire: bytes, now_us: int) -> bool:
         """Send a frame (faults applied); True if it went out whole and intact."""
-        if self._master is None or now_us < self._stall_until_us:
+        if not self.pty.is_open or self.faults.stalled(now_us):
             self.counters.frames_stalled += 1
             return False
-        if self.drop_rate and self._rng.random() < self.drop_rate:
+        verdict, wire = self.faults.mangle(wire)
+        if verdict == "dropped":
             self.counters.frames_dropped += 1
             return False
-        intact = True
-        if self.corrupt_rate and self._rng.random() < self.corrupt_rate:
-            self.counters.frames_corrupted += 1
-            wire = self._corrupt(wire)
-            intact = False  # the host cannot answer what it cannot decode
-        try:
-            written = os.write(self._master, wire)
-        except BlockingIOError:
-            self.counters.tx_overflow += 1
-            return False
-        except OSError as exc:
-            if exc.errno == errno.EIO:
-                self.counters.tx_overflow += 1
-                return False
-            raise
-        if written == len(wire):
+        if verdict == "corrupted":
+            self.counters.frames_corrupted += 1  # the host cannot answer what it cannot decode
+        if self.pty.write(wire) == len(wire):
             self.counters.frames_sent += 1
-            return intact
+            return verdict == "intact"
         self.counters.tx_overflow += 1
         return False
 
-    def _corrupt(self, wire: bytes) -> bytes:
-        data = bytearray(wire)
-        if self._rng.random() < 0.5:
-            index = self._rng.randrange(len(data))  # may hit the delimiter: two frames merge
-            data[index] ^= self._rng.randrange(1, 256)
-            return bytes(data)
-        garbage = bytes(self._rng.randrange(256) for _ in range(self._rng.randrange(1, 24)))
-        return garbage + bytes(data)
-
     def _handle_unplug(self, now_us: int) -> None:
-        if now_us < self._unplug_until_us:
-            if self._master is not None:
+        if self.faults.unplugged(now_us):
+            if self.pty.is_open:
                 self.close_port()
-                self._emit_raw({"event": "unplugged", "t_us": self.t_us,
+                self._emit_raw({"event": "unplugged", "t_us": self.clock.t_us,
                                 "wall_ns": time.monotonic_ns()})
-        elif self._master is None and self._unplug_until_us > 0:
-            self._unplug_until_us = 0
-            if self._unplug_reset:
-                self._unplug_reset = False
-                before = self._prev_safe_mask
-                self._reset_arduino()
-                self._prev_safe_mask = before
-                self._record_transitions(time.monotonic_ns(), "reset")
-            self.open_port()
-            self._emit_raw({"event": "plugged", "port": self.slave_name, "t_us": self.t_us,
-                            "wall_ns": time.monotonic_ns()})
+            return
+        if self.pty.is_open:
+            return
+        reset = self.faults.replug()
+        if reset is None:
+            return
+        if reset:
+            self._reset_arduino()
+            self._record_transitions(time.monotonic_ns(), "reset")
+        self.open_port()
+        self._emit_raw({"event": "plugged", "port": self.pty.slave_name, "t_us": self.clock.t_us,
+                        "wall_ns": time.monotonic_ns()})
 
 
 # --- console script -----------------------------------------------------------
@@ -795,7 +533,7 @@ def main(argv: list[str] | None = None) -> int:
                                    start_us=options.start_us, seed=options.seed,
                                    on_event=lambda event: write(event.as_dict()), on_record=write,
                                    host_lockstep_s=options.host_lockstep)
-        emulator.set_faults(corrupt=options.corrupt, drop=options.drop)
+        emulator.faults.set_faults(corrupt=options.corrupt, drop=options.drop)
     except (ConfigError, ValueError) as exc:
         print(f"arduino_emulator: {exc}", file=sys.stderr)
         return 2
@@ -836,12 +574,12 @@ def main(argv: list[str] | None = None) -> int:
         if control is not None:
             control.close()
             Path(options.control).unlink(missing_ok=True)
-        c = emulator.counters
+        c, plant = emulator.counters, emulator.rig.counters
         print(f"arduino_emulator: stopped after {c.ticks} samples: {c.frames_sent} frames sent, "
               f"{c.frames_dropped} dropped, {c.frames_corrupted} corrupted, {c.frames_stalled} "
               f"not sent (stall/unplug), {c.tx_overflow} lost (host not reading); "
               f"{c.commands} commands, {c.configs} configurations, {c.rx_errors} refused; "
-              f"{c.end_stops} end-stop impact(s), {c.plant_failures} plant failure(s), "
+              f"{plant.end_stops} end-stop impact(s), {plant.plant_failures} plant failure(s), "
               f"{c.errors} error(s); host lockstep: {c.host_waits} periods held for the host's "
               f"answer, {c.host_missed} not answered in time, host gone {c.host_gone} time(s)",
               flush=True)

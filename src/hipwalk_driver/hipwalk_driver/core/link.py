@@ -13,14 +13,11 @@ explicit states (:class:`LinkState`)::
   (:class:`~hipwalk_driver.core.codec.IdentifyFrame`, again every
   :data:`IDENTIFY_RETRY_S` until one arrives) and sends nothing else until
   an :class:`~hipwalk_driver.core.codec.IdentityFrame` is taken
-  (:func:`hipwalk_driver.core.identity.refusal`: the host's protocol version,
-  this link's leg count, and ``driver.firmware_build_id`` when set). A
-  refused identity, or none within ``driver.identity_timeout_ms``, leaves the
-  link REFUSED: no configuration and no command is ever sent, so the
-  firmware keeps every valve at its safe state (unconfigured, it ignores
-  commands), and the diagnostics say why (ERROR). Sensor frames are not
-  published until the identity is taken. An identity frame arriving later
-  (the Arduino's boot) is checked again.
+  (:func:`hipwalk_driver.core.identity.refusal`). A refused identity, or
+  none within ``driver.identity_timeout_ms``, leaves the link REFUSED:
+  nothing else is ever sent, so the unconfigured firmware keeps every valve
+  safe, and the diagnostics say why (ERROR). Sensor frames are not published
+  until the identity is taken; a later one (the Arduino's boot) is checked again.
 
 * Every valid sensor frame becomes a :class:`Sample` (SI values through the
   calibration, a ROS-time stamp, the published sequence) handed to
@@ -29,78 +26,46 @@ explicit states (:class:`LinkState`)::
   going back while the Arduino says it is configured: not a restart), or a
   frame with an ADC count outside ``0 .. 2^adc_bits - 1`` (no sensor
   reading, so no sample; its header still counts). Each is counted, and
-  logged at most once per :data:`LOG_THROTTLE_S`.
+  logged at most once per
+  :data:`~hipwalk_driver.core.log_throttle.LOG_THROTTLE_S`.
 * After every (re)open, and whenever a frame says the Arduino is not
   configured (it was reset), the :class:`~hipwalk_driver.core.codec.ConfigFrame`
   (watchdog, period, safe set-points and limits per leg) is sent.
 * :meth:`SerialLink.command` turns one leg's valve current into a command
   frame at once: a NaN or infinite current is never sent (that leg goes to
-  its safe state), an out-of-range one is clamped to the command limits.
-* :meth:`SerialLink.disable` sends every leg to its safe state now.
+  its safe state), an out-of-range one is clamped to the command limits;
+  :meth:`SerialLink.disable` sends every leg to its safe state now.
 * Counters (CRC failures, framing errors, sequence gaps, late frames,
-  stalls, reconnects, refused commands, ...) feed :func:`diagnose`, which
-  gives OK/WARN/ERROR reports for ``/diagnostics``.
+  stalls, reconnects, refused commands, ...) feed
+  :func:`~hipwalk_driver.core.link_diagnosis.diagnose`, which gives
+  OK/WARN/ERROR reports for ``/diagnostics``.
 
-Sequence numbers (:meth:`SerialLink._sequence_verdict`): the Arduino's
-``seq`` counts +1 per frame from 0 at its reset, modulo 2^32. A step of
-1 is the next frame; a step forward (modulo 2^32, less than 2^31) is a gap
-of lost frames; a restart is recognised by the Arduino's own signal, a
-frame without STATUS_CONFIGURED whose ``seq`` does not follow, after
-configured frames (or going back); anything else that does not follow is
-stale. The published sequence is ``seq`` plus an epoch offset, modulo 2^32
-as ``HipSensors.sequence`` (uint32): +1 per frame, wrapping from 2^32 - 1
-to 0 like the Arduino's own counter; at a restart it continues at the last
-published + 1.
-
-Time stamps (:class:`ArduinoClock`): the Arduino's 32-bit microsecond clock
-is unwrapped (differences modulo 2^32) and mapped onto ROS time with an
-offset fixed at the first frame after each (re)connection: stamp = ROS time
-at which that first frame was received + (Arduino time since it). Stamps
-are therefore exactly one period apart (the Arduino's crystal is the time
-base of the control loop) and strictly increasing across reconnections.
-The offset includes the first frame's transport delay; how much later each
-frame arrives than the least delay seen is its lateness (late frames).
+Beside it (hipwalk_driver/core/): the sequence numbers (stream_sequence.py), the
+stamps (link_clock.py), the set-points (link_commands.py), the port's reads and
+writes (serial_io.py), the health (link_status.py, link_diagnosis.py).
 """
 from __future__ import annotations
 
-import enum
-import os
-import select
 import threading
 import time
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import serial
 
-from hipwalk_control.core import safety
-from hipwalk_driver.core import codec, identity
-from hipwalk_driver.core.calibration import SENSORS, DriverConfig, sanitize_current
+from hipwalk_driver.core import codec, identity, serial_io
+from hipwalk_driver.core.calibration import DriverConfig, adc_out_of_range, sanitize_current
+from hipwalk_driver.core.link_clock import ArduinoClock
+from hipwalk_driver.core.link_commands import LegCommands
+from hipwalk_driver.core.link_status import LinkCounters, LinkSnapshot, LinkState
+from hipwalk_driver.core.log_throttle import LogThrottle, more
+from hipwalk_driver.core.stream_sequence import SequenceTracker
 
 _U32 = 0xFFFFFFFF
-#: A sequence step (modulo 2^32) this large or larger goes back, a smaller one forward.
-_HALF = 1 << 31
 #: A frame that says "not configured" triggers a ConfigFrame at most this often (s).
 CONFIG_RETRY_S = 0.05
-#: A log line about refused frames (they can come at the frame rate) at most this often (s).
-LOG_THROTTLE_S = 1.0
-#: Consecutive stale frames counting up by one from each other that make the link
-#: follow them (0.1 s at 1 kHz): the Arduino restarted and was configured again
-#: before a frame of its unconfigured start got through (see _sequence_verdict).
-RESYNC_FRAMES = 100
 #: While no identity frame has arrived, the request is sent again this often (s).
 IDENTIFY_RETRY_S = 0.2
-
-OK, WARN, ERROR = 0, 1, 2  # the levels of diagnostic_msgs/DiagnosticStatus
-
-
-class LinkState(str, enum.Enum):
-    DISCONNECTED = "disconnected"  # port not open; retrying with backoff
-    IDENTIFYING = "identifying"    # port open, waiting for the firmware's identity frame
-    REFUSED = "refused"            # the firmware's identity refused (or none came): nothing sent
-    WAITING = "waiting"            # port open, identity taken, no valid frame yet
-    STREAMING = "streaming"        # valid frames arriving
-    STALLED = "stalled"            # port open, no valid frame for stall_timeout_ms
 
 
 @dataclass(frozen=True)
@@ -112,106 +77,6 @@ class Sample:
     legs: tuple[tuple[float, float, float, float], ...]  # per leg (p1 Pa, p2 Pa, piston m, knee rad)
     frame: codec.SensorFrame
     rx_ns: int                       # ROS time at which it was received
-
-
-class ArduinoClock:
-    """Arduino microseconds -> ROS nanoseconds (see the module docstring)."""
-
-    def __init__(self) -> None:
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget the anchor: the next frame starts a new epoch (after a reconnect or reset)."""
-        self._anchor_ns: int | None = None
-        self._elapsed_us = 0
-        self._last_us = 0
-        self.min_delay_ns: int | None = None
-
-    def stamp(self, t_us: int, rx_ns: int, not_before_ns: int = 0) -> int:
-        """ROS time of an Arduino timestamp ``t_us`` received at ``rx_ns``.
-
-        ``not_before_ns``: a new epoch's first stamp is at least this (so stamps
-        keep increasing across a reconnection).
-        """
-        if self._anchor_ns is None:
-            self._anchor_ns = max(rx_ns, not_before_ns)
-            self._elapsed_us = 0
-        else:
-            self._elapsed_us += (t_us - self._last_us) & _U32
-        self._last_us = t_us
-        stamp = self._anchor_ns + self._elapsed_us * 1000
-        delay = rx_ns - stamp
-        if self.min_delay_ns is None or delay < self.min_delay_ns:
-            self.min_delay_ns = delay
-        return stamp
-
-    def lateness_ns(self, stamp_ns: int, rx_ns: int) -> int:
-        """How much later than the least delay seen this frame arrived (ns, >= 0)."""
-        return rx_ns - stamp_ns - (self.min_delay_ns or 0)
-
-
-class LogThrottle:
-    """At most one log line per ``period_s`` for a message that can repeat at the frame rate.
-
-    The first occurrence is logged at once; later ones within ``period_s`` of
-    the last line are only counted, and the next line says how many there were.
-    """
-
-    def __init__(self, period_s: float = LOG_THROTTLE_S) -> None:
-        self._period_s = period_s
-        self._last_s: float | None = None
-        self._quiet = 0
-
-    def due(self, now_s: float) -> int | None:
-        """None: stay quiet (counted); else log now, after this many quiet occurrences."""
-        if self._last_s is not None and 0.0 <= now_s - self._last_s < self._period_s:
-            self._quiet += 1
-            return None
-        self._last_s = now_s
-        quiet, self._quiet = self._quiet, 0
-        return quiet
-
-
-def _more(quiet: int) -> str:
-    """The suffix of a throttled line: how many occurrences were not logged."""
-    return f" ({quiet} more since the last such line)" if quiet else ""
-
-
-@dataclass
-class LinkCounters:
-    """Cumulative counters of one link (since the driver started)."""
-
-    frames: int = 0                 # sensor frames published as samples
-    crc_failures: int = 0
-    framing_errors: int = 0         # COBS, length, version or type errors
-    bytes_discarded: int = 0
-    wrong_frames: int = 0           # valid frames of the wrong kind or leg count
-    sequence_gaps: int = 0          # gaps in the sequence (each one or more lost frames)
-    frames_lost: int = 0            # frames missing in those gaps (seq steps modulo 2^32)
-    duplicate_frames: int = 0       # the previous frame's seq and t_us again: dropped
-    stale_frames: int = 0           # seq not following while configured (not a restart): dropped
-    adc_out_of_range: int = 0       # frames with an ADC count above 2^adc_bits - 1: not published
-    late_frames: int = 0
-    overruns: int = 0               # frames with the Arduino's OVERRUN flag
-    stalls: int = 0
-    disconnects: int = 0            # port lost (unplugged, read/write error)
-    reconnects: int = 0             # port opened again after a loss
-    open_failures: int = 0
-    arduino_resets: int = 0         # the Arduino restarted (unconfigured again, seq not following)
-    configs_sent: int = 0
-    commands_sent: int = 0
-    commands_invalid: int = 0       # NaN/inf current: leg sent to its safe state instead
-    commands_clamped: int = 0
-    commands_unsent: int = 0        # not written: no port open, or a write timeout or failure
-    write_errors: int = 0
-    watchdog_trips: int = 0         # legs the Arduino made safe by its watchdog
-    arduino_rx_errors: int = 0      # frames the Arduino refused (its own counter, since its reset)
-    consumer_errors: int = 0        # exceptions raised by on_sample
-    internal_errors: int = 0        # unexpected exceptions in the reader thread
-    identify_requests: int = 0      # IdentifyFrames sent
-    identities: int = 0             # IdentityFrames received
-    identities_refused: int = 0     # ... of which refused (another version, build or leg count)
-    unidentified_frames: int = 0    # sensor frames before the identity was taken: not published
 
 
 class SerialLink:
@@ -255,7 +120,7 @@ class SerialLink:
         self._now_ns = now_ns
         self._monotonic = monotonic
         self._log = log or (lambda level, message: None)
-        self._serial_factory = serial_factory or self._open_serial
+        self._serial_factory = serial_factory or serial_io.open_serial
         self._lock = threading.RLock()       # counters, state, command set-points
         self._write_lock = threading.Lock()  # one writer at a time
         self.counters = LinkCounters()
@@ -268,18 +133,10 @@ class SerialLink:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._write_failed: Exception | None = None
-        self._heartbeat = 0
-        self._config_seq = 0
         self._config_generation = 0
         self._config_sent_generation = -1
         self._config_sent_at = -1.0
-        self._epoch_base = 0
-        self._last_arduino_seq: int | None = None
-        self._last_t_us: int | None = None
-        self._last_configured = False     # the last accepted frame had STATUS_CONFIGURED
-        self._stale_run = 0               # consecutive stale frames, each +1 from the one before
-        self._stale_run_seq = 0
-        self._last_published: int | None = None
+        self._sequence = SequenceTracker()
         self.last_refused = ""            # the last out-of-range ADC count, for diagnostics
         self._throttles = {kind: LogThrottle() for kind in
                            ("restart", "duplicate", "stale", "adc")}
@@ -294,9 +151,7 @@ class SerialLink:
         self.identity: codec.IdentityFrame | None = None  # the last identity frame received
         self.identity_refusal = ""        # why the firmware was refused ('' if it was not)
         self._identify_sent_at = -1.0
-        self._enabled = [False] * n_legs
-        self._command_current = [None] * n_legs   # last current sent per leg (A), None: safe
-        self._command_at = [None] * n_legs        # link clock (s) of the last fresh command
+        self._commands = LegCommands(n_legs)
         self.reconfigure(config, safe_current_a)
 
     # --- configuration --------------------------------------------------------------
@@ -308,17 +163,7 @@ class SerialLink:
         with self._lock:
             old = getattr(self, "config", None)
             self.config = config
-            self._safe_counts = []
-            legs = []
-            for i in range(self.n_legs):
-                low, high = config.dac_range(i)
-                safe = config.calibration[i].valve.to_counts(safe_current_a[i], config.dac_bits)
-                if not low <= safe <= high:
-                    raise ValueError(f"leg {i}: the safe valve current {safe_current_a[i]} A "
-                                     f"({safe} counts) is outside the command limits")
-                self._safe_counts.append(safe)
-                legs.append((safe, low, high))
-            self._config_frame_legs = tuple(legs)
+            self._commands.set_safe(config, safe_current_a)
             self._config_generation += 1
             if old is not None and (old.port != config.port or old.baud != config.baud):
                 self._write_failed = OSError(f"port changed to {config.port} at {config.baud} baud")
@@ -326,9 +171,7 @@ class SerialLink:
     def config_frame(self) -> codec.ConfigFrame:
         """The ConfigFrame this link sends (next configuration sequence)."""
         with self._lock:
-            self._config_seq = (self._config_seq + 1) & _U32
-            return codec.ConfigFrame(self._config_seq, self.config.watchdog_ms, self.period_us,
-                                     self._config_frame_legs)
+            return self._commands.config_frame(self.config.watchdog_ms, self.period_us)
 
     # --- running --------------------------------------------------------------------
     def start(self) -> None:
@@ -349,12 +192,6 @@ class SerialLink:
         self._close()
         with self._lock:
             self.state = LinkState.DISCONNECTED
-
-    def _open_serial(self, port: str, baud: int) -> serial.Serial:
-        # exclusive: a second driver on the same port fails instead of stealing bytes;
-        # write_timeout: a stuck port never blocks the ROS executor for long.
-        return serial.Serial(port=port, baudrate=baud, timeout=0.01, write_timeout=0.01,
-                             exclusive=True)
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -378,7 +215,7 @@ class SerialLink:
             self._lost(failed)
             return
         try:
-            data = self._read(self._port)
+            data = serial_io.read_burst(self._port)
         except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
             # (TypeError/AttributeError: pyserial's fd vanished under a concurrent close)
             self._lost(exc)
@@ -387,23 +224,6 @@ class SerialLink:
         if data:
             self._receive(data, rx_ns)
         self._supervise()
-
-    @staticmethod
-    def _read(port) -> bytes:
-        """Whatever has arrived (waiting up to the port's timeout for the first byte)."""
-        fd = getattr(port, "fd", None)
-        if not isinstance(fd, int):
-            return port.read(port.in_waiting or 1)
-        # POSIX fast path: one select and one read per burst, instead of pyserial's
-        # read(1) + read(rest) (the driver reads 1000 frames a second).
-        ready, _, _ = select.select([fd], [], [], port.timeout)
-        if not ready:
-            return b""
-        data = os.read(fd, 4096)
-        if not data:  # readable but empty: the device is gone (as pyserial reports it)
-            raise serial.SerialException("device reports readiness to read but returned no "
-                                         "data (device disconnected?)")
-        return data
 
     def _try_open(self) -> bool:
         now = self._monotonic()
@@ -549,76 +369,14 @@ class SerialLink:
             with self._lock:
                 self.counters.identify_requests += 1
 
-    def _sequence_verdict(self, frame: codec.SensorFrame) -> str:
-        """What ``frame`` is to the stream, by its ``seq`` and status (lock held).
-
-        'first' (no frame before), 'next' (+1), 'gap' (forward by more: frames
-        lost), 'resumed' (forward, the first frame after the port was opened
-        again: the outage's frames are not counted as lost), 'restart',
-        'duplicate' (the last accepted frame's ``seq`` and ``t_us`` again) or
-        'stale'. Steps are modulo 2^32 (the counter wraps); one of 2^31 or more
-        goes back.
-
-        A restart is recognised by the Arduino's own signal: after a reset
-        STATUS_CONFIGURED is clear and ``seq`` starts again at 0. So a frame
-        without the flag whose ``seq`` does not follow is a restart if the
-        frame before it was configured or its ``seq`` went back (forward, after
-        unconfigured frames: frames lost before the configuration took). While
-        the Arduino says it is configured, a ``seq`` that does not follow is no
-        restart: stale (a replayed or stuck buffer), dropped. Two exceptions,
-        for a configured frame that goes back: the first frame after the port
-        was opened again (the input was flushed at the opening, so it cannot
-        be stale, and the configuration sent then may have reached a restarted
-        Arduino before its first frame did), and :data:`RESYNC_FRAMES` stale
-        frames in a row each +1 from the one before (the Arduino was configured
-        again before any of its unconfigured frames got through, e.g. by a
-        changed configuration sent while it restarted): both are restarts.
-        """
-        last = self._last_arduino_seq
-        if last is None:
-            return "first"
-        step = (frame.seq - last) & _U32
-        if step == 0 and frame.t_us == self._last_t_us:
-            return "duplicate"
-        if step == 1:
-            return "next"
-        back = step == 0 or step >= _HALF
-        if not frame.status & codec.STATUS_CONFIGURED:
-            if self._last_configured or back:
-                return "restart"
-        elif back and self.state != LinkState.WAITING:
-            if self._stale_run and frame.seq == (self._stale_run_seq + 1) & _U32:
-                self._stale_run += 1
-            else:
-                self._stale_run = 1
-            self._stale_run_seq = frame.seq
-            return "restart" if self._stale_run >= RESYNC_FRAMES else "stale"
-        elif back:
-            return "restart"
-        return "resumed" if self.state == LinkState.WAITING else "gap"
-
-    @staticmethod
-    def _out_of_range(frame: codec.SensorFrame, adc_bits: int) -> str:
-        """'' if every ADC count of ``frame`` is in 0 .. 2^adc_bits - 1, else the first one
-        that is not (a count the ADC cannot give: no sensor reading, never converted)."""
-        top = (1 << adc_bits) - 1
-        if max(map(max, frame.legs)) <= top:
-            return ""
-        for i, counts in enumerate(frame.legs):
-            for name, count in zip(SENSORS, counts):
-                if count > top:
-                    return f"leg {i} {name} count {count} outside the {adc_bits}-bit ADC " \
-                           f"range 0..{top}"
-        return ""  # (not reached)
-
     def _accept(self, frame: codec.SensorFrame, rx_ns: int) -> Sample | None:
         config = self.config
         lines: list[tuple[str, str]] = []  # logged once the lock is released
         published: tuple[int, int] | None = None  # (sequence, stamp) of a sample
         with self._lock:
             now_s = self._monotonic()
-            last = self._last_arduino_seq
-            verdict = self._sequence_verdict(frame)
+            last = self._sequence.last_seq
+            verdict = self._sequence.verdict(frame, reopened=self.state == LinkState.WAITING)
             if verdict in ("duplicate", "stale"):
                 if verdict == "duplicate":
                     self.counters.duplicate_frames += 1
@@ -629,29 +387,25 @@ class SerialLink:
                             f"configured Arduino: not a restart)")
                 quiet = self._throttles[verdict].due(now_s)
                 if quiet is not None:
-                    lines.append(("warn", f"dropped {what}{_more(quiet)}"))
+                    lines.append(("warn", f"dropped {what}{more(quiet)}"))
                 needs_config = False
             else:
-                self._stale_run = 0
                 configured = bool(frame.status & codec.STATUS_CONFIGURED)
                 if verdict == "restart":
                     # New epoch: the published sequence goes on from the last one.
                     self.counters.arduino_resets += 1
                     self._clock.reset()
-                    self._epoch_base = ((self._last_published or 0) + 1 - frame.seq) & _U32
                     self._last_arduino_rx_errors = None
                     quiet = self._throttles["restart"].due(now_s)
                     if quiet is not None:
                         how = "configured" if configured else "not configured: configuring it"
                         lines.append(("warn", f"the Arduino restarted (sequence {last} -> "
                                               f"{frame.seq}, {how}): stamps re-anchored, the "
-                                              f"published sequence goes on{_more(quiet)}"))
+                                              f"published sequence goes on{more(quiet)}"))
                 elif verdict == "gap":
                     self.counters.sequence_gaps += 1
-                    self.counters.frames_lost += (frame.seq - last - 1) & _U32
-                self._last_arduino_seq = frame.seq
-                self._last_t_us = frame.t_us
-                self._last_configured = configured
+                    self.counters.frames_lost += self._sequence.lost(frame)
+                sequence = self._sequence.accept(frame, verdict)
                 stamp = self._clock.stamp(frame.t_us, rx_ns, self._last_stamp_ns + 1)
                 if stamp <= self._last_stamp_ns:
                     stamp = self._last_stamp_ns + 1  # (an Arduino clock that went backwards)
@@ -677,17 +431,15 @@ class SerialLink:
                 # CRC is right): the link streams, but the frame is no sample.
                 self._last_valid_at = now_s
                 self.last_frame = frame
-                sequence = (self._epoch_base + frame.seq) & _U32
-                self._last_published = sequence
                 needs_config = not configured
-                refused = self._out_of_range(frame, config.adc_bits)
+                refused = adc_out_of_range(frame.legs, config.adc_bits)
                 if refused:
                     self.counters.adc_out_of_range += 1
                     self.last_refused = refused
                     quiet = self._throttles["adc"].due(now_s)
                     if quiet is not None:
                         lines.append(("error", f"sensor frame {frame.seq} refused, not published: "
-                                               f"{refused}{_more(quiet)}"))
+                                               f"{refused}{more(quiet)}"))
                 else:
                     self.counters.frames += 1
                     published = sequence, stamp
@@ -742,7 +494,7 @@ class SerialLink:
             if port is None:
                 return "no port"
             try:
-                self._write_all(port, data)
+                serial_io.write_all(port, data)
                 return ""
             except serial.SerialTimeoutException:
                 with self._lock:
@@ -753,35 +505,6 @@ class SerialLink:
                     self.counters.write_errors += 1
                 self._write_failed = exc  # the reader thread reconnects
                 return "write failed"
-
-    @staticmethod
-    def _write_all(port, data: bytes) -> None:
-        """Write every byte, waiting up to the port's ``write_timeout`` for room.
-
-        Not ``Serial.write`` on POSIX: pyserial 3.5 raises its write timeout
-        when the clock has run out after a write that took every byte (it
-        checks the deadline after ``os.write``), so a thread descheduled for
-        10 ms on a loaded machine reported a frame it had sent as unsent
-        (seen in the suite under load). Here only a port that has no room
-        for the rest within the timeout is a timeout.
-        """
-        fd = getattr(port, "fd", None)
-        if not isinstance(fd, int):
-            port.write(data)
-            return
-        view = memoryview(data)
-        timeout_s = port.write_timeout  # None: wait as long as it takes
-        deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        while True:
-            try:
-                view = view[os.write(fd, view):]
-            except BlockingIOError:  # (pyserial opens the port non-blocking)
-                pass
-            if not view:
-                return
-            left_s = None if deadline is None else max(0.0, deadline - time.monotonic())
-            if not select.select([], [fd], [], left_s)[1]:
-                raise serial.SerialTimeoutException("Write timeout")
 
     def _send_config(self, retry: bool = False) -> None:
         now = self._monotonic()
@@ -831,12 +554,9 @@ class SerialLink:
                 enable = False
             elif problem:
                 self.counters.commands_clamped += 1
-            self._enabled[leg] = bool(enable)
-            self._command_current[leg] = value if enable else None
-            if enable:
-                self._command_at[leg] = self._monotonic()
-            frame = self._command_frame(fresh_mask=(1 << leg) if enable else 0,
-                                        sequence=sequence, config=config)
+            self._commands.set(leg, value, enable, self._monotonic() if enable else 0.0)
+            frame = self._commands.frame((1 << leg) if enable else 0,
+                                         self._sequence.wire_seq(sequence), config)
         unsent = self._write(codec.encode(frame))
         if unsent:
             with self._lock:
@@ -849,34 +569,15 @@ class SerialLink:
     def disable(self) -> bool:
         """Every leg to its safe state now (enable bits cleared); False if no port is open."""
         with self._lock:
-            self._enabled = [False] * self.n_legs
-            self._command_current = [None] * self.n_legs
+            self._commands.disable_all()
             if not self.identified:
                 return False  # nothing to an unknown firmware (it holds its valves safe)
-            frame = self._command_frame(fresh_mask=0, sequence=self._last_published or 0,
-                                        config=self.config)
+            frame = self._commands.frame(0, self._sequence.wire_seq(self._sequence.last_published
+                                                                    or 0), self.config)
         return self._write(codec.encode(frame)) == ""
 
-    def _command_frame(self, fresh_mask: int, sequence: int, config: DriverConfig
-                       ) -> codec.CommandFrame:
-        self._heartbeat = (self._heartbeat + 1) & 0xFF
-        setpoints = []
-        enable_mask = 0
-        for i in range(self.n_legs):
-            current = self._command_current[i]
-            if self._enabled[i] and current is not None:
-                low, high = config.dac_range(i)
-                counts = config.calibration[i].valve.to_counts(current, config.dac_bits)
-                setpoints.append(min(high, max(low, counts)))
-                enable_mask |= 1 << i
-            else:
-                setpoints.append(self._safe_counts[i])
-        return codec.CommandFrame(seq=(sequence - self._epoch_base) & _U32,
-                                  heartbeat=self._heartbeat, enable_mask=enable_mask,
-                                  fresh_mask=fresh_mask & enable_mask, setpoints=tuple(setpoints))
-
     # --- health ---------------------------------------------------------------------
-    def snapshot(self) -> "LinkSnapshot":
+    def snapshot(self) -> LinkSnapshot:
         """A consistent copy of the state and counters (for diagnostics)."""
         with self._lock:
             now = self._monotonic()
@@ -886,178 +587,11 @@ class SerialLink:
                 last_frame=self.last_frame, last_refused=self.last_refused,
                 since_valid_ms=(now - self._last_valid_at) * 1e3,
                 retry_s=self._retry_s,
-                enabled=tuple(self._enabled),
-                command_current_a=tuple(self._command_current),
+                enabled=tuple(self._commands.enabled),
+                command_current_a=tuple(self._commands.current_a),
                 command_age_ms=tuple(None if t is None else (now - t) * 1e3
-                                     for t in self._command_at),
+                                     for t in self._commands.at_s),
                 clock_offset_ms=(None if self._clock.min_delay_ns is None
                                  else self._clock.min_delay_ns * 1e-6),
                 monotonic_s=now, identity=self.identity,
                 identity_refusal=self.identity_refusal)
-
-
-@dataclass(frozen=True)
-class LinkSnapshot:
-    state: LinkState
-    port: str
-    baud: int
-    counters: LinkCounters
-    last_error: str
-    last_frame: codec.SensorFrame | None
-    since_valid_ms: float
-    retry_s: float
-    enabled: tuple[bool, ...]
-    command_current_a: tuple[float | None, ...]
-    command_age_ms: tuple[float | None, ...]
-    clock_offset_ms: float | None
-    monotonic_s: float = 0.0
-    last_refused: str = ""          # the last out-of-range ADC count (SerialLink.last_refused)
-    identity: codec.IdentityFrame | None = None  # the firmware's last identity frame
-    identity_refusal: str = ""      # why it was refused (SerialLink.identity_refusal)
-
-
-@dataclass(frozen=True)
-class Report:
-    """One DiagnosticStatus to be: level (OK/WARN/ERROR), message, key-values."""
-
-    name: str
-    level: int
-    message: str
-    values: tuple[tuple[str, str], ...] = field(default_factory=tuple)
-
-
-def diagnose(now: LinkSnapshot, before: LinkSnapshot | None, config: DriverConfig,
-             legs: list[str], active: bool, node_name: str = "arduino_driver",
-             estopped: bool = False) -> list[Report]:
-    """Diagnostics of the link (one report) and of each leg's valve (one each).
-
-    Levels: ERROR when no sensor data flows (port closed or lost, stream
-    stalled, the Arduino refusing its configuration, frames of the wrong leg
-    count, every frame of the window refused for an out-of-range ADC count);
-    WARN when, within the window since ``before``, frames were corrupted (CRC
-    or framing), lost (sequence gaps), late (more than
-    ``late_warn_fraction``), refused for an out-of-range ADC count, dropped as
-    duplicates or stale, or the Arduino reported refused frames or missed
-    samples or restarted; OK otherwise. A valve is WARN when the driver is
-    active but the Arduino holds it safe (watchdog expired, or its commands
-    were NaN/inf), ERROR while the e-stop is latched (``estopped``).
-    """
-    c = now.counters
-    w = {f.name: getattr(c, f.name) - (getattr(before.counters, f.name) if before else 0)
-         for f in fields(LinkCounters)}
-    frame = now.last_frame
-    problems: list[str] = []
-    level = OK
-    if now.state == LinkState.DISCONNECTED:
-        level = ERROR
-        problems.append(f"port {now.port} not open: {now.last_error or 'opening'}"
-                        f"{f'; retrying every {now.retry_s:g} s' if now.retry_s else ''}")
-    elif now.state == LinkState.STALLED:
-        level = ERROR
-        problems.append(f"stream stalled: no valid frame for {now.since_valid_ms:.0f} ms")
-    elif now.state == LinkState.WAITING:
-        problems.append("port open, waiting for the first frame")
-        level = WARN
-    elif now.state == LinkState.IDENTIFYING:
-        problems.append("port open, waiting for the firmware's identity")
-        level = WARN
-    elif now.state == LinkState.REFUSED:
-        level = ERROR
-        problems.append(f"firmware refused: {now.identity_refusal}; nothing but identity "
-                        f"requests is sent to it, its valves stay safe")
-    if w["wrong_frames"]:
-        level = ERROR
-        problems.append(f"{w['wrong_frames']} frame(s) refused: {now.last_error}")
-    if frame is not None and now.state == LinkState.STREAMING \
-            and not frame.status & codec.STATUS_CONFIGURED:
-        level = ERROR
-        problems.append("the Arduino is not configured (configuration refused?)")
-    if w["adc_out_of_range"] and not w["frames"] and now.state == LinkState.STREAMING:
-        level = ERROR
-        problems.append(f"no sample published: {w['adc_out_of_range']} frame(s) refused, ADC "
-                        f"count out of range ({now.last_refused})")
-    window_frames = max(1, w["frames"])
-    warn_parts = []
-    if w["adc_out_of_range"] and (w["frames"] or now.state != LinkState.STREAMING):
-        warn_parts.append(f"{w['adc_out_of_range']} frame(s) refused, ADC count out of range "
-                          f"({now.last_refused})")
-    if w["duplicate_frames"] or w["stale_frames"]:
-        warn_parts.append(f"{w['duplicate_frames']} duplicate and {w['stale_frames']} stale "
-                          f"frame(s) dropped")
-    if w["arduino_resets"]:
-        warn_parts.append(f"the Arduino restarted {w['arduino_resets']} time(s)")
-    if w["crc_failures"] or w["framing_errors"]:
-        warn_parts.append(f"{w['crc_failures']} CRC failure(s), {w['framing_errors']} framing "
-                          f"error(s)")
-    if w["sequence_gaps"]:
-        warn_parts.append(f"{w['frames_lost']} frame(s) lost in {w['sequence_gaps']} gap(s)")
-    if w["late_frames"] > config.late_warn_fraction * window_frames:
-        warn_parts.append(f"{w['late_frames']} late frame(s) (> {config.late_frame_ms:g} ms)")
-    if w["arduino_rx_errors"]:
-        warn_parts.append(f"the Arduino refused {w['arduino_rx_errors']} frame(s)")
-    if w["overruns"]:
-        warn_parts.append(f"the Arduino missed samples {w['overruns']} time(s)")
-    if w["disconnects"] or w["stalls"]:
-        warn_parts.append(f"{w['disconnects']} disconnection(s), {w['stalls']} stall(s)")
-    if warn_parts:
-        level = max(level, WARN)
-        problems += warn_parts
-    message = "; ".join(problems) or "streaming"
-    values = [("state", now.state.value), ("port", now.port), ("baud", str(now.baud))]
-    values += [(f.name, str(getattr(c, f.name))) for f in fields(LinkCounters)]
-    values += [(f"window_{k}", str(w[k])) for k in ("frames", "crc_failures", "framing_errors",
-                                                    "frames_lost", "late_frames",
-                                                    "duplicate_frames", "stale_frames",
-                                                    "adc_out_of_range", "arduino_resets")]
-    if now.last_refused:
-        values.append(("last_adc_out_of_range", now.last_refused))
-    if now.identity is not None:
-        values += [("firmware_protocol_version", str(now.identity.version)),
-                   ("firmware_board", codec.BOARD_NAMES.get(now.identity.board,
-                                                            str(now.identity.board))),
-                   ("firmware_legs", str(now.identity.n_legs)),
-                   ("firmware_build_id", identity.format_build_id(now.identity.build_id))]
-    if now.identity_refusal:
-        values.append(("firmware_refused", now.identity_refusal))
-    values.append(("ms_since_last_valid_frame", f"{now.since_valid_ms:.1f}"))
-    if now.clock_offset_ms is not None:
-        # Least (receive - stamp) seen: drifts when the Arduino's crystal and the host clock differ.
-        values.append(("clock_least_delay_ms", f"{now.clock_offset_ms:.3f}"))
-    if frame is not None:
-        values += [("arduino_sequence", str(frame.seq)), ("arduino_t_us", str(frame.t_us)),
-                   ("arduino_status", f"0x{frame.status:02x}")]
-    reports = [Report(f"{node_name}: serial link", level, message, tuple(values))]
-    for i, leg in enumerate(legs):
-        bit = 1 << i
-        name = f"{node_name}: {leg or 'hip'} valve"
-        current = now.command_current_a[i] if i < len(now.command_current_a) else None
-        age = now.command_age_ms[i] if i < len(now.command_age_ms) else None
-        leg_values = [("estop", str(estopped)), ("enabled", str(now.enabled[i])),
-                      ("command_current_a", "none" if current is None else f"{current:.6f}"),
-                      ("ms_since_last_command", "none" if age is None else f"{age:.1f}")]
-        if frame is None or now.state != LinkState.STREAMING:
-            reports.append(Report(name, ERROR if active else WARN,
-                                  "valve state unknown (no data); the Arduino's watchdog holds "
-                                  "it safe when commands stop", tuple(leg_values)))
-            continue
-        safe = bool(frame.safe_mask & bit)
-        watchdog = bool(frame.watchdog_mask & bit)
-        leg_values += [("safe", str(safe)), ("watchdog_expired", str(watchdog))]
-        if estopped:
-            level, reason = ERROR, safety.ESTOP
-        elif not safe:
-            level, reason = OK, safety.COMMANDED
-        elif not active:
-            reports.append(Report(name, OK, f"{safety.SAFE}: driver inactive", tuple(leg_values)))
-            continue
-        elif watchdog:
-            level, reason = WARN, safety.WATCHDOG
-        elif w["commands_invalid"]:
-            level, reason = WARN, safety.NON_FINITE
-        else:
-            reports.append(Report(name, OK, f"{safety.SAFE}: not commanded yet or disabled",
-                                  tuple(leg_values)))
-            continue
-        reports.append(Report(name, level, safety.valve_message(reason, config.watchdog_ms),
-                              tuple(leg_values)))
-    return reports

@@ -4,7 +4,7 @@ The calibration (``calibrate``, :mod:`hipwalk_driver.tools.calibrate`) asks for
 human actions on the real rig: the air supply off (chambers vented) or on,
 the piston held at an end stop, the knee held on its stop or at a measured
 angle, a regulated source with a gauge on one chamber. :class:`RigState`
-stands in for them in :mod:`hipwalk_driver.core.emulator`: after every plant
+stands in for them in :mod:`hipwalk_driver.core.arduino_rig`: after every plant
 period it forces the held quantities onto the plant's state, so the
 sensors read them (with the plant's noise, through the inverse of the
 emulator's calibration). Switched at run time by the emulator's
@@ -67,8 +67,8 @@ class RigState:
                 self.supply_on = args == ["on"]
             return
         if name not in ("piston", "knee", "gauge") or len(args) < 2:
-            raise ValueError(f"expected supply on|off, piston L retracted|extended|free, "
-                             f"knee L stop|ANGLE|free or gauge L 1|2 PA|off")
+            raise ValueError("expected supply on|off, piston L retracted|extended|free, "
+                             "knee L stop|ANGLE|free or gauge L 1|2 PA|off")
         leg = int(args[0])
         if not 0 <= leg < self.n_legs:
             raise ValueError(f"leg {leg} not in 0..{self.n_legs - 1}")

@@ -275,7 +275,7 @@ def find_valve_centre(probe: ValveProbe, search: ValveSearch, step: str = "valve
     state = {"command": search.nominal_counts}
     edges = {}
     for side in (+1, -1):
-        for attempt in range(search.retries + 1):
+        for _attempt in range(search.retries + 1):
             try:
                 edges[side] = _find_edge(probe, search, side, state, step, say)
                 break

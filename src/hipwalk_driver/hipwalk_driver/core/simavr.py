@@ -10,9 +10,9 @@ period it sets the ADC inputs from the plant, lets the AVR run that
 period's 16 000 cycles, reads back the MCP4922 words the firmware wrote over
 SPI (the valve output, seen on the simulated bus, not in the firmware's
 report) and advances the plant one period with the newest DAC value held.
-The plant is the emulator's (:meth:`ArduinoEmulator.sample_counts` and
-:meth:`~ArduinoEmulator.advance_plant`: hipwalk_sim's SimulatedLeg, the
-inverse calibration, the cylinder's end caps), not a copy.
+The plant is the one the emulator stands on
+(:class:`~hipwalk_driver.core.arduino_rig.ArduinoRig`: hipwalk_sim's
+SimulatedLeg, the inverse calibration, the cylinder's end caps), not a copy.
 
 The simulated clock runs no faster than the wall clock (``realtime=True``):
 the host then sees the board's timing when simavr keeps up, and a slower
@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import select
 import signal
 import struct
 import subprocess
@@ -36,6 +35,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hipwalk_driver.core import codec
+from hipwalk_driver.core.host_lockstep import HostSilence
+from hipwalk_driver.core.pty_port import publish_link, read_available, remove_link
 
 F_CPU_HZ = 16_000_000
 CMD_RUN = 1
@@ -43,8 +44,6 @@ CMD_QUIT = 2
 _REQUEST = struct.Struct("<II16H")
 _REPLY = struct.Struct("<QIIQQIIQQQQHBBQQI")
 _EVENT = struct.Struct("<QH")
-#: Host lockstep: a host that has not answered for this long (s of waiting) has gone.
-HOST_GONE_S = 10.0
 #: simavr's cpu states (sim_avr.h) that end a run.
 CPU_DONE, CPU_CRASHED = 6, 7
 
@@ -137,7 +136,7 @@ class SimavrHarness:
         n_events = fields[2]
         self.state = HarnessState(fields[0], fields[1], *fields[3:])
         writes = []
-        for i in range(n_events):
+        for _ in range(n_events):
             cycle, word = _EVENT.unpack(self._read(_EVENT.size))
             writes.append(DacWrite(cycle, word >> 15, word & 0x0FFF))
         if self.state.cpu_state in (CPU_DONE, CPU_CRASHED):
@@ -178,12 +177,12 @@ class SimavrCounters:
 
 
 class SimavrArduino:
-    """The firmware binary under simavr with the emulator's plant behind it, in lockstep.
+    """The firmware binary under simavr with the rig's plant behind it, in lockstep.
 
     Parameters
     ----------
     config, driver
-        As for :class:`~hipwalk_driver.core.emulator.ArduinoEmulator` (the plant's and the
+        As for :class:`~hipwalk_driver.core.arduino_rig.ArduinoRig` (the plant's and the
         calibration's YAML).
     board : {"uno", "mega"}
         Which build to run (Uno: 1 leg, Mega 2560: 2 legs).
@@ -197,15 +196,16 @@ class SimavrArduino:
 
     def __init__(self, config, driver, board: str = "uno", build: str | Path | None = None,
                  link: str | Path | None = None, adc_source=None) -> None:
-        from hipwalk_driver.core.emulator import ArduinoEmulator
+        # Not at import: flash takes BOARDS from here and needs no plant (nor numba).
+        from hipwalk_driver.core.arduino_rig import ArduinoRig
 
         mcu, n_legs, cs = BOARDS[board]
         build = Path(build) if build is not None else default_build()
         self.board, self.mcu, self.n_legs = board, mcu, n_legs
         self.period_us = round(config.control.period_s * 1e6)
         self.cycles_per_period = F_CPU_HZ * self.period_us // 1_000_000
-        # The emulator's plant (never its pty, its supervisor or its clock).
-        self.rig = ArduinoEmulator(config, driver, n_legs=n_legs)
+        # The plant, its sensors and its valve, as the Arduino sees them.
+        self.rig = ArduinoRig(config, driver, n_legs)
         self._adc_source = adc_source
         self._adc: list[int] = []
         self.harness = SimavrHarness(build / "hipwalk_simavr", build / board / "hipwalk_arduino.elf",
@@ -216,10 +216,7 @@ class SimavrArduino:
         self.counters = SimavrCounters()
         self.link = Path(link) if link is not None else None
         if self.link is not None:
-            temporary = self.link.with_name(self.link.name + ".new")
-            temporary.unlink(missing_ok=True)
-            os.symlink(self.harness.pty, temporary)
-            os.replace(temporary, self.link)
+            publish_link(self.link, self.harness.pty)
 
     @property
     def port(self) -> str:
@@ -282,11 +279,12 @@ class SimavrArduino:
         host's answer, a command frame, before the simulated clock goes on,
         so the loop closes within one simulated period whatever the host's
         load, and a host whose controllers are still starting costs only
-        simulated milliseconds. A host silent for HOST_GONE_S of waiting has
+        simulated milliseconds. A host silent for
+        :data:`~hipwalk_driver.core.host_lockstep.HOST_GONE_S` of waiting has
         gone: no more waiting until it speaks again.
         """
         command_bytes = codec.wire_size(codec.COMMAND_TYPE, self.n_legs)
-        silent_s = 0.0
+        silence = HostSilence()
         start = time.monotonic()
         end_cycle = None if seconds is None else self.harness.state.cycle + int(seconds * F_CPU_HZ)
         listener = os.open(self.harness.pty, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
@@ -297,13 +295,13 @@ class SimavrArduino:
                 self.step()
                 state = self.harness.state
                 if state.rx_bytes > received:
-                    silent_s = 0.0
-                if (host_lockstep_s > 0 and listener is None and silent_s < HOST_GONE_S
+                    silence.spoke()
+                if (host_lockstep_s > 0 and listener is None and not silence.gone
                         and state.tx_frames > frames):
                     if self.wait_for_host(command_bytes, host_lockstep_s):
                         self.counters.host_waits += 1
                     else:
-                        silent_s += host_lockstep_s
+                        silence.missed(host_lockstep_s)
                         self.counters.host_missed += 1
                 if listener is not None:
                     if self.harness.state.rx_bytes:
@@ -322,24 +320,7 @@ class SimavrArduino:
 
     def close(self) -> None:
         self.harness.close()
-        if self.link is not None and self.link.is_symlink():
-            self.link.unlink(missing_ok=True)
-
-
-def read_available(fd: int, timeout_s: float = 0.0) -> bytes:
-    """Everything readable on ``fd`` now (waiting at most ``timeout_s`` for the first byte)."""
-    chunks = []
-    wait = timeout_s
-    while select.select([fd], [], [], wait)[0]:
-        try:
-            data = os.read(fd, 4096)
-        except BlockingIOError:
-            break
-        if not data:
-            break
-        chunks.append(data)
-        wait = 0.0
-    return b"".join(chunks)
+        remove_link(self.link)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -351,7 +332,8 @@ def main(argv: list[str] | None = None) -> int:
         description="Run the compiled hipwalk firmware under simavr on a pty, with the plant behind it "
                     "(lockstep, the simulated clock paced to the wall clock).")
     parser.add_argument("--board", choices=sorted(BOARDS), default="uno")
-    parser.add_argument("--build", help=f"build folder of make -C firmware avr harness (default {default_build()})")
+    parser.add_argument("--build", help=f"build folder of make -C firmware avr harness "
+                                        f"(default {default_build()})")
     parser.add_argument("--link", help="symlink to the pty (e.g. /tmp/hipwalk_avr)")
     parser.add_argument("--seconds", type=float, help="stop after this much simulated time")
     parser.add_argument("--driver-config", help="driver.yaml (default: the installed one)")

@@ -43,12 +43,12 @@ standard ``~/change_state`` service):
 * cleanup / shutdown: safe state, port closed.
 
 Inside the configured states the link has its own explicit states
-(:class:`hipwalk_driver.core.link.LinkState`: disconnected -> identifying ->
+(:class:`hipwalk_driver.core.link_status.LinkState`: disconnected -> identifying ->
 waiting -> streaming, stalled; refused when the firmware's identity is not
 this host's protocol version, leg count or ``driver.firmware_build_id``),
 reported in the diagnostics. Unplugging the port is
 logged, reported as ERROR and retried with backoff; streaming resumes when
-the port is back, without a restart. Stamps: see :mod:`hipwalk_driver.core.link`.
+the port is back, without a restart. Stamps: see :mod:`hipwalk_driver.core.link_clock`.
 """
 from __future__ import annotations
 
@@ -70,7 +70,9 @@ from hipwalk_control.ros.node_util import WriterWatch, run_node, to_stamp
 from hipwalk_control.core.params import Config, ConfigError, kernel_params
 from hipwalk_control.ros.ros_params import ConfigParameters
 from hipwalk_driver.core import calibration as cal
-from hipwalk_driver.core.link import LinkState, SerialLink, diagnose
+from hipwalk_driver.core.link import SerialLink
+from hipwalk_driver.core.link_diagnosis import diagnose
+from hipwalk_driver.core.link_status import LinkState
 from hipwalk_msgs.msg import HipSensors, ValveCommand
 
 SECTIONS = ("actuator", "control")

@@ -157,8 +157,9 @@ class RigLink:
             with self._lock:
                 got = len(self._frames)
             snapshot = self.link.snapshot()
+            error = f": {snapshot.last_error}" if snapshot.last_error else ""
             raise Refused(f"{step}: only {got} of {samples} samples in {timeout_s:.0f} s (link "
-                          f"{snapshot.state.value}{': ' + snapshot.last_error if snapshot.last_error else ''})")
+                          f"{snapshot.state.value}{error})")
         with self._lock:
             frames, self._frames = self._frames, None
         return frames
