@@ -554,7 +554,7 @@ class SerialLink:
                 enable = False
             elif problem:
                 self.counters.commands_clamped += 1
-            self._commands.set(leg, value, enable, self._monotonic() if enable else 0.0)
+            self._commands.set(leg, value, enable, self._monotonic() if enable else None)
             frame = self._commands.frame((1 << leg) if enable else 0,
                                          self._sequence.wire_seq(sequence), config)
         unsent = self._write(codec.encode(frame))

@@ -52,8 +52,9 @@ class LegCommands:
         self._config_seq = (self._config_seq + 1) & _U32
         return codec.ConfigFrame(self._config_seq, watchdog_ms, period_us, self._config_legs)
 
-    def set(self, leg: int, current_a: float | None, enable: bool, now_s: float) -> None:
-        """Leg ``leg`` commanded ``current_a`` (A; None: none), enabled or not, at ``now_s``."""
+    def set(self, leg: int, current_a: float | None, enable: bool, now_s: float | None) -> None:
+        """Leg ``leg`` commanded ``current_a`` (A; None: none), enabled or not; ``now_s``:
+        the link clock (s) of an enabled (fresh) command."""
         self.enabled[leg] = bool(enable)
         self.current_a[leg] = current_a if enable else None
         if enable:
