@@ -2,7 +2,7 @@
 
 The tests pass ``source_tree.CONFIG_DIR`` to the loaders themselves; the
 processes and tools they start resolve the folder like any node
-(hipwalk_control/core/config_location.py), so the same folder is named to
+(hipwalk_control/ros/config_location.py), so the same folder is named to
 them through ``HIPWALK_CONFIG_DIR``.
 """
 from __future__ import annotations

@@ -57,7 +57,7 @@ def main(argv=None) -> int:
     import numpy as np
 
     from hipwalk_control.core.config import load_config
-    from hipwalk_control.core.config_location import config_dir
+    from hipwalk_control.ros.config_location import config_dir
     from hipwalk_sim.core import closed_loop as cl
     from hipwalk_sim.core import draws as dr
 

@@ -15,3 +15,6 @@ REPOSITORY = Path(__file__).resolve().parents[1]
 CONFIG_DIR = REPOSITORY / "src" / "hipwalk_bringup" / "config"
 #: The generated parameter reference.
 PARAMETERS_DOC = REPOSITORY / "docs" / "parameters.md"
+#: The driver's configuration file and calibrate's settings in that folder.
+DRIVER_FILE = CONFIG_DIR / "driver.yaml"
+CALIBRATE_FILE = CONFIG_DIR / "calibrate.yaml"

@@ -21,6 +21,7 @@ from hipwalk_driver.core.calibration import load_driver_config
 from hipwalk_msgs.msg import HipSensors
 
 from graph import wait_until
+from source_tree import DRIVER_FILE
 
 LINK_STATUS = "arduino_driver: serial link"
 GOOD_COUNTS = (512, 512, 512, 512)
@@ -101,7 +102,7 @@ def test_driver_refuses_out_of_range_counts_and_duplicates_and_reports_them(proc
     sequences = [s.sequence for s in samples]
     assert len(set(sequences)) == len(sequences), "a duplicate was published"
     assert not [k for k in sequences if k % 10 == 5], "an out-of-range frame was published"
-    highest = load_driver_config().calibration[0].to_si((1023,) * 4)
+    highest = load_driver_config(DRIVER_FILE).calibration[0].to_si((1023,) * 4)
     assert all(s.chamber_1_pressure_pa <= highest[0] for s in samples)
     reported = streaming_reports(link_status)
     assert reported[-1].level[0] == 1, [s.message for s in link_status]  # WARN, not ERROR

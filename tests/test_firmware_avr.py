@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from graph import ROOT
+from source_tree import DRIVER_FILE
 
 FIRMWARE = ROOT / "firmware"
 BUILD = ROOT / "build" / "firmware"
@@ -129,7 +130,8 @@ class FirmwareOnSimavr:
         from hipwalk_driver.core.calibration import load_driver_config
         from hipwalk_driver.core.simavr import SimavrArduino
 
-        self.arduino = SimavrArduino(load_config(CONFIG_DIR), load_driver_config(), board=board.name,
+        self.arduino = SimavrArduino(load_config(CONFIG_DIR), load_driver_config(DRIVER_FILE),
+                                     board=board.name,
                                      build=BUILD, adc_source=lambda period: adc_counts)
         self.fd = os.open(self.arduino.harness.pty, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         tty.setraw(self.fd)

@@ -172,19 +172,19 @@ class LinkOnSimavr:
 
     def __init__(self, tmp_path: Path, firmware_build_id: str) -> None:
         from hipwalk_control.core.config import load_config
-        from source_tree import CONFIG_DIR
+        from source_tree import CONFIG_DIR, DRIVER_FILE
         from hipwalk_driver.core.calibration import load_driver_config
         from hipwalk_driver.core.link import SerialLink
         from hipwalk_driver.core.simavr import SimavrArduino
 
         config = load_config(CONFIG_DIR)
-        self.arduino = SimavrArduino(config, load_driver_config(), board="uno", build=BUILD,
+        self.arduino = SimavrArduino(config, load_driver_config(DRIVER_FILE), board="uno", build=BUILD,
                                      link=tmp_path / "avr")
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self.arduino.run,
                                         kwargs={"stop": self._stop.is_set}, daemon=True)
         self._thread.start()
-        driver = dataclasses.replace(load_driver_config(), port=str(tmp_path / "avr"),
+        driver = dataclasses.replace(load_driver_config(DRIVER_FILE), port=str(tmp_path / "avr"),
                                      firmware_build_id=firmware_build_id)
         self.samples = []
         self.logs = []

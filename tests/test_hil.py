@@ -42,6 +42,7 @@ from hipwalk_driver.core.calibration import load_driver_config
 from hipwalk_msgs.msg import HipTorque
 
 from graph import Processes, call_until_answered, wait_until
+from source_tree import DRIVER_FILE
 
 #: The emulator's --host-lockstep: each period held at most this long (s of wall clock) for
 #: the driver's answer; well below the driver's stall timeout and the controllers' sensor
@@ -494,7 +495,7 @@ def check_safe_bound(event: dict, label: str, graph: Graph, controllers_may_prec
     sensor timeout, 0.1 s on the host's wall clock) can reach the Arduino; it comes first
     only if the emulator ran at less than half real time meanwhile (never seen). That is
     safe earlier, still within the bound, and recorded as such."""
-    watchdog_ms = load_driver_config().watchdog_ms
+    watchdog_ms = load_driver_config(DRIVER_FILE).watchdog_ms
     period_ms = 1.0
     graph.measured[f"{label}_safe_after_last_command_ms"] = round(event["elapsed_ms"], 3)
     graph.measured[f"{label}_safe_after_last_command_wall_ms"] = round(event["elapsed_wall_ms"], 3)
@@ -576,7 +577,7 @@ def test_deactivating_the_driver_makes_the_valve_safe_at_once(graph):
         # Cleared enable bits, not the watchdog: before the watchdog would have tripped
         # (emulator clock; the wall figure includes the service round trip).
         assert event["reason"] == "disabled"
-        assert event["elapsed_ms"] < load_driver_config().watchdog_ms
+        assert event["elapsed_ms"] < load_driver_config(DRIVER_FILE).watchdog_ms
         graph.measured["deactivate_safe_after_last_command_ms"] = round(event["elapsed_ms"], 3)
         graph.measured["deactivate_request_to_safe_wall_ms"] = round(
             (event["wall_ns"] - sent_ns) * 1e-6, 3)
@@ -591,7 +592,7 @@ def test_deactivating_the_driver_makes_the_valve_safe_at_once(graph):
 
 def test_every_safe_transition_of_the_run_is_explained_and_within_the_bound(graph):
     """The events file: each watchdog transition in (watchdog, watchdog + one period]."""
-    watchdog_ms = load_driver_config().watchdog_ms
+    watchdog_ms = load_driver_config(DRIVER_FILE).watchdog_ms
     safe = [e for e in graph.events() if e["event"] == "safe"]
     trips = [e for e in safe if e["reason"] == "watchdog"]
     graph.measured["watchdog_trips_ms"] = [round(e["elapsed_ms"], 3) for e in trips]

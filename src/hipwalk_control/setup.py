@@ -24,6 +24,7 @@ setup(
             "force_node = hipwalk_control.ros.force_node:main",
             "controllers_node = hipwalk_control.ros.controllers_node:main",
             "parameters_doc = hipwalk_control.tools.parameters_doc:main",
+            "passive_gait = hipwalk_control.tools.passive_gait:main",
         ],
     },
 )

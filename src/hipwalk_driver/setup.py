@@ -22,7 +22,7 @@ setup(
         "console_scripts": [
             "driver_node = hipwalk_driver.ros.driver_node:main",
             "arduino_emulator = hipwalk_driver.tools.arduino_emulator:main",
-            "arduino_simavr = hipwalk_driver.core.simavr:main",
+            "arduino_simavr = hipwalk_driver.tools.arduino_simavr:main",
             "flash = hipwalk_driver.tools.flash:main",
             "calibrate = hipwalk_driver.tools.calibrate:main",
         ],

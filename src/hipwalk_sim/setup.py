@@ -20,7 +20,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "offline_sim = hipwalk_sim.core.offline:main",
+            "offline_sim = hipwalk_sim.tools.offline_sim:main",
             "sim_node = hipwalk_sim.ros.sim_node:main",
         ],
     },

@@ -9,7 +9,7 @@ import pytest
 
 import cdr_samples
 from hipwalk_bringup.ros import bag_topics, bag_writer
-from hipwalk_bringup.tools import report
+from hipwalk_bringup.tools import report, report_runs
 from hipwalk_control.core.config import load_config
 from hipwalk_control.core.params import flatten
 from source_tree import CONFIG_DIR
@@ -82,7 +82,7 @@ def synthetic_bag(tmp_path_factory):
 
 def test_metrics_agree_with_the_definitions(synthetic_bag):
     path, cfg, a = synthetic_bag
-    run = report.load_run(path, settle_s=SETTLE_S)
+    run = report_runs.load_run(path, settle_s=SETTLE_S)
     m = run.metrics[""]
     kept = np.array([k not in DROPPED for k in range(N)])
     t = a["t"][kept]
@@ -116,7 +116,7 @@ def test_metrics_agree_with_the_definitions(synthetic_bag):
 
 def test_topic_statistics(synthetic_bag):
     path, _, _ = synthetic_bag
-    run = report.load_run(path, settle_s=SETTLE_S)
+    run = report_runs.load_run(path, settle_s=SETTLE_S)
     sensors = run.topics["/hip/sensors"]
     assert sensors["messages"] == N - len(DROPPED)
     assert sensors["missing"] == len(DROPPED) and sensors["duplicates"] == 0
@@ -138,7 +138,7 @@ def test_report_command_writes_figures_and_tables(synthetic_bag, tmp_path, capsy
     for name in ("tracking.png", "torque.png", "s.png", "force.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     data = json.loads((out / "metrics.json").read_text())
-    run = report.load_run(path, settle_s=SETTLE_S)
+    run = report_runs.load_run(path, settle_s=SETTLE_S)
     assert data["runs"][0]["metrics"][""]["rms_error_rad"] == pytest.approx(
         run.metrics[""]["rms_error_rad"])
     assert "## Messages per topic" in (out / "metrics.md").read_text()

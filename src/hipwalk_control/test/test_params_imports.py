@@ -1,68 +1,20 @@
-"""The configuration modules: no import cycle (lazy imports counted), no folder discovery."""
+"""The configuration: the loader takes its folder, one module resolves it (cycles: tests/test_layout.py)."""
 from __future__ import annotations
 
-import ast
 from pathlib import Path
 
 import pytest
 
 import hipwalk_control
-from hipwalk_control.core import config_location, params
+from hipwalk_control.core import params
+from hipwalk_control.ros import config_location
 from hipwalk_control.core.config import load_config
-from hipwalk_control.core.passive_gait import main as passive_gait_main
+from hipwalk_control.tools.passive_gait import main as passive_gait_main
 from hipwalk_control.ros.ros_params import descriptor, field_spec
 from hipwalk_control.core.config import read_schema
 from source_tree import CONFIG_DIR
 
 PACKAGE = Path(hipwalk_control.__file__).resolve().parent
-
-
-def _imports(path: Path) -> set[str]:
-    """Every hipwalk_control module ``path`` imports, at the top or inside a function."""
-    found = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            found.add(node.module)
-            found.update(f"{node.module}.{alias.name}" for alias in node.names)
-        elif isinstance(node, ast.Import):
-            found.update(alias.name for alias in node.names)
-    return found
-
-
-def _graph() -> dict[str, set[str]]:
-    modules = {"hipwalk_control." + ".".join(p.relative_to(PACKAGE).with_suffix("").parts): p
-               for p in PACKAGE.rglob("*.py") if p.name != "__init__.py"}
-    return {name: {m for m in _imports(path) if m in modules and m != name}
-            for name, path in modules.items()}
-
-
-def test_no_module_of_hipwalk_control_is_in_an_import_cycle():
-    graph = _graph()
-    # Depth-first search for a back edge; the path names the cycle.
-    state: dict[str, int] = {}
-
-    def visit(name: str, path: list[str]) -> None:
-        state[name] = 1
-        for target in sorted(graph[name]):
-            if state.get(target) == 1:
-                cycle = path[path.index(target):] + [target] if target in path else [name, target]
-                pytest.fail("import cycle: " + " -> ".join(cycle))
-            if target not in state:
-                visit(target, path + [target])
-        state[name] = 2
-
-    for name in sorted(graph):
-        if name not in state:
-            visit(name, [name])
-
-
-def test_params_knows_nothing_of_the_gait_solver_or_of_ros():
-    graph = _graph()
-    for name in ("params", "param_schema", "rcl_values", "config_location"):
-        targets = graph[f"hipwalk_control.core.{name}"]
-        assert "hipwalk_control.core.passive_gait" not in targets, name
-        assert not any(".ros." in t or ".tools." in t for t in targets), name
-        assert "rclpy" not in _imports(PACKAGE / "core" / f"{name}.py")
 
 
 def test_the_loader_takes_the_folder_and_looks_for_none():

@@ -7,13 +7,13 @@ import pytest
 
 from hipwalk_control.core.config import load_config
 from hipwalk_control.core.params import ConfigError
-from source_tree import CONFIG_DIR
+from source_tree import CONFIG_DIR, DRIVER_FILE
 from hipwalk_driver.core import calibration as cal
 from hipwalk_driver.core.calibration import load_driver_config, sanitize_current
 
 
 def test_driver_yaml_loads_with_two_leg_slots_and_the_documented_failsafe():
-    config = load_driver_config()
+    config = load_driver_config(DRIVER_FILE)
     assert len(config.calibration) == 2
     assert config.watchdog_ms == 50
     assert config.baud == 1_000_000
@@ -22,7 +22,7 @@ def test_driver_yaml_loads_with_two_leg_slots_and_the_documented_failsafe():
 
 def test_every_driver_key_has_a_description():
     comments = cal.yaml_comments()
-    flat = cal.flatten(cal.load_driver_sections())
+    flat = cal.flatten(cal.load_driver_sections(DRIVER_FILE))
     top_level = [k for k in flat if k.count(".") == 1]
     assert top_level and all(k in comments for k in top_level), set(top_level) - set(comments)
 
@@ -37,7 +37,7 @@ def test_every_driver_key_has_a_description():
 ])
 def test_invalid_values_are_refused_with_their_reason(override, words):
     with pytest.raises(ConfigError, match=words):
-        load_driver_config(overrides=override)
+        load_driver_config(DRIVER_FILE, overrides=override)
 
 
 def test_unknown_and_missing_keys_are_errors(tmp_path):
@@ -54,7 +54,7 @@ def test_unknown_and_missing_keys_are_errors(tmp_path):
 
 
 def test_sensor_calibration_round_trips_every_count_and_matches_the_simulated_adc():
-    leg = load_driver_config().calibration[0]
+    leg = load_driver_config(DRIVER_FILE).calibration[0]
     sensors = load_config(CONFIG_DIR).sensors
     top = 2 ** sensors.adc_bits - 1
     for counts in (0, 1, 511, 512, top):
@@ -70,7 +70,7 @@ def test_sensor_calibration_round_trips_every_count_and_matches_the_simulated_ad
 
 
 def test_valve_calibration_maps_the_current_loop_onto_the_dac():
-    config = load_driver_config()
+    config = load_driver_config(DRIVER_FILE)
     valve = config.calibration[0].valve
     # 4..20 mA onto 0..4095: 12 mA is 2047.5 counts, rounded half up to 2048.
     assert valve.to_counts(0.004, 12) == 0
@@ -93,7 +93,7 @@ def test_valve_calibration_maps_the_current_loop_onto_the_dac():
     (-math.inf, (None, "non-finite")),
 ])
 def test_commands_are_clamped_or_refused(current, expected):
-    assert sanitize_current(current, load_driver_config()) == expected
+    assert sanitize_current(current, load_driver_config(DRIVER_FILE)) == expected
 
 
 def test_the_baud_rate_must_carry_1khz_frames_with_margin():

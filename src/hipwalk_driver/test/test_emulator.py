@@ -10,16 +10,19 @@ import pytest
 from hipwalk_control.core.geometry import piston_position
 from hipwalk_control.core.config import load_config
 from hipwalk_control.core.params import kernel_params
-from source_tree import CONFIG_DIR
+from source_tree import CONFIG_DIR, DRIVER_FILE
 from hipwalk_driver.core import codec, host_lockstep
 from hipwalk_driver.core.calibration import load_driver_config
 from hipwalk_driver.core.emulator import ArduinoEmulator
+
+CONFIG = load_config(CONFIG_DIR)
+DRIVER = load_driver_config(DRIVER_FILE)
 
 
 @pytest.fixture
 def emulator(tmp_path):
     records = []
-    emu = ArduinoEmulator(load_config(CONFIG_DIR), load_driver_config(), n_legs=1, link=tmp_path / "ard",
+    emu = ArduinoEmulator(CONFIG, DRIVER, n_legs=1, link=tmp_path / "ard",
                           start_us=(1 << 32) - 2000, on_record=records.append)
     emu.open_port()
     emu.records = records
@@ -111,7 +114,7 @@ def test_control_commands_switch_the_faults(emulator):
 # --- host lockstep -------------------------------------------------------------------
 
 def test_an_answer_needs_a_fresh_set_point_for_every_leg_the_host_enables(tmp_path):
-    emu = ArduinoEmulator(load_config(CONFIG_DIR), load_driver_config(), n_legs=2, host_lockstep_s=0.05)
+    emu = ArduinoEmulator(CONFIG, DRIVER, n_legs=2, host_lockstep_s=0.05)
 
     def answered(*frames: codec.CommandFrame) -> bool:
         return host_lockstep.answered(frames, 7, emu.n_legs)
@@ -126,7 +129,7 @@ def test_an_answer_needs_a_fresh_set_point_for_every_leg_the_host_enables(tmp_pa
     assert answered(codec.ConfigFrame(1, 50, 1000, ((0, 0, 4095),) * 2),
                     codec.CommandFrame(7, 1, 0b10, 0b10, (0, 0)))
     with pytest.raises(ValueError):
-        ArduinoEmulator(load_config(CONFIG_DIR), load_driver_config(), host_lockstep_s=-1.0)
+        ArduinoEmulator(CONFIG, DRIVER, host_lockstep_s=-1.0)
 
 
 def test_host_lockstep_holds_the_clock_for_each_answer_and_stalls_on_the_emulator_clock(
@@ -135,7 +138,7 @@ def test_host_lockstep_holds_the_clock_for_each_answer_and_stalls_on_the_emulato
 
     records = []
     # Held at most 5 s per period: no wait below can outlast it, however loaded the machine.
-    emu = ArduinoEmulator(load_config(CONFIG_DIR), load_driver_config(), n_legs=1, link=tmp_path / "ard",
+    emu = ArduinoEmulator(CONFIG, DRIVER, n_legs=1, link=tmp_path / "ard",
                           host_lockstep_s=5.0, on_record=records.append)
     port = emu.start()
     host = os.open(port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)

@@ -22,7 +22,7 @@ import pytest
 import serial
 
 from hipwalk_control.core.config import load_config
-from source_tree import CONFIG_DIR
+from source_tree import CONFIG_DIR, DRIVER_FILE
 from hipwalk_driver.core import codec
 from hipwalk_driver.core.calibration import load_driver_config
 from hipwalk_driver.core.emulator import ArduinoEmulator
@@ -47,7 +47,7 @@ def wait_for(predicate, timeout_s: float, what: str) -> None:
 class Rig:
     def __init__(self, tmp_path, start_us: int = 0) -> None:
         self.config = load_config(CONFIG_DIR)
-        driver = load_driver_config()
+        driver = load_driver_config(DRIVER_FILE)
         self.emulator = ArduinoEmulator(self.config, driver, n_legs=2,
                                         link=tmp_path / "arduino", start_us=start_us)
         self.samples = []
@@ -376,7 +376,7 @@ class Stream:
 
     def __init__(self, n_legs: int = 1) -> None:
         self.t_s = 1000.0
-        self.driver = dataclasses.replace(load_driver_config(), port="/dev/scripted",
+        self.driver = dataclasses.replace(load_driver_config(DRIVER_FILE), port="/dev/scripted",
                                           stall_timeout_ms=60_000.0)
         self.ports: list[ScriptedPort] = []
         self.samples = []
@@ -625,7 +625,7 @@ class Unidentified(Stream):
 
     def __init__(self, firmware_build_id: str = "", identity_timeout_ms: float = 3000.0) -> None:
         self.t_s = 1000.0
-        self.driver = dataclasses.replace(load_driver_config(), port="/dev/scripted",
+        self.driver = dataclasses.replace(load_driver_config(DRIVER_FILE), port="/dev/scripted",
                                           stall_timeout_ms=60_000.0,
                                           firmware_build_id=firmware_build_id,
                                           identity_timeout_ms=identity_timeout_ms)
@@ -702,7 +702,7 @@ def test_no_identity_within_the_timeout_is_refused_and_the_request_repeated():
 
 def test_the_emulator_answers_the_identity_and_a_refused_one_keeps_its_valves_safe(tmp_path):
     config = load_config(CONFIG_DIR)
-    driver = load_driver_config()
+    driver = load_driver_config(DRIVER_FILE)
     emulator = ArduinoEmulator(config, driver, n_legs=1, link=tmp_path / "arduino")
     emulator.identity = codec.IdentityFrame(2, codec.BOARD_OTHER, 1, 0)
     port = emulator.start()

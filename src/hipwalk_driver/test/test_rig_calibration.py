@@ -7,14 +7,14 @@ import yaml
 
 from hipwalk_control.core import params as P
 from hipwalk_control.core.config import load_config
-from source_tree import CONFIG_DIR
+from source_tree import CALIBRATE_FILE, CONFIG_DIR, DRIVER_FILE
 from hipwalk_driver.core import calibration as cal
 from hipwalk_driver.core import rig_calibration as rc
 from hipwalk_driver.tools.calibrate import (ANGLE_UNITS, PRESSURE_UNITS, LegResult,
                                       calibration_document, checked_config, parse_quantity)
 from hipwalk_driver.core.emulator import ArduinoEmulator
 
-SETTINGS = rc.load_settings()
+SETTINGS = rc.load_settings(CALIBRATE_FILE)
 
 
 def _point(step, mean, noise=0.3, n=1000):
@@ -137,17 +137,17 @@ def test_the_file_is_a_parameters_file_whose_record_no_loader_refuses(tmp_path):
     load_config(CONFIG_DIR, extra_files=[path])
     # As the driver node takes it: every driver.yaml key a parameter, the file's values
     # replacing theirs one by one (leg slot 1, not in the file, keeps driver.yaml's).
-    section = cal.load_driver_sections()
+    section = cal.load_driver_sections(DRIVER_FILE)
     for dotted, value in cal.flatten(P.load_sections([path])["driver"]).items():
         P.apply_override(section, dotted.split(".", 1)[1], value)
     config = cal.driver_config_from_section(section)
     assert config.calibration[0].knee_angle.gain == 0.0027
     assert config.calibration[0].valve.offset == -830.0
-    assert config.calibration[1] == cal.load_driver_config().calibration[1]
+    assert config.calibration[1] == cal.load_driver_config(DRIVER_FILE).calibration[1]
 
 
 def test_a_measured_valve_the_dac_cannot_serve_is_refused():
-    base = cal.load_driver_sections()
+    base = cal.load_driver_sections(DRIVER_FILE)
     checked_config(base, [_leg(valve_offset=-1023.75, valve_gain=255937.5)])
     with pytest.raises(Exception, match="not a valid driver configuration.*outside the 12-bit"):
         checked_config(base, [_leg(valve_offset=-1011.0, valve_gain=255937.5)])
@@ -155,7 +155,7 @@ def test_a_measured_valve_the_dac_cannot_serve_is_refused():
 
 def test_the_emulator_takes_the_rig_actions_of_the_calibration(tmp_path):
     config = load_config(CONFIG_DIR)
-    driver = cal.load_driver_config()
+    driver = cal.load_driver_config(DRIVER_FILE)
     emu = ArduinoEmulator(config, driver, n_legs=1)
     leg = driver.calibration[0]
 
@@ -195,7 +195,7 @@ def test_with_driver_yamls_calibration_the_emulators_one_adc_is_the_sims():
     from hipwalk_sim.core.simulated_leg import SimulatedLeg
 
     config = load_config(CONFIG_DIR)
-    leg = cal.load_driver_config().calibration[0]
+    leg = cal.load_driver_config(DRIVER_FILE).calibration[0]
     quantised, analog = SimulatedLeg(config, 5), SimulatedLeg(config, 5)
     for _ in range(2000):
         x, knee, p1, p2 = quantised.sample()

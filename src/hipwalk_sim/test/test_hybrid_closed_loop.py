@@ -13,7 +13,7 @@ import pytest
 from hipwalk_control.core.config import load_config
 from source_tree import CONFIG_DIR
 from hipwalk_sim.core.closed_loop import run_closed_loop
-from hipwalk_sim.core.offline import main as offline_main
+from hipwalk_sim.tools.offline_sim import main as offline_main
 
 DURATION_S = 6.0
 SETTLE_S = 2.0

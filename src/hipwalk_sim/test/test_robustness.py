@@ -10,7 +10,7 @@ from hipwalk_control.core.config import load_config
 from source_tree import CONFIG_DIR
 from hipwalk_sim.core import robustness
 from hipwalk_sim.core.closed_loop import DRAW_FIELDS
-from hipwalk_sim.core.offline import main as offline_main
+from hipwalk_sim.tools.offline_sim import main as offline_main
 
 N_DRAWS = 20
 

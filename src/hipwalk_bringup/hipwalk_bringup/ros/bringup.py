@@ -72,7 +72,7 @@ from hipwalk_control.ros import runtime
 from hipwalk_control.ros.install_paths import executable
 from hipwalk_control.ros.dds import choose_dds_transport, use_recording_profile
 from hipwalk_control.core.config import load_config
-from hipwalk_control.core.config_location import config_dir
+from hipwalk_control.ros.config_location import config_dir
 from hipwalk_control.core.params import GAIT_NAMES, MAX_RAMP_S, ConfigError
 from hipwalk_control.core.rcl_values import parameter_overrides
 

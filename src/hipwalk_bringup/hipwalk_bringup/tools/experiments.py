@@ -61,7 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     options = parse_args(sys.argv[1:] if argv is None else argv)
     from hipwalk_bringup.ros.children import start_process
     from hipwalk_control.ros.install_paths import executable
-    from hipwalk_bringup.tools.report import load_run, metrics_table, run_robustness, write_report
+    from hipwalk_bringup.tools.report import metrics_table, run_robustness, write_report
+    from hipwalk_bringup.tools.report_runs import load_run
 
     started = _dt.datetime.now()
     out = Path(options.out or Path("out") / "experiments" / f"{started:%Y-%m-%d_%H-%M-%S}")

@@ -3,7 +3,7 @@
 The folder (``src/hipwalk_bringup/config`` or its installed copy) is always
 passed in: this module never looks for it. The ROS nodes and the tools
 resolve it in one place,
-:func:`hipwalk_control.core.config_location.config_dir`.
+:func:`hipwalk_control.ros.config_location.config_dir`.
 
 Every value is checked against ``parameters.schema.yaml`` in the same folder
 (:mod:`hipwalk_control.core.param_schema`), and the schema against the
@@ -163,7 +163,7 @@ def load_config(config_dir: str | Path, overrides: Mapping[str, Any] | None = No
     config_dir : str or Path
         Folder holding robot.yaml, actuator.yaml, gains.yaml, gaits.yaml,
         sim.yaml and parameters.schema.yaml (the caller resolves it:
-        :func:`hipwalk_control.core.config_location.config_dir`).
+        :func:`hipwalk_control.ros.config_location.config_dir`).
     overrides : Mapping, optional
         Dotted keys to replace, e.g. ``{"gait.name": "brisk"}``.
     extra_files : list, optional

@@ -37,7 +37,7 @@ def choose_dds_transport(environ: dict[str, str] | None = None) -> str:
     every killed process stayed in /dev/shm (docs/SAFETY.md, "DDS
     transport").
     """
-    from hipwalk_control.core.config_location import config_dir
+    from hipwalk_control.ros.config_location import config_dir
 
     environ = os.environ if environ is None else environ
     if environ.get(DISCOVERY_RANGE_ENV, "").strip().upper() != "LOCALHOST":
@@ -61,7 +61,7 @@ RECORDING_PROFILE = "fastdds_recording.xml"
 
 def recording_profile() -> Path:
     """The installed Fast DDS profile of recorded runs."""
-    from hipwalk_control.core.config_location import config_dir
+    from hipwalk_control.ros.config_location import config_dir
 
     return config_dir() / RECORDING_PROFILE
 

@@ -5,7 +5,7 @@ parameter ``section.field`` with a descriptor made from its entry in
 ``parameters.schema.yaml`` (the one declaration: description and unit,
 constraints as text, and for a number of a flat section with a lower bound a
 floating-point range). Defaults come from the installed YAML files
-(:func:`hipwalk_control.core.config_location.config_dir`), so
+(:func:`hipwalk_control.ros.config_location.config_dir`), so
 ``--ros-args --params-file <yaml>`` and ``-p section.field:=value`` override
 them as usual.
 
@@ -26,7 +26,7 @@ from rclpy.parameter import Parameter
 
 from hipwalk_control.core import params as P
 from hipwalk_control.core.config import Schema, config_from_sections, read_schema
-from hipwalk_control.core.config_location import config_dir
+from hipwalk_control.ros.config_location import config_dir
 from hipwalk_control.core.param_schema import EACH_GAIT, FieldSpec
 
 #: Upper end of the range of a number bounded only below (rcl ranges are closed).

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from hipwalk_control.core.config import read_schema
-from hipwalk_control.core.config_location import config_dir
+from hipwalk_control.ros.config_location import config_dir
 from hipwalk_control.core.param_schema import EACH_GAIT, FieldSpec
 from hipwalk_control.core.params import CONFIG_FILES, ConfigError, load_sections
 

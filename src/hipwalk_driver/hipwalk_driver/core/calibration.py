@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from hipwalk_control.core import params as P
-from hipwalk_control.core.config_location import config_dir
 from hipwalk_control.core.params import ConfigError
 from hipwalk_control.core.safety import limit_current
 
@@ -323,28 +322,23 @@ def driver_config_from_section(values: Mapping[str, Any]) -> DriverConfig:
         raise ConfigError(f"section 'driver': {exc}") from exc
 
 
-def default_driver_file() -> Path:
-    """driver.yaml beside the other configuration files (see ``config_location.config_dir``)."""
-    return config_dir() / DRIVER_FILE
-
-
-def load_driver_sections(path: str | Path | None = None) -> dict[str, Any]:
-    """The ``driver`` section of ``path`` (default :func:`default_driver_file`) as a nested dict."""
-    path = Path(path) if path is not None else default_driver_file()
+def load_driver_sections(path: str | Path) -> dict[str, Any]:
+    """The ``driver`` section of the file ``path`` (a driver.yaml) as a nested dict."""
+    path = Path(path)
     _require(path.is_file(), f"missing driver configuration file {path}")
     sections = P.load_sections([path])
     _require(SECTION in sections, f"{path}: no '{SECTION}' section")
     return sections[SECTION]
 
 
-def load_driver_config(path: str | Path | None = None,
+def load_driver_config(path: str | Path,
                        overrides: Mapping[str, Any] | None = None) -> DriverConfig:
     """Load driver.yaml into a :class:`DriverConfig`.
 
     Parameters
     ----------
     path
-        The file; default :func:`default_driver_file`.
+        The file (the configuration folder's ``driver.yaml``, :data:`DRIVER_FILE`).
     overrides
         Keys below ``driver`` to replace, dotted, e.g. ``{"watchdog_ms": 20}``.
     """
@@ -372,9 +366,9 @@ def flatten(section: Mapping[str, Any], prefix: str = SECTION) -> dict[str, Any]
 _KEY = re.compile(r"^(?P<indent>\s*)(?P<key>[A-Za-z_][\w]*):(?P<rest>.*)$")
 
 
-def yaml_comments(path: str | Path | None = None) -> dict[str, str]:
+def yaml_comments(path: str | Path) -> dict[str, str]:
     """Dotted key -> the comment written beside it in driver.yaml (parameter descriptions)."""
-    path = Path(path) if path is not None else default_driver_file()
+    path = Path(path)
     comments: dict[str, str] = {}
     stack: list[tuple[int, str]] = []
     for line in path.read_text(encoding="utf-8").splitlines():

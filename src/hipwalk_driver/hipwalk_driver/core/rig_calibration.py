@@ -30,7 +30,6 @@ from typing import Callable, Protocol
 import numpy as np
 
 from hipwalk_control.core import params as P
-from hipwalk_control.core.config_location import config_dir
 from hipwalk_control.core.params import ConfigError
 
 SETTINGS_FILE = "calibrate.yaml"
@@ -82,9 +81,9 @@ class CalibrationSettings:
         return max(1, round(seconds * rate_hz))
 
 
-def load_settings(path: str | Path | None = None) -> CalibrationSettings:
-    """calibrate.yaml (default: beside the other configuration files) as :class:`CalibrationSettings`."""
-    path = Path(path) if path is not None else config_dir() / SETTINGS_FILE
+def load_settings(path: str | Path) -> CalibrationSettings:
+    """The file ``path`` (a calibrate.yaml, :data:`SETTINGS_FILE`) as :class:`CalibrationSettings`."""
+    path = Path(path)
     if not path.is_file():
         raise ConfigError(f"missing calibration settings file {path}")
     sections = P.load_sections([path])

@@ -71,6 +71,7 @@ from hipwalk_control.ros.stamps import to_stamp
 from hipwalk_control.ros.writer_watch import WriterWatch
 from hipwalk_control.core.params import Config, ConfigError, kernel_params
 from hipwalk_control.ros.ros_params import ConfigParameters
+from hipwalk_control.ros.config_location import config_file
 from hipwalk_driver.core import calibration as cal
 from hipwalk_driver.core.link import SerialLink
 from hipwalk_driver.core.link_diagnosis import diagnose
@@ -97,8 +98,8 @@ class DriverParameters:
         self._node = node
         self._check = check
         self._apply = apply
-        self._section = cal.load_driver_sections()
-        comments = cal.yaml_comments()
+        self._section = cal.load_driver_sections(config_file(cal.DRIVER_FILE))
+        comments = cal.yaml_comments(config_file(cal.DRIVER_FILE))
         self._names = list(cal.flatten(self._section))
         for dotted, default in cal.flatten(self._section).items():
             node.declare_parameter(dotted, default, ParameterDescriptor(

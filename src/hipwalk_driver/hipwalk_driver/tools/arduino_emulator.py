@@ -21,9 +21,9 @@ import sys
 from pathlib import Path
 
 from hipwalk_control.core.config import load_config
-from hipwalk_control.core.config_location import config_dir
+from hipwalk_control.ros.config_location import config_dir, config_file
 from hipwalk_control.core.params import ConfigError
-from hipwalk_driver.core.calibration import load_driver_config
+from hipwalk_driver.core.calibration import DRIVER_FILE, load_driver_config
 from hipwalk_driver.core.emulator import ArduinoEmulator
 
 
@@ -77,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
             events.flush()
 
     try:
-        emulator = ArduinoEmulator(load_config(config_dir()), load_driver_config(options.driver_config),
+        driver = load_driver_config(config_file(DRIVER_FILE, options.driver_config))
+        emulator = ArduinoEmulator(load_config(config_dir()), driver,
                                    n_legs=options.legs, link=options.link,
                                    start_us=options.start_us, seed=options.seed,
                                    on_event=lambda event: write(event.as_dict()), on_record=write,

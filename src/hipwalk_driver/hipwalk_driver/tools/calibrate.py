@@ -60,7 +60,7 @@ import serial
 import yaml
 
 from hipwalk_control.core.config import load_config
-from hipwalk_control.core.config_location import config_dir
+from hipwalk_control.ros.config_location import config_dir, config_file
 from hipwalk_control.core.params import Config, ConfigError
 from hipwalk_driver.core import calibration as cal
 from hipwalk_driver.core import codec
@@ -515,10 +515,10 @@ def check_port(port: str, baud: int) -> None:
 
 def run(options: argparse.Namespace, out: TextIO) -> int:
     config = load_config(config_dir())
-    base_path = options.driver_config or str(cal.default_driver_file())
+    base_path = str(config_file(cal.DRIVER_FILE, options.driver_config))
     base_section = cal.load_driver_sections(base_path)
     base = dataclasses.replace(cal.driver_config_from_section(base_section), port=options.port)
-    settings = rc.load_settings(options.settings)
+    settings = rc.load_settings(config_file(rc.SETTINGS_FILE, options.settings))
     if options.legs > len(base.calibration):
         raise Refused(f"--legs {options.legs}: {base_path} has {len(base.calibration)} leg slot(s)")
     check_port(options.port, base.baud)

@@ -39,7 +39,8 @@ import serial
 
 from hipwalk_control.core.params import ConfigError
 from hipwalk_driver.core import codec, identity
-from hipwalk_driver.core.calibration import load_driver_config
+from hipwalk_control.ros.config_location import config_file
+from hipwalk_driver.core.calibration import DRIVER_FILE, load_driver_config
 from hipwalk_driver.core.link import IDENTIFY_RETRY_S
 from hipwalk_driver.core.simavr import BOARDS, WORKSPACE, default_build
 
@@ -214,7 +215,7 @@ def run(options: argparse.Namespace) -> str:
     if not os.path.exists(options.port):
         raise Refused(f"port {options.port} does not exist (is the board plugged in?)")
     try:
-        driver = load_driver_config(options.driver_config)
+        driver = load_driver_config(config_file(DRIVER_FILE, options.driver_config))
     except ConfigError as exc:
         raise Refused(str(exc)) from exc
     settings = upload_settings(options.board)

@@ -24,7 +24,8 @@ from hipwalk_control.core.pneumatics import spool_from_current
 from hipwalk_sim.core.metrics import (MetricParams, accumulate, metrics_result, new_accumulator,
                                      peak_indicator)
 from hipwalk_sim.core.plant import (DTHETA1, P1, P2, SPOOL, THETA1, THETA2, PlantParams,
-                                    cylinder_force, plant_advance, plant_in_range)
+                                    cylinder_force, plant_advance)
+from hipwalk_sim.core.plant_range import plant_in_range
 from hipwalk_sim.core.sensors import sample_sensors
 
 

@@ -16,14 +16,14 @@ import numpy as np
 from hipwalk_control.core.params import Config, ConfigError, kernel_params
 from hipwalk_control.core.pneumatics import spool_from_current
 from hipwalk_control.core.geometry import piston_position
-from hipwalk_sim.core import plant
-from hipwalk_sim.core.plant import (DSPOOL, DTHETA1, P1, P2, THETA1, THETA2, new_plant, plant_advance,
-                               plant_in_range)
+from hipwalk_sim.core import plant_range
+from hipwalk_sim.core.plant import DSPOOL, DTHETA1, P1, P2, THETA1, THETA2, new_plant, plant_advance
+from hipwalk_sim.core.plant_range import plant_in_range
 from hipwalk_sim.core.sensors import sample_sensors
 
 
 class PlantFailure(ValueError):
-    """The plant left its physical range (:func:`hipwalk_sim.core.plant.plant_in_range`)."""
+    """The plant left its physical range (:func:`hipwalk_sim.core.plant_range.plant_in_range`)."""
 
 
 def steps_per_period(period_s: float, step_s: float) -> int:
@@ -93,19 +93,19 @@ class SimulatedLeg:
                                f"the integration diverged")
 
     def _out_of_range(self) -> str:
-        """What :func:`~hipwalk_sim.core.plant.plant_range_violation` found wrong, in words."""
+        """What :func:`~hipwalk_sim.core.plant_range.plant_range_violation` found wrong, in words."""
         state, act = self.state, self._act
-        code = plant.plant_range_violation(state, act)
-        if code == plant.RANGE_PISTON:
+        code = plant_range.plant_range_violation(state, act)
+        if code == plant_range.RANGE_PISTON:
             return (f"piston x = {piston_position(state[THETA1], act):.4g} m outside "
                     f"0 .. {act.stroke_m:g} m")
-        if code in (plant.RANGE_P1, plant.RANGE_P2):
-            name, index = ("P1", P1) if code == plant.RANGE_P1 else ("P2", P2)
+        if code in (plant_range.RANGE_P1, plant_range.RANGE_P2):
+            name, index = ("P1", P1) if code == plant_range.RANGE_P1 else ("P2", P2)
             return (f"{name} = {state[index]:.4g} Pa below "
-                    f"{plant.MIN_PRESSURE_FRACTION:.0%} of ambient")
-        name, index = {plant.RANGE_DTHETA1: ("theta1'", DTHETA1),
-                       plant.RANGE_THETA2: ("theta2", THETA2),
-                       plant.RANGE_DSPOOL: ("spool rate", DSPOOL)}[code]
+                    f"{plant_range.MIN_PRESSURE_FRACTION:.0%} of ambient")
+        name, index = {plant_range.RANGE_DTHETA1: ("theta1'", DTHETA1),
+                       plant_range.RANGE_THETA2: ("theta2", THETA2),
+                       plant_range.RANGE_DSPOOL: ("spool rate", DSPOOL)}[code]
         return f"{name} = {float(state[index])!r}"
 
     @property

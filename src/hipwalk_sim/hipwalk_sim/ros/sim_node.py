@@ -63,7 +63,7 @@ from hipwalk_control.ros.stamps import to_stamp
 from hipwalk_control.ros.writer_watch import WriterWatch
 from hipwalk_control.core import safety
 from hipwalk_control.core.config import driver_section
-from hipwalk_control.core.config_location import config_dir
+from hipwalk_control.ros.config_location import config_dir
 from hipwalk_control.core.params import Config, ConfigError, kernel_params
 from hipwalk_control.ros.ros_params import ConfigParameters
 from hipwalk_msgs.msg import HipSensors, ValveCommand

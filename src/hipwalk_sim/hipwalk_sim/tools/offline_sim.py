@@ -33,7 +33,7 @@ import numpy as np
 import yaml
 
 from hipwalk_control.core.config import load_config
-from hipwalk_control.core.config_location import config_dir
+from hipwalk_control.ros.config_location import config_dir
 from hipwalk_control.core.params import CONTROLLERS, GAIT_NAMES, ConfigError
 
 # The figures are written to files only; never open a window.

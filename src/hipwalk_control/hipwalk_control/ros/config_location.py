@@ -58,3 +58,16 @@ def config_dir(explicit: str | Path | None = None) -> Path:
     except (PackageNotFoundError, ValueError):
         raise ConfigError(f"no configuration folder: {CONFIG_PACKAGE} is not installed "
                           f"(source install/setup.bash) and {CONFIG_DIR_ENV} is not set") from None
+
+
+def config_file(name: str, explicit: str | Path | None = None) -> Path:
+    """A file of the configuration folder (``driver.yaml``), unless one is named.
+
+    Parameters
+    ----------
+    name : str
+        The file's name inside :func:`config_dir`.
+    explicit : str or Path, optional
+        A file given on the command line; wins.
+    """
+    return Path(explicit) if explicit else config_dir() / name
