@@ -43,7 +43,7 @@ import sys
 import threading
 import time
 
-from graph_processes import cpu_ticks, machine
+from graph_processes import cpu_ticks, longest_run, machine
 
 import numpy as np
 
@@ -83,7 +83,11 @@ def answer(sock: socket.socket, cpu: int | None, priority: int, work_s: float) -
 
 def run(duration_s: float, period_s: float, legs: int, priority: int, work_s: float,
         pinning: bool) -> tuple[list[dict[str, float]], dict[str, float | str]]:
-    """One loop of ``duration_s``: each leg's LoopTiming summary, and the sleeps' lateness."""
+    """One loop of ``duration_s``: each leg's LoopTiming summary, and the sleeps' lateness.
+
+    Each leg's summary also holds ``late_run_max``, the longest run of consecutive
+    samples answered late (samples never answered are only in ``missed_pct``).
+    """
     ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
     child = os.fork()
     if child == 0:  # the answering process
@@ -96,7 +100,9 @@ def run(duration_s: float, period_s: float, legs: int, priority: int, work_s: fl
         os._exit(code)
     theirs.close()
     timings = [LoopTiming() for _ in range(legs)]
+    late_sequences: list[list[int]] = [[] for _ in range(legs)]
     lock = threading.Lock()
+    cpus = os.sched_getaffinity(0)
     if pinning:
         set_cpu_affinity({0})
     policy = set_realtime_priority(priority)  # before the receiving thread: it inherits it
@@ -109,7 +115,10 @@ def run(duration_s: float, period_s: float, legs: int, priority: int, work_s: fl
             now = time.monotonic()
             leg, sequence = SAMPLE.unpack(data)
             with lock:
+                missed = timings[leg].missed
                 timings[leg].answered(sequence, now)
+                if timings[leg].missed > missed:
+                    late_sequences[leg].append(sequence)
 
     receiver = threading.Thread(target=receive, daemon=True)
     receiver.start()
@@ -145,9 +154,12 @@ def run(duration_s: float, period_s: float, legs: int, priority: int, work_s: fl
         ours.close()
         if priority:  # the next run starts from the normal scheduler
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        os.sched_setaffinity(0, cpus)  # and on every CPU (what a bringup started next sees)
     steal_1, total_1 = cpu_ticks()
     with lock:
         summaries = [timing.summary(period_s) for timing in timings]
+    for summary, late in zip(summaries, late_sequences):
+        summary["late_run_max"] = float(longest_run(late))
     late = np.array(late_s) * 1e3
     out: dict[str, float | str] = {"policy": policy}
     out["child_status"] = float(status)

@@ -41,6 +41,7 @@ import threading
 import time
 import uuid
 from pathlib import Path
+from typing import Callable
 
 from graph_processes import TAG_ENV, cpu_ticks, machine, tagged
 from hipwalk_bringup.ros.bringup import CONTROLLER_LAYOUTS
@@ -120,7 +121,14 @@ class CpuWatch(threading.Thread):
 
 
 def run(legs: int, duration_s: float, lockstep: bool, params: list[str],
-        extra: list[str] | None = None) -> dict:
+        extra: list[str] | None = None, on_start: Callable[[], None] | None = None,
+        environ: dict[str, str] | None = None) -> dict:
+    """One bringup run: the sim's stats file, with CPU, load and steal figures added.
+
+    ``on_start`` is called when the sim starts simulating (the measured interval
+    begins); ``environ`` is added to bringup's environment. The result's
+    ``processes`` maps each process id of the run to its name.
+    """
     tag = uuid.uuid4().hex
     with tempfile.TemporaryDirectory() as folder:
         stats = Path(folder) / "stats.json"
@@ -134,12 +142,14 @@ def run(legs: int, duration_s: float, lockstep: bool, params: list[str],
         load = os.getloadavg()[0]
         steal_0, total_0 = cpu_ticks()
         process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                   text=True, env={**os.environ, TAG_ENV: tag})
+                                   text=True, env={**os.environ, **(environ or {}), TAG_ENV: tag})
         output = []
         for line in process.stdout:  # bringup forwards its children's log lines
             output.append(line)
             if "controllers found: simulating" in line:
                 watch.mark()  # CPU from here on is the run's, not start-up's
+                if on_start is not None:
+                    on_start()
         process.wait(timeout=60)
         steal_1, total_1 = cpu_ticks()
         watch.stop.set()
@@ -150,6 +160,7 @@ def run(legs: int, duration_s: float, lockstep: bool, params: list[str],
             raise SystemExit(f"bench: bringup exited with {process.returncode}")
         result = json.loads(stats.read_text())
     result["cpu_pct"] = watch.table()
+    result["processes"] = dict(watch.names)
     samples = result["simulated_s"] * 1000.0
     result["cpu_ms_per_sample"] = {name: 1e3 * cpu / samples for name, cpu in watch.cpu_s().items()}
     result["load_before"] = load

@@ -1,4 +1,4 @@
-"""What the benches share: find the processes of one bringup run by an environment tag."""
+"""What the benches share: find the processes of one bringup run by an environment tag; machine figures."""
 from __future__ import annotations
 
 import os
@@ -48,3 +48,13 @@ def cpu_ticks() -> tuple[int, int]:
     except (OSError, ValueError):
         return 0, 0
     return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
+
+
+def longest_run(sequences: list[int]) -> int:
+    """The most consecutive sequence numbers in ``sequences`` (any order; 0 when empty)."""
+    longest, run, previous = 0, 0, None
+    for sequence in sorted(set(sequences)):
+        run = run + 1 if previous is not None and sequence == previous + 1 else 1
+        longest = max(longest, run)
+        previous = sequence
+    return longest

@@ -59,14 +59,25 @@ def _realtime_loop(processes, ros_node, *sim_parameters: str):
     return torque, sim
 
 
-def test_realtime_mode_runs_on_the_wall_clock_and_tracks(processes, ros_node):
+def test_realtime_mode_runs_on_the_wall_clock_and_tracks(processes, ros_node, tmp_path):
     # As bringup runs a realtime graph (combined controllers, EventsExecutor): with the two
     # controllers as separate processes on the Python executor a period costs ~1.8 ms of
     # CPU on two cores, and a loaded machine then misses nearly every deadline (seen: 98 %).
-    torque, sim = _realtime_loop(processes, ros_node, "duration_s:=2.5")
+    stats_file, missed_file = tmp_path / "stats.json", tmp_path / "missed.json"
+    torque, sim = _realtime_loop(processes, ros_node, "duration_s:=2.5",
+                                 f"stats_file:={stats_file}", f"missed_file:={missed_file}")
     wait_until(lambda: sim.poll() is not None, 60.0, ros_node.spin_once, "the sim to finish")
     ros_node.destroy_subscription(torque.subscription)
     assert sim.returncode == 0, processes.output("sim_node")
+    # The record of the missed deadlines (bench/bench_own_misses.py --trace): one entry per
+    # late answer, each published before it was answered and before the next sample.
+    stats, missed = json.loads(stats_file.read_text()), json.loads(missed_file.read_text())
+    assert missed["loop_tid"] > 0 and missed["period_s"] == 1e-3, missed
+    entries = missed["legs"]["leg"]
+    late = stats["legs"]["leg"]["missed_pct"] * stats["legs"]["leg"]["samples"] / 100.0
+    assert len(entries) <= round(late), (len(entries), late)
+    for _, published_s, next_s, answered_s in entries:
+        assert published_s < answered_s and (next_s is None or published_s < next_s), entries
     stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
                        for m in torque.messages.values()])
     assert abs(stamps.max() - time.time()) < 30.0  # wall-clock stamps, not simulated time

@@ -81,3 +81,23 @@ def test_without_the_device_nothing_is_held_and_it_is_said(tmp_path):
     with pytest.raises(ValueError):
         hold_cpu_wake_latency(-1, str(tmp_path / "missing"))
 
+
+
+def test_garbage_collections_are_written_into_the_trace_marker_only_when_named(tmp_path):
+    # In a fresh interpreter: this one's gc.callbacks must not change.
+    marker = tmp_path / "trace_marker"
+    marker.write_text("")
+    missing = str(tmp_path / "no" / "trace_marker")
+    script = ("import gc, sys\n"
+              "from hipwalk_control.ros import realtime\n"
+              "print(realtime.trace_collections({}))\n"
+              f"print(realtime.trace_collections({{realtime.GC_TRACE_ENV: {missing!r}}}))\n"
+              f"print(realtime.trace_collections({{realtime.GC_TRACE_ENV: {str(marker)!r}}}))\n"
+              "gc.collect(1)\n")
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                            timeout=60, check=True)
+    assert result.stdout.split() == ["False", "False", "True"], result
+    assert result.stderr.count("\n") == 1 and "not traced" in result.stderr, result.stderr
+    # One write per event (a trace marker takes each write as one line); the interpreter's
+    # own collections at exit may follow.
+    assert marker.read_text().startswith("hipwalk gc start 1hipwalk gc stop 1"), marker.read_text()

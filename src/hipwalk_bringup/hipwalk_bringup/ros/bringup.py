@@ -466,7 +466,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     import rclpy
-    from hipwalk_control.ros.realtime import hold_cpu_wake_latency, set_realtime_priority
+    from hipwalk_control.ros.realtime import (hold_cpu_wake_latency, set_realtime_priority,
+                                              trace_collections)
     from hipwalk_control.ros.spin import SPIN_SLICE_S, StopSignals, make_executor
     from rclpy.task import Future
 
@@ -497,6 +498,7 @@ def main(argv: list[str] | None = None) -> int:
                   flush=True)
             priority = 0
     rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    trace_collections()  # the monitor's, only when a bench traces the scheduler
     monitor = Monitor(legs, config, options.settle,
                       time_axis="stamp" if options.hardware else "sequence")
     # rclpy's C++ EventsExecutor in every mode: spun in 0.1 s slices for a whole run,

@@ -1,5 +1,9 @@
 """How a process of the loop runs: SCHED_FIFO priority, CPU affinity, CPU wake-up latency, a frozen heap.
 
+When :data:`GC_TRACE_ENV` names a kernel trace marker (``bench/bench_own_misses.py
+--trace`` sets it), :func:`trace_collections` writes every garbage collection's
+start and end into that trace.
+
 Operating-system calls only (no ROS): bringup applies them to itself, and
 :func:`hipwalk_control.ros.spin.run_node` to a node's process as its runtime
 parameters say (:mod:`hipwalk_control.ros.runtime`).
@@ -10,6 +14,10 @@ import gc
 import os
 import sys
 from typing import Callable
+
+#: Environment variable naming a tracefs ``trace_marker`` file: when set, each process of
+#: the graph writes its garbage collections there (:func:`trace_collections`).
+GC_TRACE_ENV = "HIPWALK_GC_TRACE_MARKER"
 
 
 def _threads() -> set[int]:
@@ -122,10 +130,11 @@ def hold_cpu_wake_latency(latency_us: int = 0, device: str = CPU_LATENCY_DEVICE
     an idle CPU polls instead of halting. Measured on this project's 2-core
     VM (the ``haltpoll`` idle driver): code ran about ten times slower after
     a vCPU had halted, and the loop spent about 40 % of its CPU time per
-    period on that. Held at 0,
-    one leg's CPU per period went from 0.40-0.48 to 0.24-0.31 ms per process
-    and its latency p99 from 1.09-1.57 to 0.57-0.77 ms (CHANGELOG.md). The price: idle CPUs spin, so the host sees them busy. The
-    request ends when the fd is closed, also when the process is killed.
+    period on that. Held at 0, one leg's CPU per period went from 0.40-0.48
+    to 0.24-0.31 ms per process and its latency p99 from 1.09-1.57 to
+    0.57-0.77 ms (CHANGELOG.md). The price: idle CPUs spin, so the host sees
+    them busy. The request ends when the fd is closed, also when the process
+    is killed.
 
     Parameters
     ----------
@@ -168,3 +177,33 @@ def freeze_start_up_heap() -> None:
     """
     gc.collect()
     gc.freeze()
+
+
+def trace_collections(environ: dict[str, str] | None = None) -> bool:
+    """Write each garbage collection's start and stop into the trace marker :data:`GC_TRACE_ENV` names.
+
+    Only when that variable is set (a bench that traces the kernel's scheduler
+    sets it): the lines ``hipwalk gc start <generation>`` and ``hipwalk gc stop
+    <generation>`` then stand in the kernel trace beside the scheduler's
+    events, on the same clock, so a late sample can be laid beside the
+    collection that stopped a node. Returns whether the hook is installed
+    (not when unset, or the marker cannot be opened).
+    """
+    path = (os.environ if environ is None else environ).get(GC_TRACE_ENV, "")
+    if not path:
+        return False
+    try:
+        fd = os.open(path, os.O_WRONLY)
+    except OSError as exc:
+        print(f"{GC_TRACE_ENV}: garbage collections not traced ({exc.strerror or exc})",
+              file=sys.stderr, flush=True)
+        return False
+
+    def mark(phase: str, info: dict[str, int]) -> None:
+        try:
+            os.write(fd, f"hipwalk gc {phase} {info.get('generation', -1)}".encode())
+        except OSError:
+            pass  # the trace ended first: nothing to mark into
+
+    gc.callbacks.append(mark)
+    return True

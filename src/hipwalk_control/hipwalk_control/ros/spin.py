@@ -23,7 +23,7 @@ from rclpy.node import Node
 from hipwalk_control.core.params import ConfigError
 from hipwalk_control.ros.dds import choose_dds_transport
 from hipwalk_control.ros.realtime import (freeze_start_up_heap, set_cpu_affinity,
-                                          set_realtime_priority)
+                                          set_realtime_priority, trace_collections)
 from hipwalk_control.ros.runtime import Runtime, runtime_of
 
 
@@ -206,6 +206,7 @@ def run_node(factory: Callable[[], Node | Sequence[Node]], program: str,
             return 2
         apply_runtime(runtime, program)
         freeze_start_up_heap()
+        trace_collections()  # only when a bench traces the scheduler
         spin_until_stopped(nodes, stop, runtime.executor)
         for node in nodes:
             # A node with a thread of its own that publishes (the realtime sim) ends it

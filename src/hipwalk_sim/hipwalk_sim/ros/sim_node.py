@@ -79,6 +79,11 @@ DIAGNOSTICS_POLL_S = 0.05
 PLANT_FAILURE_EXIT = 3
 #: How long stopping waits for the realtime loop's last period, s (one period is 1 ms).
 LOOP_JOIN_TIMEOUT_S = 1.0
+#: missed_file: publish times kept by sequence, to find the sample after a late one
+#: (an answer later than this many periods has no next publish time in the record).
+MISSED_RING = 256
+#: missed_file: at most this many missed deadlines per leg are recorded.
+MISSED_LOG_MAX = 200_000
 
 
 def _descriptor(text: str) -> ParameterDescriptor:
@@ -114,6 +119,11 @@ class LegPort:
         self.sample_msg.header.frame_id = self.frame_id
         self.joint_msg = JointState(name=self.joint_names)
         self.timing = LoopTiming()
+        # With missed_file only: (sequence, publish time) of the newest samples by
+        # sequence % MISSED_RING, and the missed deadlines (sequence, published_s,
+        # next_published_s, answered_s; monotonic s).
+        self.sent_ring: list[tuple[int, float]] | None = None
+        self.missed_log: list[tuple[int, float, float | None, float]] | None = None
 
 
 class SimNode(Node):
@@ -142,6 +152,10 @@ class SimNode(Node):
             "joint_state_divider", 1, _descriptor("publish joint_states every N samples")).value)
         self._events_file = str(self.declare_parameter(
             "events_file", "", _descriptor("write every valve transition (JSON lines) here")).value)
+        self._missed_file = str(self.declare_parameter(
+            "missed_file", "", _descriptor(
+                "realtime: write every missed deadline (JSON: per leg sequence, published, next "
+                "published and answered times, monotonic s) here at the end")).value)
         driver = driver_section(config_dir())
         self._watchdog_ms = self.declare_parameter(
             "driver.watchdog_ms", driver["watchdog_ms"],
@@ -187,6 +201,12 @@ class SimNode(Node):
                                                config.control.period_s, *self._current_range_a),
                               command_qos)
                       for i, leg in enumerate(legs)]
+        if self._missed_file:
+            for port in self._legs:
+                port.sent_ring = [(-1, 0.0)] * MISSED_RING
+                port.missed_log = []
+        self._loop_tid = 0  # the realtime loop's thread id (for a kernel trace)
+        self._answer_tid = 0  # the thread that receives the commands
         warm_up(config)  # compiled before the clock starts, not in the first period
         self._events = open(self._events_file, "a", encoding="utf-8") if self._events_file else None
         self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
@@ -238,7 +258,10 @@ class SimNode(Node):
             msg.knee_angle_rad = theta2_rad
             port.last_sample = msg
             port.sensors.publish(msg)
-            port.timing.published(self._k, time.monotonic())
+            now_s = time.monotonic()
+            port.timing.published(self._k, now_s)
+            if port.sent_ring is not None:
+                port.sent_ring[self._k % MISSED_RING] = (self._k, now_s)
         if self._k % self._joint_divider == 0:
             for port in self._legs:
                 sample = port.last_sample
@@ -292,6 +315,13 @@ class SimNode(Node):
                            "simulated_s": simulated_s,
                            "sim_s_per_wall_s": simulated_s / wall_s if wall_s > 0 else None},
                           stream, indent=2)
+        if self._missed_file:
+            import json
+
+            with open(self._missed_file, "w", encoding="utf-8") as stream:
+                json.dump({"loop_tid": self._loop_tid, "answer_tid": self._answer_tid,
+                           "period_s": self._period_ns * 1e-9,
+                           "legs": {p.leg or "leg": p.missed_log for p in self._legs}}, stream)
 
     def _fail(self, message: str) -> None:
         """End the node: an error line, exit code PLANT_FAILURE_EXIT."""
@@ -414,7 +444,11 @@ class SimNode(Node):
 
     # --- lockstep -------------------------------------------------------------
     def _on_command(self, port: LegPort, msg: ValveCommand) -> None:
-        port.timing.answered(msg.sequence, time.monotonic())
+        now_s = time.monotonic()
+        if port.missed_log is None:
+            port.timing.answered(msg.sequence, now_s)
+        else:
+            self._log_missed(port, msg.sequence, now_s)
         if self._mode == "realtime":
             port.latest = msg
             self._gate_command(port, msg)
@@ -430,6 +464,18 @@ class SimNode(Node):
         self._gate_command(port, msg)
         if all(p.latest is not None and p.latest.sequence == self._k for p in self._legs):
             self._advance()
+
+    def _log_missed(self, port: LegPort, sequence: int, now_s: float) -> None:
+        """``timing.answered``, and the deadline in ``missed_log`` if this answer missed it."""
+        self._answer_tid = threading.get_native_id()
+        missed = port.timing.missed
+        port.timing.answered(sequence, now_s)
+        if port.timing.missed == missed or len(port.missed_log) >= MISSED_LOG_MAX:
+            return
+        published_s = now_s - port.timing.latencies_s[-1]
+        following, next_s = port.sent_ring[(sequence + 1) % MISSED_RING]
+        port.missed_log.append((sequence, published_s,
+                                next_s if following == sequence + 1 else None, now_s))
 
     def _supervise(self) -> None:
         if self.done:
@@ -462,6 +508,7 @@ class SimNode(Node):
             self._fail(f"realtime loop failed: {type(exc).__name__}: {exc}")
 
     def _run_realtime(self) -> None:
+        self._loop_tid = threading.get_native_id()
         period_s = self._period_ns * 1e-9
         next_time = time.monotonic()
         self._publish_samples()
