@@ -3,6 +3,7 @@
     python bench/bench_own_misses.py --legs 1 --phase-s 25 --cycles 2
     python bench/bench_own_misses.py --legs 2 --phase-s 25 --cycles 3 --json out/own.json
     python bench/bench_own_misses.py --legs 1 --phase-s 10 --trace   # and each miss's cause
+    python bench/bench_own_misses.py --legs 2 --trace --keep-trace out/trace  # raw traces kept
 
 The host's stalls come and go, so a missed-deadline figure of the graph
 means something only beside the floor measured in the same minutes. This
@@ -37,21 +38,34 @@ missed deadline's window runs from the late sample's publication to its
 answer's arrival (from a period earlier when the sim caught up after a late
 wake). It gets the first cause of these that holds:
 
-1. ``Python GC``: a collection in a process of the graph overlapped the
-   window by 0.1 ms or more (detail: process, generation);
-2. a thread of the graph waited 0.2 ms or more, summed, for a CPU: the cause
-   is whoever ran on that CPU the longest meanwhile: ``another hipwalk
-   process or thread`` (detail: the process: sim, controllers, bringup with
-   its monitor, recorder), ``a DDS thread`` (Fast DDS's own threads of a
-   graph process), ``outside the graph`` (detail: the thread's name without
-   its number: other processes, kernel workers), or ``host: a runnable
-   thread waited on an idle CPU`` (the vCPU was not run: host steal, or a
-   slow wake from idle);
-3. ``a page fault`` taken by a thread of the graph in the window;
+1. ``Python GC``: a collection in a process on the loop's path (the sim, the
+   controllers) overlapped the window by 0.1 ms or more (detail: process,
+   generation);
+2. threads on the loop's path waited 0.2 ms or more, summed, for a CPU: the
+   cause is whoever ran on that CPU the longest meanwhile, the detail says
+   ``<holder> ahead of <waiter>``, each as ``<process> <thread>`` (``main``:
+   the process's first thread, which runs its executor; ``loop``: the sim's
+   realtime loop; ``dds.udp``, ``dds.ev``: Fast DDS's receive and event
+   threads; ``other thread``: Python's and rclpy's own):
+
+   * ``a hipwalk thread held the CPU``: a thread of the sim, the controllers,
+     bringup with its monitor, or the recorder (``controllers_node main
+     ahead of controllers_node dds.udp``: the controllers were still busy
+     when the next sample came in);
+   * ``a DDS thread held the CPU``: a Fast DDS thread of a graph process;
+   * ``outside the graph held the CPU``: another process or a kernel thread
+     (named without its number: ``kworker``);
+   * ``host: a thread waited on an idle CPU (vCPU not run)``: the CPU ran
+     nothing, yet the woken thread did not run: the host did not run the
+     vCPU (steal), or it woke slowly from idle;
+
+   bringup's monitor and the recorder only listen, below the loop's priority:
+   their waits are not counted, but they are named when they hold a CPU;
+3. ``a page fault`` taken by a thread on the path in the window;
 4. ``the sim's own sleep ended late (the floor's cause)``: the next sample
    followed within half a period, the sim catching up after its sleep ended
    late, and nothing above held it;
-5. ``unattributed``: nothing waited for a CPU and nothing above: the graph's
+5. ``unattributed``: nothing waited for a CPU and nothing above: the loop's
    own work took that long, or the host did not run the vCPU while a thread
    of the graph was running (steal is invisible in a guest's trace).
 

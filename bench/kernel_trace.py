@@ -263,7 +263,7 @@ class Graph:
         comm = trace.comm.get(tid, "?")
         process = self.process_of(trace, tid)
         if process is None:  # without its number: kworker/1:2 -> kworker
-            return re.sub(r"[/:]?\d+(:\d+)?$|-\d+$", "", comm) or comm
+            return re.sub(r"[/:.-]?\d+(:\d+)?$", "", comm) or comm
         if tid == self.loop_tid:
             return f"{process} loop"
         if trace.tgid.get(tid, tid) == tid:
