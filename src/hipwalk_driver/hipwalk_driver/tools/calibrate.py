@@ -102,6 +102,11 @@ class RigLink:
         self._want = 0
         self._full = threading.Event()
         self._counts: dict[int, int] = {}  # leg -> DAC counts commanded (absent: safe)
+        # The wire seq of the first command frame carrying the newest counts: a frame
+        # counts for collect() only once the Arduino reports it applied (cmd_seq), so a
+        # command late from a busy host never puts the old counts into a window.
+        self._applied_from: int | None = None
+        self._new_counts = False
         self.latest: codec.SensorFrame | None = None
         self.period_s = period_us * 1e-6
         self.link = SerialLink(config, n_legs, period_us, [safe_current_a] * n_legs,
@@ -111,17 +116,29 @@ class RigLink:
         frame = sample.frame
         with self._lock:
             self.latest = frame
-            if self._frames is not None and len(self._frames) < self._want:
+            if self._frames is not None and len(self._frames) < self._want \
+                    and self._applied(frame):
                 self._frames.append(frame)
                 if len(self._frames) >= self._want:
                     self._full.set()
             commands = dict(self._counts)
+            if self._new_counts:
+                # This answer is the first to carry the new counts (its seq is the frame's).
+                self._applied_from, self._new_counts = frame.seq, False
         if not commands:
             self.link.command(0, self._safe_current_a, False, sample.sequence)
         for leg, counts in commands.items():
             # The link takes a current: the inverse of its valve map gives back these counts.
             self.link.command(leg, self._valve[leg].valve.to_current(counts), True,
                               sample.sequence)
+
+    def _applied(self, frame: codec.SensorFrame) -> bool:
+        """Whether ``frame`` was sampled with the newest counts applied (lock held)."""
+        if not self._counts:
+            return True  # every valve safe: nothing to wait for
+        if self._applied_from is None:
+            return False
+        return (frame.cmd_seq - self._applied_from) & 0xFFFFFFFF < 0x80000000
 
     def start(self, timeout_s: float) -> None:
         """Start the link; Refused unless a sensor frame arrives within ``timeout_s`` (wall clock)."""
@@ -139,6 +156,7 @@ class RigLink:
         """Every valve safe from the next frame's answer on (enable bits cleared)."""
         with self._lock:
             self._counts.clear()
+            self._applied_from, self._new_counts = None, False
 
     def stop(self) -> None:
         """Every valve safe (enable bits cleared), the port closed."""
@@ -149,7 +167,9 @@ class RigLink:
                 ) -> list[codec.SensorFrame]:
         """The next ``samples`` frames, with ``commands`` (leg -> DAC counts) answered meanwhile."""
         with self._lock:
-            self._counts = dict(commands or {})
+            counts = dict(commands or {})
+            if counts != self._counts or self._applied_from is None:
+                self._counts, self._new_counts, self._applied_from = counts, True, None
             self._frames = []
             self._want = samples
             self._full.clear()
