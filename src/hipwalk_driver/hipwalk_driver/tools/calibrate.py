@@ -107,6 +107,12 @@ class RigLink:
         # command late from a busy host never puts the old counts into a window.
         self._applied_from: int | None = None
         self._new_counts = False
+        # Set while the steps have said what comes next: the answer to the sample that
+        # completes a window waits for it (at most half the watchdog), so that a count is
+        # held for its window and not also for however long a busy host takes to decide.
+        self._next = threading.Event()
+        self._next.set()
+        self._next_wait_s = 0.5e-3 * config.watchdog_ms
         self.latest: codec.SensorFrame | None = None
         self.period_s = period_us * 1e-6
         self.link = SerialLink(config, n_legs, period_us, [safe_current_a] * n_legs,
@@ -114,13 +120,19 @@ class RigLink:
 
     def _on_sample(self, sample: Sample) -> None:
         frame = sample.frame
+        completes = False
         with self._lock:
             self.latest = frame
             if self._frames is not None and len(self._frames) < self._want \
                     and self._applied(frame):
                 self._frames.append(frame)
                 if len(self._frames) >= self._want:
+                    completes = True
+                    self._next.clear()
                     self._full.set()
+        if completes:  # once per window: later samples are answered at once
+            self._next.wait(self._next_wait_s)
+        with self._lock:
             commands = dict(self._counts)
             if self._new_counts:
                 # This answer is the first to carry the new counts (its seq is the frame's).
@@ -157,6 +169,7 @@ class RigLink:
         with self._lock:
             self._counts.clear()
             self._applied_from, self._new_counts = None, False
+            self._next.set()
 
     def stop(self) -> None:
         """Every valve safe (enable bits cleared), the port closed."""
@@ -173,6 +186,7 @@ class RigLink:
             self._frames = []
             self._want = samples
             self._full.clear()
+            self._next.set()
         # Bounded on the wall clock, generously: samples count the Arduino's time.
         timeout_s = 5.0 + 20.0 * samples * self.period_s
         if not self._full.wait(timeout_s):
