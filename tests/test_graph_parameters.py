@@ -66,3 +66,31 @@ def test_gait_switches_live_and_bad_values_are_refused(processes, ros_node):
     # bounded, not diverging.
     errors = np.array([torque.messages[k].theta1_error_rad for k in seq if k >= switched_after + 500])
     assert np.max(np.abs(errors)) < 0.35
+
+
+def test_driver_parameters_are_described_by_the_schema(processes, ros_node, tmp_path):
+    from hipwalk_driver.core import calibration as cal
+    from source_tree import CONFIG_DIR
+
+    schema = cal.driver_schema(CONFIG_DIR)
+    # No Arduino: the driver retries the port in the background; its parameters are up.
+    processes.start("hipwalk_driver", "driver_node", "--ros-args",
+                    "-p", f"driver.port:={tmp_path / 'no_arduino'}")
+    client = AsyncParameterClient(ros_node, "arduino_driver")
+    assert client.wait_for_services(timeout_sec=60.0)
+    names = ["driver.stall_timeout_ms", "driver.calibration.leg1.valve.gain_counts_per_a",
+             "driver.watchdog_ms"]
+    stall, gain, watchdog = call_until_answered(lambda: client.describe_parameters(names), 30.0,
+                                                ros_node.spin_once,
+                                                "describe_parameters").descriptors
+    spec = schema["driver"]["stall_timeout_ms"]
+    assert stall.description == f"{spec.description} [ms]" and stall.additional_constraints == "> 0"
+    assert (stall.floating_point_range[0].from_value, stall.floating_point_range[0].to_value) == (
+        0.0, 1.0e12)
+    valve = schema[f"driver.calibration.{cal.EACH_LEG}.valve"]["gain_counts_per_a"]
+    assert gain.description.startswith(valve.description) and gain.additional_constraints == "finite"
+    assert watchdog.additional_constraints == "> 0, <= 50"
+    refused = set_parameter(ros_node, client, "driver.stall_timeout_ms", 0.0)
+    assert not refused.successful and "driver.stall_timeout_ms must be > 0" in refused.reason
+    refused = set_parameter(ros_node, client, "driver.watchdog_ms", 80)
+    assert not refused.successful and "watchdog_ms must be <= 50" in refused.reason

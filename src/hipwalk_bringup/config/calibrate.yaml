@@ -2,7 +2,8 @@
 # src/hipwalk_driver/hipwalk_driver/tools/calibrate.py): how long each step
 # measures, and what it refuses as physically impossible. Read by that tool
 # alone (hipwalk_driver.core.rig_calibration.load_settings); times count Arduino
-# samples (control.rate_hz), not the host's clock.
+# samples (control.rate_hz), not the host's clock. Type, unit, range and
+# description of every key: parameters.schema.yaml (section calibrate).
 /**:
   ros__parameters:
     calibrate:

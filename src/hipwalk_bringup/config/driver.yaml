@@ -3,6 +3,8 @@
 # hipwalk_driver.core.calibration.load_driver_config; the driver node declares every
 # key as a ROS parameter `driver.<key>` (this file gives the defaults, so
 # `--params-file my_rig.yaml` or `-p driver.port:=/dev/ttyUSB0` override them).
+# Type, unit, range and description of every key: parameters.schema.yaml
+# (section driver); the comments here are notes for the reader.
 # Not one of params.CONFIG_FILES: only the driver and the emulator read it.
 /**:
   ros__parameters:

@@ -1,9 +1,13 @@
 # Declared parameters of hipwalk: per field its type, unit, valid range (or
 # choices) and description, written in the layout of ROS 2's
 # generate_parameter_library parameter files. The values live
-# in robot.yaml, actuator.yaml, gains.yaml, gaits.yaml and sim.yaml, one copy
-# each: every key there has exactly one entry here, and every entry a key
-# (hipwalk_control/core/config.py refuses the configuration otherwise).
+# in robot.yaml, actuator.yaml, gains.yaml, gaits.yaml, sim.yaml, driver.yaml
+# and calibrate.yaml, one copy each: every key there has exactly one entry
+# here, and every entry a key (hipwalk_control/core/config.py refuses the
+# configuration otherwise; the sections driver and calibrate are checked by
+# hipwalk_driver/core/calibration.py and hipwalk_driver/core/rig_calibration.py).
+# The runtime parameters of a process (section runtime) have no YAML file:
+# their defaults are the entries' default_value (hipwalk_control/ros/runtime.py).
 #
 # From this file come the validation of every value
 # (hipwalk_control/core/param_schema.py), the ROS parameter descriptors of the
@@ -11,7 +15,7 @@
 # (`python -m hipwalk_control.tools.parameters_doc`, console script
 # `parameters_doc`).
 #
-# type: double | int | bool | string. unit: SI; "1" is dimensionless.
+# type: double | int | bool | string | int_array. unit: SI; "1" is dimensionless.
 # validation, checked in the order written (a comparison also needs a finite number):
 #   gt<>: [b]  value > b          gt_eq<>: [b]  value >= b
 #   lt<>: [b]  value < b          lt_eq<>: [b]  value <= b
@@ -20,6 +24,10 @@
 #   finite<>: null  any finite number
 #   one_of<>: [[a, b]]  one of the listed words; `refused_as` names the field in
 #   the error ("unknown leg model 'x', expected one of ...").
+#   not_empty<>: null  a non-empty string
+#   unique<>: null  an array of distinct values
+#   lower_element_bounds<>: [b]  an array whose every value is >= b
+# default_value: the default of a parameter that no YAML file holds.
 # Relations between fields (rod_m < bore_m, ...) are checked by the dataclasses
 # of hipwalk_control/core/params.py and named in the descriptions here.
 robot:
@@ -565,3 +573,278 @@ gaits:
       description: "Fourier harmonics of the fitted reference",
       validation: {bounds<>: [1, 40]},
     }
+# The Arduino driver (driver.yaml; hipwalk_driver/core/calibration.py builds
+# DriverConfig; docs/PROTOCOL.md). Relations checked there: reconnect_max_s >=
+# reconnect_initial_s, current_max_a > current_min_a, both current limits
+# inside the DAC's range through each leg's valve calibration, a calibration
+# gain other than 0, firmware_build_id 16 hex digits or "".
+driver:
+  port: {
+    type: string,
+    description: "serial device; a udev symlink (/dev/serial/by-id/...) survives replugging",
+    validation: {not_empty<>: null},
+  }
+  baud: {
+    type: int,
+    unit: "bit/s",
+    description: "serial baud rate, 8N1; 1 kHz frames of 2 legs need 400 kbit/s (at most 75 % of it used), 115200 cannot carry them",
+    validation: {gt<>: [0]},
+  }
+  watchdog_ms: {
+    type: int,
+    unit: "ms",
+    description: "a leg's valve goes to its safe state after this long without a valid command (the Arduino refuses a longer watchdog: hipwalk_driver/core/codec.py WATCHDOG_CEILING_MS)",
+    validation: {gt<>: [0], lt_eq<>: [50]},
+  }
+  stall_timeout_ms: {
+    type: double,
+    unit: "ms",
+    description: "port open but no valid sensor frame for this long: stream stalled (ERROR)",
+    validation: {gt<>: [0]},
+  }
+  late_frame_ms: {
+    type: double,
+    unit: "ms",
+    description: "a frame received this much later than the least delay seen counts as late",
+    validation: {gt<>: [0]},
+  }
+  late_warn_fraction: {
+    type: double,
+    unit: "1",
+    description: "WARN when more than this share of a diagnostics window's frames were late",
+    validation: {bounds<>: [0, 1]},
+  }
+  reconnect_initial_s: {
+    type: double,
+    unit: "s",
+    description: "first retry delay after the port was lost or failed to open",
+    validation: {gt<>: [0]},
+  }
+  reconnect_max_s: {
+    type: double,
+    unit: "s",
+    description: "the retry delay doubles per failure up to this (>= reconnect_initial_s)",
+    validation: {finite<>: null},
+  }
+  diagnostics_period_s: {
+    type: double,
+    unit: "s",
+    description: "/diagnostics period; the WARN counters count over this window",
+    validation: {gt<>: [0]},
+  }
+  adc_bits: {
+    type: int,
+    unit: "1",
+    description: "Arduino ADC resolution: sensor counts 0 .. 2^adc_bits - 1 (u16 on the wire)",
+    validation: {bounds<>: [1, 16]},
+  }
+  dac_bits: {
+    type: int,
+    unit: "1",
+    description: "valve DAC resolution (MCP4922: 12): set-points 0 .. 2^dac_bits - 1 (u16 on the wire)",
+    validation: {bounds<>: [1, 16]},
+  }
+  current_min_a: {
+    type: double,
+    unit: "A",
+    description: "lowest valve current sent; a command below is clamped (and logged), NaN or infinity sends the leg to its safe state",
+    validation: {finite<>: null},
+  }
+  current_max_a: {
+    type: double,
+    unit: "A",
+    description: "highest valve current sent (> current_min_a); a command above is clamped (and logged)",
+    validation: {finite<>: null},
+  }
+  identity_timeout_ms: {
+    type: double,
+    unit: "ms",
+    description: "port open but no identity frame from the firmware for this long: refused (ERROR)",
+    validation: {gt<>: [0]},
+  }
+  firmware_build_id: {
+    type: string,
+    description: "16 hex digits: refuse any other build (flash prints it); \"\": any build of this protocol version",
+  }
+  # Per leg slot of the Arduino (leg0: the first entry of driver_node's `legs`,
+  # inputs A0-A3, DAC channel A; leg1: the second, A4-A7, DAC channel B).
+  # Sensors: value = offset + gain * counts; valve: counts = offset + gain * current.
+  calibration:
+    __each_leg:
+      chamber_1_pressure:
+        offset_pa: {
+          type: double,
+          unit: "Pa",
+          description: "chamber 1 absolute pressure at 0 counts",
+          validation: {finite<>: null},
+        }
+        gain_pa_per_count: {
+          type: double,
+          unit: "Pa",
+          description: "chamber 1 pressure per ADC count (not 0)",
+          validation: {finite<>: null},
+        }
+      chamber_2_pressure:
+        offset_pa: {
+          type: double,
+          unit: "Pa",
+          description: "chamber 2 absolute pressure at 0 counts",
+          validation: {finite<>: null},
+        }
+        gain_pa_per_count: {
+          type: double,
+          unit: "Pa",
+          description: "chamber 2 pressure per ADC count (not 0)",
+          validation: {finite<>: null},
+        }
+      piston_position:
+        offset_m: {
+          type: double,
+          unit: "m",
+          description: "piston position at 0 counts, from retracted",
+          validation: {finite<>: null},
+        }
+        gain_m_per_count: {
+          type: double,
+          unit: "m",
+          description: "piston position per ADC count (not 0)",
+          validation: {finite<>: null},
+        }
+      knee_angle:
+        offset_rad: {
+          type: double,
+          unit: "rad",
+          description: "knee angle at 0 counts (flexion < 0)",
+          validation: {finite<>: null},
+        }
+        gain_rad_per_count: {
+          type: double,
+          unit: "rad",
+          description: "knee angle per ADC count (not 0)",
+          validation: {finite<>: null},
+        }
+      valve:
+        offset_counts: {
+          type: double,
+          unit: "1",
+          description: "DAC counts at 0 A",
+          validation: {finite<>: null},
+        }
+        gain_counts_per_a: {
+          type: double,
+          unit: "1/A",
+          description: "DAC counts per ampere of valve current (not 0)",
+          validation: {finite<>: null},
+        }
+# The guided rig calibration (calibrate.yaml; hipwalk_driver/tools/calibrate.py,
+# hipwalk_driver/core/rig_calibration.py). Times count Arduino samples
+# (control.rate_hz), except first_frame_timeout_s.
+calibrate:
+  first_frame_timeout_s: {
+    type: double,
+    unit: "s",
+    description: "no valid sensor frame from the port within this (wall clock): refused",
+    validation: {gt<>: [0]},
+  }
+  settle_s: {
+    type: double,
+    unit: "s",
+    description: "after each step's Enter, samples discarded while the rig settles",
+    validation: {gt_eq<>: [0]},
+  }
+  average_s: {
+    type: double,
+    unit: "s",
+    description: "samples averaged per step (mean and 1-sigma noise reported)",
+    validation: {gt<>: [0]},
+  }
+  min_span_counts: {
+    type: double,
+    unit: "1",
+    description: "two calibration points closer than this (ADC counts): refused",
+    validation: {gt<>: [0]},
+  }
+  max_noise_fraction: {
+    type: double,
+    unit: "1",
+    description: "a point's noise (1 sigma) above this share of the span: refused",
+    validation: {gt<>: [0]},
+  }
+  valve_search_a: {
+    type: double,
+    unit: "A",
+    description: "half-width of the valve-centre search around actuator.valve_current_center_a",
+    validation: {gt<>: [0]},
+  }
+  valve_coarse_step_a: {
+    type: double,
+    unit: "A",
+    description: "coarse step of the valve-centre search (the fine step is one DAC count)",
+    validation: {gt<>: [0]},
+  }
+  valve_precondition_s: {
+    type: double,
+    unit: "s",
+    description: "held at one end of the search first: the chambers filled one way",
+    validation: {gt<>: [0]},
+  }
+  valve_settle_s: {
+    type: double,
+    unit: "s",
+    description: "after each step of the command, before measuring (spool settling)",
+    validation: {gt_eq<>: [0]},
+  }
+  valve_coarse_window_s: {
+    type: double,
+    unit: "s",
+    description: "measuring window of a coarse probe",
+    validation: {gt<>: [0]},
+  }
+  valve_fine_window_s: {
+    type: double,
+    unit: "s",
+    description: "measuring window of a fine probe",
+    validation: {gt<>: [0]},
+  }
+  valve_edge_samples: {
+    type: int,
+    unit: "1",
+    description: "samples averaged at each end of a window to see the pressures move",
+    validation: {gt_eq<>: [1]},
+  }
+  valve_flow_counts: {
+    type: double,
+    unit: "1",
+    description: "a chamber pressure moving this many ADC counts in a window: flow",
+    validation: {gt<>: [0]},
+  }
+  valve_retries: {
+    type: int,
+    unit: "1",
+    description: "valve made safe by the Arduino during a search: searched again up to this often",
+    validation: {gt_eq<>: [1]},
+  }
+# How a node's process runs (hipwalk_control/ros/runtime.py): read-only ROS
+# parameters of every node, read once at start-up; bringup sets them from
+# --executor, --rt-priority, --cpu-pinning. No YAML file holds them.
+runtime:
+  executor: {
+    type: string,
+    description: "executor the process spins its nodes in: single or events (rclpy's SingleThreadedExecutor or its C++ EventsExecutor; bringup: --executor)",
+    validation: {one_of<>: [[single, events]]},
+    default_value: single,
+  }
+  realtime_priority: {
+    type: int,
+    unit: "1",
+    description: "SCHED_FIFO priority of every thread of the process (0: the normal scheduler; bringup: --rt-priority)",
+    validation: {bounds<>: [0, 99]},
+    default_value: 0,
+  }
+  cpus: {
+    type: int_array,
+    unit: "1",
+    description: "CPU numbers every thread of the process runs on, e.g. [1] or [0, 2] (empty: every CPU; bringup: --cpu-pinning)",
+    validation: {unique<>: null, lower_element_bounds<>: [0]},
+    default_value: [],
+  }

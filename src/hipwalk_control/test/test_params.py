@@ -10,7 +10,7 @@ import yaml
 
 from hipwalk_control.core import params as P
 from hipwalk_control.core.config import load_config
-from hipwalk_control.core.param_schema import SCHEMA_FILE
+from hipwalk_control.core.param_schema import SCHEMA_FILE, FieldSpec
 from source_tree import CONFIG_DIR
 
 
@@ -95,6 +95,10 @@ def _edit_schema(folder, edit) -> None:
     (lambda s: s["trajectory"]["leg_model"]["validation"].update({"one_of<>": [["physical"]]}),
      "trajectory.leg_model: one_of<> must list physical, paper"),
     (lambda s: s["gait"]["ramp_s"]["validation"].update({"lt_eq<>": [20]}), "lt_eq<> must be \\[30\\]"),
+    # The sections owned elsewhere are there; a default the entry's validation refuses is not.
+    (lambda s: s["runtime"]["realtime_priority"].update(default_value=120),
+     "runtime.realtime_priority: default_value refused: runtime.realtime_priority must be an "
+     "integer in 0..99, got 120"),
 ])
 def test_the_schema_declares_exactly_the_fields(config_copy, edit, words):
     _edit_schema(config_copy, edit)
@@ -122,3 +126,21 @@ def test_kernel_params_mirror_the_dataclass():
     assert act.annulus_area_m2 == pytest.approx(config.actuator.piston_area_m2 - config.actuator.rod_area_m2)
     gains = P.kernel_params(config.trajectory)
     assert gains.leg_model_id == P.LEG_MODEL_IDS[config.trajectory.leg_model]
+
+
+@pytest.mark.parametrize("validation, kind, value, words", [
+    ({"gt<>": [0]}, "int", 0, "x.n must be a positive integer, got 0"),
+    ({"gt<>": [0]}, "int", 2.5, "x.n must be a positive integer, got 2.5"),
+    ({"lt_eq<>": [50]}, "int", 51, "x.n must be <= 50, got 51"),
+    ({"gt_eq<>": [1]}, "int", True, "x.n must be an integer >= 1, got True"),
+    ({"not_empty<>": None}, "string", "", "x.n must be a non-empty string, got ''"),
+    ({"unique<>": None}, "int_array", (1, 1), "x.n must hold distinct values, got \\(1, 1\\)"),
+    ({"lower_element_bounds<>": [0]}, "int_array", [2, -1],
+     "x.n must hold values >= 0, got \\[2, -1\\]"),
+])
+def test_the_validators_refuse_in_one_line(validation, kind, value, words):
+    spec = FieldSpec(name="n", type=kind, unit="1", description="n",
+                     validation=tuple((k, tuple(v or ())) for k, v in validation.items()))
+    with pytest.raises(P.ConfigError, match=words):
+        spec.check("x", value)
+    spec.check("x", {"int": 5, "string": "a", "int_array": [0, 3]}[kind])

@@ -23,6 +23,19 @@ def test_every_parameter_is_in_the_reference():
     assert "| `name` | string |  | one of stroll, average, brisk, custom, passive | 'average' |" in text
 
 
+def test_the_driver_calibrate_and_runtime_sections_are_in_the_reference():
+    text = parameters_doc.render(CONFIG_DIR)
+    assert "## `driver` (driver.yaml)" in text
+    assert "| `watchdog_ms` | int | ms | > 0, <= 50 | 50 |" in text
+    assert "## `driver.calibration.&lt;leg0, leg1&gt;.valve` (driver.yaml)" in text
+    assert "| `gain_counts_per_a` | double | 1/A | finite | leg0: 255937.5, leg1: 255937.5 |" in text
+    assert "## `calibrate` (calibrate.yaml)" in text and "| `valve_retries` | int | 1 | >= 1 | 3 |" in text
+    # No file holds the runtime parameters: the value shown is the schema's default.
+    assert "## `runtime` (default in the schema)" in text
+    assert "| `realtime_priority` | int | 1 | 0..99 | 0 |" in text
+    assert "| `cpus` | int_array | 1 | distinct, each >= 0 | [] |" in text
+
+
 def test_check_mode_reports_a_stale_file_with_the_command(tmp_path, capsys):
     stale = tmp_path / "parameters.md"
     stale.write_text("# Parameters\n")

@@ -31,12 +31,12 @@ def test_the_folder_is_resolved_in_one_place(monkeypatch, tmp_path):
 
 def test_ros_descriptors_come_from_the_schema():
     schema = read_schema(CONFIG_DIR)
-    lam = descriptor(field_spec(schema, "trajectory.lambda_per_s"), "trajectory")
+    lam = descriptor(field_spec(schema, "trajectory.lambda_per_s"), ranged=True)
     assert lam.description.endswith("[1/s]") and lam.additional_constraints == "> 0"
     assert lam.floating_point_range[0].from_value == 0.0
-    omega = descriptor(field_spec(schema, "gaits.brisk.omega_radps"), "gaits")
+    omega = descriptor(field_spec(schema, "gaits.brisk.omega_radps"), ranged=False)
     assert omega.description.startswith("theta1d angular frequency") and not omega.floating_point_range
-    name = descriptor(field_spec(schema, "gait.name"), "gait")
+    name = descriptor(field_spec(schema, "gait.name"), ranged=True)
     assert "one of stroll, average, brisk, custom, passive" == name.additional_constraints
 
 

@@ -9,6 +9,7 @@ from hipwalk_control.core.config import load_config
 from hipwalk_control.core.params import ConfigError
 from source_tree import CONFIG_DIR, DRIVER_FILE
 from hipwalk_driver.core import calibration as cal
+from hipwalk_driver.core import rig_calibration as rc
 from hipwalk_driver.core.calibration import load_driver_config, sanitize_current
 
 
@@ -20,15 +21,66 @@ def test_driver_yaml_loads_with_two_leg_slots_and_the_documented_failsafe():
     assert (config.current_min_a, config.current_max_a) == (0.004, 0.020)
 
 
-def test_every_driver_key_has_a_description():
-    comments = cal.yaml_comments()
+def test_every_driver_key_has_a_schema_entry_with_a_description():
+    schema = cal.driver_schema(CONFIG_DIR)
     flat = cal.flatten(cal.load_driver_sections(DRIVER_FILE))
-    top_level = [k for k in flat if k.count(".") == 1]
-    assert top_level and all(k in comments for k in top_level), set(top_level) - set(comments)
+    assert "driver.calibration.leg1.valve.gain_counts_per_a" in flat
+    for dotted in flat:
+        section, _, name = cal.calibration_section(dotted).rpartition(".")
+        assert schema[section][name].description, dotted
+
+
+def _broken(schema_text: str, tmp_path):
+    """The source configuration folder with its schema replaced by ``schema_text``."""
+    for path in CONFIG_DIR.iterdir():
+        if path.is_file():
+            (tmp_path / path.name).write_bytes(path.read_bytes())
+    (tmp_path / "parameters.schema.yaml").write_text(schema_text)
+    return tmp_path
+
+
+@pytest.mark.parametrize("old, new, words", [
+    # an entry without a field, and a field without an entry
+    ("  stall_timeout_ms: {", "  stall_timeouts_ms: {", "no field DriverConfig.stall_timeouts_ms"),
+    ("        offset_rad: {", "        offset_degrees: {",
+     "no field AngleCalibration.offset_degrees"),
+    ("  valve_retries: {", "  valve_tries: {", "no field CalibrationSettings.valve_tries"),
+    ("      valve:\n        offset_counts", "      valves:\n        offset_counts",
+     "the sections must be chamber_1_pressure"),
+    ("validation: {gt<>: [0], lt_eq<>: [50]}", "validation: {gt<>: [0], lt_eq<>: [80]}",
+     "lt_eq<> must be \\[50\\]"),
+])
+def test_the_schema_must_declare_exactly_the_driver_and_calibrate_fields(old, new, words,
+                                                                          tmp_path):
+    text = (CONFIG_DIR / "parameters.schema.yaml").read_text()
+    assert old in text
+    folder = _broken(text.replace(old, new, 1), tmp_path)
+    with pytest.raises(ConfigError, match=words):
+        cal.load_driver_config(folder / "driver.yaml")
+        rc.load_settings(folder / "calibrate.yaml")
+
+
+def test_a_missing_entry_is_refused(tmp_path):
+    text = (CONFIG_DIR / "parameters.schema.yaml").read_text()
+    start = text.index("  late_frame_ms: {")
+    folder = _broken(text[:start] + text[text.index("  late_warn_fraction: {"):], tmp_path)
+    with pytest.raises(ConfigError, match="no entry for the field DriverConfig.late_frame_ms"):
+        cal.load_driver_config(folder / "driver.yaml")
+    start = text.index("  valve_flow_counts: {")
+    folder = _broken(text[:start] + text[text.index("  valve_retries: {"):], tmp_path)
+    with pytest.raises(ConfigError, match="no entry for the field "
+                                          "CalibrationSettings.valve_flow_counts"):
+        rc.load_settings(folder / "calibrate.yaml")
 
 
 @pytest.mark.parametrize("override, words", [
     ({"watchdog_ms": 51}, "watchdog_ms must be <= 50"),
+    ({"watchdog_ms": 2.5}, "driver.watchdog_ms must be a positive integer, got 2.5"),
+    ({"adc_bits": 17}, "driver.adc_bits must be an integer in 1..16, got 17"),
+    ({"late_warn_fraction": 1.5}, r"driver.late_warn_fraction must be in \[0, 1\], got 1.5"),
+    ({"stall_timeout_ms": 0.0}, "driver.stall_timeout_ms must be > 0, got 0.0"),
+    ({"port": ""}, "driver.port must be a non-empty string"),
+    ({"reconnect_max_s": 0.05}, "reconnect_max_s must be >= reconnect_initial_s"),
     ({"baud": 0}, "baud must be a positive integer"),
     ({"current_max_a": 0.001}, "current_max_a must exceed"),
     ({"calibration.leg0.valve.gain_counts_per_a": 0.0}, "must not be 0"),
@@ -41,16 +93,16 @@ def test_invalid_values_are_refused_with_their_reason(override, words):
 
 
 def test_unknown_and_missing_keys_are_errors(tmp_path):
-    text = cal.default_driver_file().read_text()
+    text = DRIVER_FILE.read_text()
     (tmp_path / "extra.yaml").write_text(text.replace("      baud: 1000000",
                                                       "      baud: 1000000\n      bauds: 1"))
     with pytest.raises(ConfigError, match="unknown key.*bauds"):
-        load_driver_config(tmp_path / "extra.yaml")
+        load_driver_config(tmp_path / "extra.yaml", schema_dir=CONFIG_DIR)
     (tmp_path / "missing.yaml").write_text(
         text.replace("            offset_m: 0.0             # piston position at 0 counts, m "
                      "from retracted\n", ""))
     with pytest.raises(ConfigError, match="missing key.*offset_m"):
-        load_driver_config(tmp_path / "missing.yaml")
+        load_driver_config(tmp_path / "missing.yaml", schema_dir=CONFIG_DIR)
 
 
 def test_sensor_calibration_round_trips_every_count_and_matches_the_simulated_adc():

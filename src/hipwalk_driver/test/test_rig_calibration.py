@@ -140,7 +140,7 @@ def test_the_file_is_a_parameters_file_whose_record_no_loader_refuses(tmp_path):
     section = cal.load_driver_sections(DRIVER_FILE)
     for dotted, value in cal.flatten(P.load_sections([path])["driver"]).items():
         P.apply_override(section, dotted.split(".", 1)[1], value)
-    config = cal.driver_config_from_section(section)
+    config = cal.driver_config_from_section(section, cal.driver_schema(CONFIG_DIR))
     assert config.calibration[0].knee_angle.gain == 0.0027
     assert config.calibration[0].valve.offset == -830.0
     assert config.calibration[1] == cal.load_driver_config(DRIVER_FILE).calibration[1]
@@ -148,9 +148,10 @@ def test_the_file_is_a_parameters_file_whose_record_no_loader_refuses(tmp_path):
 
 def test_a_measured_valve_the_dac_cannot_serve_is_refused():
     base = cal.load_driver_sections(DRIVER_FILE)
-    checked_config(base, [_leg(valve_offset=-1023.75, valve_gain=255937.5)])
+    schema = cal.driver_schema(CONFIG_DIR)
+    checked_config(base, [_leg(valve_offset=-1023.75, valve_gain=255937.5)], schema)
     with pytest.raises(Exception, match="not a valid driver configuration.*outside the 12-bit"):
-        checked_config(base, [_leg(valve_offset=-1011.0, valve_gain=255937.5)])
+        checked_config(base, [_leg(valve_offset=-1011.0, valve_gain=255937.5)], schema)
 
 
 def test_the_emulator_takes_the_rig_actions_of_the_calibration(tmp_path):

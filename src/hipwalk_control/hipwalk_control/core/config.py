@@ -8,7 +8,10 @@ resolve it in one place,
 Every value is checked against ``parameters.schema.yaml`` in the same folder
 (:mod:`hipwalk_control.core.param_schema`), and the schema against the
 dataclasses of :mod:`hipwalk_control.core.params`: a field without a schema
-entry, or an entry without a field, is an error. This module sits above
+entry, or an entry without a field, is an error. The sections of
+:data:`OWNED_ELSEWHERE` (the driver's, the rig calibration's, the process
+runtime's) are checked the same way, with :func:`check_section`, by the
+modules that own their dataclasses. This module sits above
 both the dataclasses and the passive gait solver
 (:mod:`hipwalk_control.core.passive_gait`), which it hands to the gait table.
 
@@ -36,7 +39,13 @@ SCHEMA_CLASSES: dict[str, type] = {**SECTIONS, "gait": GaitTable,
 #: Fields that are no parameter: the gait's name is its key in the table;
 #: the table's gaits, passive parameters and robot are built from other sections.
 _NOT_PARAMETERS = {"gait": {"named", "passive", "robot"}, f"gaits.{EACH_GAIT}": {"name"}}
-_TYPES = {"float": "double", "int": "int", "bool": "bool", "str": "string"}
+_TYPES = {"float": "double", "int": "int", "bool": "bool", "str": "string",
+          "tuple[int, ...]": "int_array"}
+#: Top-level schema sections whose dataclasses live outside this package -> the module
+#: that checks them against its fields (with :func:`check_section`).
+OWNED_ELSEWHERE = {"driver": "hipwalk_driver/core/calibration.py",
+                   "calibrate": "hipwalk_driver/core/rig_calibration.py",
+                   "runtime": "hipwalk_control/ros/runtime.py"}
 #: Choices the code implements (kernel ids, argparse choices): the schema must list the same.
 _CHOICES = {"trajectory.leg_model": LEG_MODELS, "trajectory.controller": CONTROLLERS,
             "control.foreign_valve_commands": FOREIGN_VALVE_COMMANDS, "gait.name": GAIT_NAMES}
@@ -54,8 +63,46 @@ def parameter_fields(cls: type, section: str) -> dict[str, str]:
             if f.init and f.name not in skip and not f.metadata.get("derived")}
 
 
+def check_section(schema: Schema, section: str, cls: type,
+                  not_parameters: frozenset[str] | set[str] = frozenset()) -> None:
+    """Refuse a schema section that does not declare exactly the fields of ``cls``.
+
+    Parameters
+    ----------
+    schema : Mapping
+        :func:`load_schema` of the configuration folder.
+    section : str
+        The schema section (``driver``, ``driver.calibration.__each_leg.valve``).
+    cls : type
+        The dataclass it declares.
+    not_parameters : set of str
+        Fields of ``cls`` that are no parameter (built from other sections).
+
+    Raises
+    ------
+    ConfigError
+        One line: a field without an entry, an entry without a field, or a
+        type that differs from the dataclass's.
+    """
+    declared = schema.get(section, {})
+    wanted = {name: kind for name, kind in parameter_fields(cls, section).items()
+              if name not in not_parameters}
+    extra = sorted(set(declared) - set(wanted))
+    _require(not extra, f"parameters.schema.yaml: {section}: no field "
+                        f"{cls.__name__}.{extra[0] if extra else ''} for the entry")
+    missing = sorted(set(wanted) - set(declared))
+    _require(not missing, f"parameters.schema.yaml: {section}: no entry for the field "
+                          f"{cls.__name__}.{missing[0] if missing else ''}")
+    for name, spec in declared.items():
+        _require(spec.type == wanted[name],
+                 f"parameters.schema.yaml: {section}.{name}: type {spec.type}, but "
+                 f"{cls.__name__}.{name} is {wanted[name]}")
+
+
 def check_schema(schema: Schema) -> None:
     """Refuse a schema that does not declare exactly the dataclasses' fields.
+
+    The sections of :data:`OWNED_ELSEWHERE` are left to their owners.
 
     Raises
     ------
@@ -63,22 +110,12 @@ def check_schema(schema: Schema) -> None:
         One line: a section or field without its counterpart, a type that
         differs from the dataclass's, or choices other than the code's.
     """
-    unknown = set(schema) - set(SCHEMA_CLASSES)
+    unknown = {s for s in set(schema) - set(SCHEMA_CLASSES)
+               if s.split(".", 1)[0] not in OWNED_ELSEWHERE}
     _require(not unknown, f"parameters.schema.yaml: section(s) {', '.join(sorted(unknown))} "
                           f"describe no configuration")
     for section, cls in SCHEMA_CLASSES.items():
-        declared = schema.get(section, {})
-        wanted = parameter_fields(cls, section)
-        extra = sorted(set(declared) - set(wanted))
-        _require(not extra, f"parameters.schema.yaml: {section}: no field "
-                            f"{cls.__name__}.{extra[0] if extra else ''} for the entry")
-        missing = sorted(set(wanted) - set(declared))
-        _require(not missing, f"parameters.schema.yaml: {section}: no entry for the field "
-                              f"{cls.__name__}.{missing[0] if missing else ''}")
-        for name, spec in declared.items():
-            _require(spec.type == wanted[name],
-                     f"parameters.schema.yaml: {section}.{name}: type {spec.type}, but "
-                     f"{cls.__name__}.{name} is {wanted[name]}")
+        check_section(schema, section, cls)
     for dotted, choices in _CHOICES.items():
         section, name = dotted.rsplit(".", 1)
         _require(schema[section][name].choices == choices,

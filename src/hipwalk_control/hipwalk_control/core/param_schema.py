@@ -18,9 +18,11 @@ from typing import Any, Mapping
 from hipwalk_control.core.params import ConfigError, read_yaml
 
 SCHEMA_FILE = "parameters.schema.yaml"
-TYPES = ("double", "int", "bool", "string")
+TYPES = ("double", "int", "bool", "string", "int_array")
 #: Schema key standing for every named gait of the ``gaits`` table.
 EACH_GAIT = "__each_gait"
+#: Schema key standing for every leg slot (``leg0``, ``leg1``) of ``driver.calibration``.
+EACH_LEG = "__each_leg"
 #: Validators whose argument is one bound (value <op> bound).
 _COMPARISONS = {
     "gt<>": (">", lambda v, b: v > b),
@@ -28,7 +30,12 @@ _COMPARISONS = {
     "lt<>": ("<", lambda v, b: v < b),
     "lt_eq<>": ("at most", lambda v, b: v <= b),
 }
-VALIDATORS = (*_COMPARISONS, "bounds<>", "open_bounds<>", "finite<>", "one_of<>")
+#: Validators that take no argument.
+_NO_ARGUMENT = ("finite<>", "not_empty<>", "unique<>")
+VALIDATORS = (*_COMPARISONS, "bounds<>", "open_bounds<>", "finite<>", "one_of<>", "not_empty<>",
+              "unique<>", "lower_element_bounds<>")
+#: The value of ``default_value`` when an entry has none.
+NO_DEFAULT = object()
 
 
 @dataclass(frozen=True)
@@ -37,7 +44,8 @@ class FieldSpec:
 
     ``validation`` maps a validator name (:data:`VALIDATORS`) to its
     arguments, checked in order; ``refused_as`` names the field in the error
-    of ``one_of<>`` (``unknown gait 'x', ...``).
+    of ``one_of<>`` (``unknown gait 'x', ...``); ``default_value`` is the
+    default of a parameter no YAML file holds (:data:`NO_DEFAULT`: none).
     """
 
     name: str
@@ -46,6 +54,7 @@ class FieldSpec:
     description: str
     validation: tuple[tuple[str, Any], ...] = ()
     refused_as: str = ""
+    default_value: Any = NO_DEFAULT
 
     @property
     def choices(self) -> tuple[str, ...]:
@@ -62,6 +71,14 @@ class FieldSpec:
                   if name in ("gt<>", "gt_eq<>", "bounds<>", "open_bounds<>")]
         return min(bounds) if bounds else None
 
+    @property
+    def integer_bounds(self) -> tuple[int, int] | None:
+        """(low, high) of the ``bounds<>`` of an int (None: not an int, or no ``bounds<>``)."""
+        for name, args in self.validation:
+            if name == "bounds<>" and self.type == "int":
+                return int(args[0]), int(args[1])
+        return None
+
     def constraints(self) -> str:
         """The validators as text, e.g. ``> 0``, ``0..99``, ``one of paper, hybrid``."""
         parts = []
@@ -75,6 +92,12 @@ class FieldSpec:
                 parts.append(f"({args[0]:g}, {args[1]:g})")
             elif name == "finite<>":
                 parts.append("finite")
+            elif name == "not_empty<>":
+                parts.append("not empty")
+            elif name == "unique<>":
+                parts.append("distinct")
+            elif name == "lower_element_bounds<>":
+                parts.append(f"each >= {args[0]:g}")
             else:
                 parts.append("one of " + ", ".join(args[0]))
         return ", ".join(parts)
@@ -82,8 +105,10 @@ class FieldSpec:
     def check(self, owner: str, value: Any) -> None:
         """Raise :class:`ConfigError` (one line) unless ``value`` passes every validator.
 
-        ``owner`` is the dataclass the field belongs to (``TrajectoryGains``):
-        the errors read ``TrajectoryGains.lambda_per_s must be > 0, got 0.0``.
+        ``owner`` is the dataclass the field belongs to (``TrajectoryGains``),
+        or the section (``driver``): the errors read
+        ``TrajectoryGains.lambda_per_s must be > 0, got 0.0``. An int must be
+        an integer (``driver.baud must be a positive integer, got 0``).
         """
         where = f"{owner}.{self.name}"
         unit = "" if self.unit in ("", "1") else f" {self.unit}"
@@ -101,9 +126,24 @@ class FieldSpec:
                     raise ConfigError(f"{where} must be an integer in {args[0]}..{args[1]}, "
                                       f"got {value!r}")
                 continue
+            if name == "not_empty<>":
+                if not (isinstance(value, str) and value != ""):
+                    raise ConfigError(f"{where} must be a non-empty string, got {value!r}")
+                continue
+            if name in ("unique<>", "lower_element_bounds<>"):
+                _check_elements(where, name, args, value)
+                continue
             # A number first: math.isfinite('abc') would raise a TypeError without the field's name.
             number = isinstance(value, numbers.Real) and math.isfinite(value)
-            if name in _COMPARISONS:
+            if self.type == "int" and name in _COMPARISONS:
+                integer = isinstance(value, int) and not isinstance(value, bool)
+                symbol = _COMPARISONS[name][0].replace("at most", "<=")
+                if not (integer and _COMPARISONS[name][1](value, args[0])):
+                    text = ("a positive integer" if (name, args[0]) == ("gt<>", 0)
+                            else f"{symbol} {args[0]:g}" if integer
+                            else f"an integer {symbol} {args[0]:g}")
+                    raise ConfigError(f"{where} must be {text}, got {value!r}")
+            elif name in _COMPARISONS:
                 text, passes = _COMPARISONS[name]
                 suffix = unit if name == "lt_eq<>" else ""
                 if not (number and passes(value, args[0])):
@@ -120,6 +160,16 @@ class FieldSpec:
                 raise ConfigError(f"{where} must be finite, got {value!r}")
 
 
+def _check_elements(where: str, name: str, args: tuple, value: Any) -> None:
+    """``unique<>`` and ``lower_element_bounds<>`` of an array value."""
+    items = list(value) if isinstance(value, (list, tuple)) else None
+    if name == "unique<>":
+        if items is None or len(set(items)) != len(items):
+            raise ConfigError(f"{where} must hold distinct values, got {value!r}")
+    elif items is None or any(not isinstance(v, numbers.Real) or v < args[0] for v in items):
+        raise ConfigError(f"{where} must hold values >= {args[0]:g}, got {value!r}")
+
+
 def _require(condition: bool, message: str) -> None:
     if not condition:
         raise ConfigError(message)
@@ -128,26 +178,35 @@ def _require(condition: bool, message: str) -> None:
 def _field_spec(path: Path, dotted: str, entry: Any) -> FieldSpec:
     _require(isinstance(entry, Mapping), f"{path}: {dotted}: expected a mapping of type, "
                                          f"unit, description, validation")
-    unknown = set(entry) - {"type", "unit", "description", "validation", "refused_as"}
+    unknown = set(entry) - {"type", "unit", "description", "validation", "refused_as",
+                            "default_value"}
     _require(not unknown, f"{path}: {dotted}: unknown key(s) {', '.join(sorted(unknown))}")
     _require(entry.get("type") in TYPES,
              f"{path}: {dotted}: type must be one of {', '.join(TYPES)}, got {entry.get('type')!r}")
     _require(isinstance(entry.get("description"), str) and entry["description"].strip() != "",
              f"{path}: {dotted}: no description")
-    _require(entry["type"] not in ("double", "int") or isinstance(entry.get("unit"), str),
+    _require(entry["type"] not in ("double", "int", "int_array")
+             or isinstance(entry.get("unit"), str),
              f"{path}: {dotted}: a number needs a unit (\"1\" if it has none)")
     validation = entry.get("validation") or {}
     _require(isinstance(validation, Mapping), f"{path}: {dotted}: validation must be a mapping")
     for name, args in validation.items():
         _require(name in VALIDATORS, f"{path}: {dotted}: unknown validator {name!r}, expected "
                                      f"one of {', '.join(VALIDATORS)}")
-        expected = 2 if name in ("bounds<>", "open_bounds<>") else 0 if name == "finite<>" else 1
+        expected = 2 if name in ("bounds<>", "open_bounds<>") else 0 if name in _NO_ARGUMENT else 1
         _require(len(args or ()) == expected,
                  f"{path}: {dotted}: {name} takes {expected} argument(s), got {args!r}")
-    return FieldSpec(name=dotted.rsplit(".", 1)[1], type=entry["type"],
+    spec = FieldSpec(name=dotted.rsplit(".", 1)[1], type=entry["type"],
                      unit=str(entry.get("unit", "")), description=entry["description"].strip(),
                      validation=tuple((name, tuple(args or ())) for name, args in validation.items()),
-                     refused_as=str(entry.get("refused_as", "")))
+                     refused_as=str(entry.get("refused_as", "")),
+                     default_value=entry.get("default_value", NO_DEFAULT))
+    if spec.default_value is not NO_DEFAULT:
+        try:
+            spec.check(dotted.rsplit(".", 1)[0], spec.default_value)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {dotted}: default_value refused: {exc}") from exc
+    return spec
 
 
 def _is_field(entry: Any) -> bool:

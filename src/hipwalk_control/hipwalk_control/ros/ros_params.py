@@ -20,7 +20,8 @@ from __future__ import annotations
 import copy
 from typing import Any, Callable, Iterable
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -41,20 +42,37 @@ def field_spec(schema: Schema, dotted: str) -> FieldSpec:
     return schema[section][name]
 
 
-def descriptor(spec: FieldSpec, section: str) -> ParameterDescriptor:
-    """The ROS descriptor of one schema entry of the configuration section ``section``.
+def descriptor(spec: FieldSpec, ranged: bool, read_only: bool = False) -> ParameterDescriptor:
+    """The ROS descriptor of one schema entry (the one helper of every node's parameters).
 
-    The description carries the unit; numbers of the flat sections
-    (:data:`hipwalk_control.core.params.SECTIONS`) with a lower bound get a
-    floating-point range up to :data:`RANGE_TOP` (the gait tables none: their
-    values reach the validator and its one-line reason).
+    Parameters
+    ----------
+    spec : FieldSpec
+        The entry (:func:`field_spec`).
+    ranged : bool
+        A double with a lower bound gets a floating-point range up to
+        :data:`RANGE_TOP` (the flat sections of
+        :data:`hipwalk_control.core.params.SECTIONS` and the driver's; the
+        gait tables none: their values reach the validator and its one-line
+        reason). The range is never narrower than the schema's validation,
+        so a refused value is refused with the schema's reason.
+    read_only : bool
+        A parameter read once at start-up (the runtime parameters): typed
+        statically, and an int with ``bounds<>`` gets that integer range
+        (rcl refuses a value outside).
+
+    The description carries the unit.
     """
     unit = f" [{spec.unit}]" if spec.unit not in ("", "1") else ""
     result = ParameterDescriptor(description=spec.description + unit,
-                                 additional_constraints=spec.constraints(), dynamic_typing=True)
-    if spec.type == "double" and section in P.SECTIONS and spec.lower_bound is not None:
+                                 additional_constraints=spec.constraints(),
+                                 read_only=read_only, dynamic_typing=not read_only)
+    if spec.type == "double" and ranged and spec.lower_bound is not None:
         result.floating_point_range = [FloatingPointRange(
             from_value=spec.lower_bound, to_value=RANGE_TOP, step=0.0)]
+    if read_only and spec.integer_bounds is not None:
+        low, high = spec.integer_bounds
+        result.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
     return result
 
 
@@ -98,7 +116,8 @@ class ConfigParameters:
         self._names = tuple(sections)
         for dotted, default in _sections_to_flat(self._sections, self._names).items():
             spec = field_spec(self._schema, dotted)
-            node.declare_parameter(dotted, default, descriptor(spec, dotted.partition(".")[0]))
+            node.declare_parameter(dotted, default,
+                                   descriptor(spec, ranged=dotted.partition(".")[0] in P.SECTIONS))
         # Read back what --params-file and -p set, then validate the whole.
         for dotted in _sections_to_flat(self._sections, self._names):
             P.apply_override(self._sections, dotted, node.get_parameter(dotted).value)

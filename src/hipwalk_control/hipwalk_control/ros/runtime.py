@@ -1,10 +1,13 @@
 """The runtime parameters of a node's process: its executor, SCHED_FIFO priority and CPUs.
 
-How a process runs, not what it computes: these are not configuration (not
-in the YAML files under src/hipwalk_bringup/config, not in its schema) and
-are declared here only. Every node a process spins declares them, read-only,
-with a descriptor (``ros2 param describe``), and they are read once at
-start-up (:func:`hipwalk_control.ros.spin.run_node`). A node started on its
+How a process runs, not what it computes: no YAML file under
+src/hipwalk_bringup/config holds them; their type, default, validation and
+description are the ``runtime`` section of its parameters.schema.yaml (its
+``default_value``), checked against :class:`Runtime`'s fields both ways.
+Every node a process spins declares them, read-only, with the descriptor
+:func:`hipwalk_control.ros.ros_params.descriptor` makes of the schema entry
+(``ros2 param describe``), and they are read once at start-up
+(:func:`hipwalk_control.ros.spin.run_node`). A node started on its
 own (``ros2 run``) spins rclpy's ``SingleThreadedExecutor`` under the normal
 scheduler on every CPU unless its command line says otherwise::
 
@@ -19,11 +22,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from hipwalk_control.core.config import Schema, check_section, read_schema
+from hipwalk_control.core.params import ConfigError
+from hipwalk_control.ros.config_location import config_dir
+from hipwalk_control.ros.ros_params import descriptor
+
+SECTION = "runtime"
 #: The executor the process spins its nodes in (:func:`hipwalk_control.ros.spin.make_executor`).
 EXECUTOR = "runtime.executor"
 #: The SCHED_FIFO priority of every thread of the process (0: the normal scheduler).
@@ -31,10 +39,8 @@ REALTIME_PRIORITY = "runtime.realtime_priority"
 #: The CPUs every thread of the process runs on (unset: every CPU).
 CPUS = "runtime.cpus"
 
-#: The executors :data:`EXECUTOR` may name.
+#: The executors :data:`EXECUTOR` may name (the schema's ``one_of<>`` must list the same).
 EXECUTORS = ("single", "events")
-#: Highest SCHED_FIFO priority (Linux).
-MAX_REALTIME_PRIORITY = 99
 
 
 @dataclass(frozen=True)
@@ -51,52 +57,76 @@ class Runtime:
         CPU numbers every thread runs on; empty: every CPU.
     """
 
-    executor: str = "single"
-    realtime_priority: int = 0
-    cpus: tuple[int, ...] = ()
+    executor: str
+    realtime_priority: int
+    cpus: tuple[int, ...]
 
 
-def _descriptors() -> list[tuple[str, object, ParameterDescriptor]]:
-    """(name, default or type, descriptor) of each runtime parameter."""
-    return [
-        (EXECUTOR, Runtime.executor, ParameterDescriptor(
-            description=f"executor the process spins its nodes in: {' or '.join(EXECUTORS)} "
-                        "(rclpy's SingleThreadedExecutor or its C++ EventsExecutor; "
-                        "bringup: --executor)",
-            read_only=True)),
-        (REALTIME_PRIORITY, Runtime.realtime_priority, ParameterDescriptor(
-            description="SCHED_FIFO priority of every thread of the process, 1..99 "
-                        "(0: the normal scheduler; bringup: --rt-priority)",
-            read_only=True,
-            integer_range=[IntegerRange(from_value=0, to_value=MAX_REALTIME_PRIORITY, step=1)])),
-        (CPUS, Parameter.Type.INTEGER_ARRAY, ParameterDescriptor(
-            description="CPU numbers every thread of the process runs on, e.g. [1] or [0, 2] "
-                        "(unset: every CPU; bringup: --cpu-pinning)",
-            read_only=True)),
-    ]
+def runtime_schema() -> Schema:
+    """The checked schema of the configuration folder, its ``runtime`` section too.
+
+    Raises
+    ------
+    ConfigError
+        One line: the schema is invalid, its ``runtime`` section does not
+        declare exactly :class:`Runtime`'s fields, or lists other executors
+        than :data:`EXECUTORS`.
+    """
+    schema = read_schema(config_dir())
+    check_section(schema, SECTION, Runtime)
+    if schema[SECTION]["executor"].choices != EXECUTORS:
+        raise ConfigError(f"parameters.schema.yaml: {EXECUTOR}: one_of<> must list "
+                          f"{', '.join(EXECUTORS)}")
+    return schema
 
 
-def declare_runtime_parameters(node: Node) -> Runtime:
+def default_runtime(schema: Schema) -> Runtime:
+    """The :class:`Runtime` of the schema's ``default_value`` entries (a process with no node)."""
+    specs = schema[SECTION]
+    return Runtime(specs["executor"].default_value, specs["realtime_priority"].default_value,
+                   tuple(specs["cpus"].default_value))
+
+
+def declare_runtime_parameters(node: Node, schema: Schema | None = None) -> Runtime:
     """Declare the runtime parameters on ``node`` and read them.
+
+    Parameters
+    ----------
+    node : Node
+        The node.
+    schema : Mapping, optional
+        :func:`runtime_schema` (read when not given).
 
     Raises
     ------
     rclpy.exceptions.ParameterException
-        A value of the wrong type, or a priority outside 0..99.
+        A value of the wrong type, or a priority outside the schema's bounds.
     ValueError
         An executor not in :data:`EXECUTORS`, or a negative or repeated CPU number.
     """
-    for name, default, descriptor in _descriptors():
-        node.declare_parameter(name, default, descriptor)
+    schema = runtime_schema() if schema is None else schema
+    specs = schema[SECTION]
+    for name, spec in specs.items():
+        # An empty list says no type: the array is declared by its type alone (unset).
+        default = (Parameter.Type.INTEGER_ARRAY if spec.type == "int_array"
+                   and not spec.default_value else spec.default_value)
+        node.declare_parameter(f"{SECTION}.{name}", default, descriptor(spec, ranged=False,
+                                                                         read_only=True))
     executor = node.get_parameter(EXECUTOR).value
-    if executor not in EXECUTORS:
-        raise ValueError(f"{EXECUTOR}:={executor!r}: expected one of {', '.join(EXECUTORS)}")
+    try:
+        specs["executor"].check(SECTION, executor)
+    except ConfigError:
+        raise ValueError(f"{EXECUTOR}:={executor!r}: expected one of "
+                         f"{', '.join(specs['executor'].choices)}") from None
     try:
         cpus = tuple(node.get_parameter(CPUS).value)
     except ParameterUninitializedException:
         cpus = ()
-    if any(cpu < 0 for cpu in cpus) or len(set(cpus)) != len(cpus):
-        raise ValueError(f"{CPUS}:={list(cpus)}: expected distinct CPU numbers, e.g. [1] or [0, 2]")
+    try:
+        specs["cpus"].check(SECTION, cpus)
+    except ConfigError:
+        raise ValueError(f"{CPUS}:={list(cpus)}: expected distinct CPU numbers, "
+                         f"e.g. [1] or [0, 2]") from None
     return Runtime(executor, node.get_parameter(REALTIME_PRIORITY).value, cpus)
 
 
@@ -107,9 +137,11 @@ def runtime_of(nodes: Sequence[Node]) -> Runtime:
     (``-p force_controller:runtime.cpus:=[1]``) that gives its nodes
     different values is refused.
     """
-    found = {node.get_fully_qualified_name(): declare_runtime_parameters(node) for node in nodes}
+    schema = runtime_schema()
+    found = {node.get_fully_qualified_name(): declare_runtime_parameters(node, schema)
+             for node in nodes}
     if not found:
-        return Runtime()
+        return default_runtime(schema)
     distinct = set(found.values())
     if len(distinct) > 1:
         raise ValueError("the runtime parameters hold for the whole process, but its nodes have "

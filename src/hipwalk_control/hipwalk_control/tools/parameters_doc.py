@@ -5,8 +5,9 @@ Usage::
     parameters_doc --config-dir src/hipwalk_bringup/config --output docs/parameters.md
 
 (or ``python -m hipwalk_control.tools.parameters_doc ...``). The table lists
-every configuration parameter with its type, unit, constraints, shipped
-value and description; src/hipwalk_control/test/test_params_doc.py fails
+every configuration parameter (the driver's, calibrate's and the process
+runtime's too) with its type, unit, constraints, shipped value and
+description; src/hipwalk_control/test/test_params_doc.py fails
 while the committed file differs from what this writes.
 """
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import Any, Mapping
 
 from hipwalk_control.core.config import read_schema
 from hipwalk_control.ros.config_location import config_dir
-from hipwalk_control.core.param_schema import EACH_GAIT, FieldSpec
+from hipwalk_control.core.param_schema import EACH_GAIT, EACH_LEG, NO_DEFAULT, SCHEMA_FILE, FieldSpec
 from hipwalk_control.core.params import CONFIG_FILES, ConfigError, load_sections
 
 #: The command that regenerates the committed reference (from the repository's top folder).
@@ -38,24 +39,56 @@ def _value(value: Any) -> str:
     return f"{value!r}" if isinstance(value, str) else f"{value}"
 
 
-def _shipped(sections: Mapping[str, Any], section: str, name: str) -> str:
-    """The shipped value(s) of one entry (the named gaits: one per gait)."""
+def _shipped(sections: Mapping[str, Any], section: str, spec: FieldSpec) -> str:
+    """The shipped value(s) of one entry (the named gaits: one per gait; the leg slots: one
+    per slot; a parameter of no file: its ``default_value``)."""
+    name = spec.name
+    if spec.default_value is not NO_DEFAULT:
+        return _value(spec.default_value)
     if section == f"gaits.{EACH_GAIT}":
         return _value({gait: body[name] for gait, body in sections["gaits"].items()
                        if gait != "passive" and isinstance(body, Mapping) and name in body})
+    if f".{EACH_LEG}." in section:
+        above, _, below = section.partition(f".{EACH_LEG}.")
+        slots = _shipped_node(sections, above)
+        return _value({slot: body[below][name] for slot, body in slots.items()
+                       if isinstance(body, Mapping) and name in body.get(below, {})})
+    node = _shipped_node(sections, section)
+    return _value(node[name]) if name in node else ""
+
+
+def _shipped_node(sections: Mapping[str, Any], section: str) -> Mapping[str, Any]:
     node: Any = sections
     for key in section.split("."):
         node = node.get(key, {}) if isinstance(node, Mapping) else {}
-    return _value(node[name]) if isinstance(node, Mapping) and name in node else ""
+    return node if isinstance(node, Mapping) else {}
 
 
-def _files_of(directory: Path) -> dict[str, str]:
+def _value_files(directory: Path) -> list[Path]:
+    """The value files of the folder: params.CONFIG_FILES, then every other YAML file
+    (driver.yaml, calibrate.yaml) but the schema."""
+    others = sorted(p.name for p in directory.glob("*.yaml")
+                    if p.name not in CONFIG_FILES and p.name != SCHEMA_FILE)
+    return [directory / name for name in (*CONFIG_FILES, *others)]
+
+
+def _files_of(paths: list[Path]) -> dict[str, str]:
     """Top-level section -> the value file that holds it."""
     where: dict[str, str] = {}
-    for name in CONFIG_FILES:
-        for section in load_sections([directory / name]):
-            where.setdefault(section, name)
+    for path in paths:
+        for section in load_sections([path]):
+            where.setdefault(section, path.name)
     return where
+
+
+def _title(section: str, sections: Mapping[str, Any]) -> str:
+    """The heading of a schema section (the placeholders as the names they stand for)."""
+    if section == f"gaits.{EACH_GAIT}":
+        return "gaits.&lt;stroll, average, brisk&gt;"
+    if f".{EACH_LEG}." in section:
+        above, _, below = section.partition(f".{EACH_LEG}.")
+        return f"{above}.&lt;{', '.join(_shipped_node(sections, above))}&gt;.{below}"
+    return section
 
 
 def render(directory: str | Path) -> str:
@@ -68,8 +101,9 @@ def render(directory: str | Path) -> str:
     """
     directory = Path(directory)
     schema = read_schema(directory)
-    sections = load_sections([directory / name for name in CONFIG_FILES])
-    files = _files_of(directory)
+    paths = _value_files(directory)
+    sections = load_sections(paths)
+    files = _files_of(paths)
     lines = [
         "# Parameters",
         "",
@@ -82,18 +116,19 @@ def render(directory: str | Path) -> str:
         "parameter `section.name` of the nodes that use its section (`-p section.name:=value`,",
         "`--params-file`); bringup checks `-p` values against the same schema before it starts",
         "anything. Unit `1`: dimensionless. Relations between fields are named in the",
-        "descriptions and checked when the configuration is built.",
+        "descriptions and checked when the configuration is built. The `runtime` parameters",
+        "have no file: their value here is the schema's default.",
         "",
     ]
     for section, specs in schema.items():
-        title = "gaits.&lt;stroll, average, brisk&gt;" if section == f"gaits.{EACH_GAIT}" else section
-        lines += [f"## `{title}` ({files.get(section.split('.')[0], '?')})", "",
+        where = files.get(section.split(".")[0], "default in the schema")
+        lines += [f"## `{_title(section, sections)}` ({where})", "",
                   "| parameter | type | unit | constraints | value | description |",
                   "| --- | --- | --- | --- | --- | --- |"]
         spec: FieldSpec
         for name, spec in specs.items():
             lines.append(f"| `{name}` | {spec.type} | {_cell(spec.unit or '')} | "
-                         f"{_cell(spec.constraints())} | {_cell(_shipped(sections, section, name))} | "
+                         f"{_cell(spec.constraints())} | {_cell(_shipped(sections, section, spec))} | "
                          f"{_cell(spec.description)} |")
         lines.append("")
     return "\n".join(lines)

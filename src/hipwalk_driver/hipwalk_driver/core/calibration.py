@@ -11,18 +11,23 @@ valve set-point::
 In the style of :mod:`hipwalk_control.core.params`: frozen dataclasses whose
 field names equal the YAML keys, an unknown or missing key is a
 :class:`~hipwalk_control.core.params.ConfigError`, never a silent default.
-driver.yaml is not one of ``params.CONFIG_FILES`` (only the driver needs
-it); :func:`load_driver_config` loads it.
+Every value is checked against the ``driver`` section of
+``src/hipwalk_bringup/config/parameters.schema.yaml`` (:func:`driver_schema`
+checks that section against the dataclasses' fields, both ways); the
+dataclasses check only the relations between fields. driver.yaml is not one
+of ``params.CONFIG_FILES`` (only the driver needs it);
+:func:`load_driver_config` loads it.
 """
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping
 
 from hipwalk_control.core import params as P
+from hipwalk_control.core.config import Schema, check_section, read_schema
+from hipwalk_control.core.param_schema import EACH_LEG, check_values
 from hipwalk_control.core.params import ConfigError
 from hipwalk_control.core.safety import limit_current
 
@@ -43,19 +48,12 @@ def _require(condition: bool, message: str) -> None:
         raise ConfigError(message)
 
 
-def _finite(obj: Any, *names: str) -> None:
-    for name in names:
-        value = getattr(obj, name)
-        _require(isinstance(value, (int, float)) and not isinstance(value, bool)
-                 and math.isfinite(value), f"{type(obj).__name__}.{name} must be a finite number, "
-                                           f"got {value!r}")
-
-
 class _Linear:
     """value = offset + gain * counts (sensors), or counts = offset + gain * value (valve).
 
     ``offset`` and ``gain`` name the first two fields whatever their unit-carrying
-    names; they are looked up once (the conversions run per sample).
+    names; they are looked up once (the conversions run per sample). That
+    both are finite is the schema's check (:func:`driver_config_from_section`).
     """
 
     offset: float
@@ -63,7 +61,6 @@ class _Linear:
 
     def __post_init__(self) -> None:
         offset_name, gain_name = fields(self)[0].name, fields(self)[1].name
-        _finite(self, offset_name, gain_name)
         object.__setattr__(self, "offset", float(getattr(self, offset_name)))
         object.__setattr__(self, "gain", float(getattr(self, gain_name)))
         _require(self.gain != 0.0, f"{type(self).__name__}.{gain_name} must not be 0")
@@ -157,7 +154,12 @@ class LegCalibration:
 
 @dataclass(frozen=True)
 class DriverConfig:
-    """The ``driver`` section of driver.yaml (see the comments there)."""
+    """The ``driver`` section of driver.yaml (see parameters.schema.yaml, section ``driver``).
+
+    The ranges of the fields are the schema's (checked by
+    :func:`driver_config_from_section`); built here are only the relations
+    between fields.
+    """
 
     port: str
     baud: int
@@ -177,30 +179,12 @@ class DriverConfig:
     calibration: tuple[LegCalibration, ...]
 
     def __post_init__(self) -> None:
-        _require(isinstance(self.port, str) and self.port != "", "driver.port must be a device path")
-        for name in ("baud", "watchdog_ms", "adc_bits", "dac_bits"):
-            value = getattr(self, name)
-            _require(isinstance(value, int) and not isinstance(value, bool) and value > 0,
-                     f"driver.{name} must be a positive integer, got {value!r}")
-        _require(self.watchdog_ms <= codec.WATCHDOG_CEILING_MS,
-                 f"driver.watchdog_ms must be <= {codec.WATCHDOG_CEILING_MS} (the Arduino refuses "
-                 f"a longer watchdog), got {self.watchdog_ms}")
-        _require(self.adc_bits <= 16 and self.dac_bits <= 16,
-                 "driver.adc_bits and driver.dac_bits must be <= 16 (u16 on the wire)")
-        _finite(self, "stall_timeout_ms", "late_frame_ms", "late_warn_fraction",
-                "reconnect_initial_s", "reconnect_max_s", "diagnostics_period_s",
-                "current_min_a", "current_max_a")
-        _finite(self, "identity_timeout_ms")
         _require(isinstance(self.firmware_build_id, str),
                  f"driver.firmware_build_id must be a string, got {self.firmware_build_id!r}")
         try:
             identity.parse_build_id(self.firmware_build_id)
         except ValueError as exc:
             raise ConfigError(f"driver.firmware_build_id: {exc} ('' accepts any build)") from exc
-        for name in ("stall_timeout_ms", "late_frame_ms", "reconnect_initial_s",
-                     "diagnostics_period_s", "identity_timeout_ms"):
-            _require(getattr(self, name) > 0.0, f"driver.{name} must be > 0, got {getattr(self, name)!r}")
-        _require(0.0 <= self.late_warn_fraction <= 1.0, "driver.late_warn_fraction must be in 0..1")
         _require(self.reconnect_max_s >= self.reconnect_initial_s,
                  "driver.reconnect_max_s must be >= reconnect_initial_s")
         _require(self.current_max_a > self.current_min_a,
@@ -281,8 +265,70 @@ def check_bandwidth(baud: int, n_legs: int, rate_hz: float) -> None:
 
 # --- Loading ----------------------------------------------------------------
 
-def driver_config_from_section(values: Mapping[str, Any]) -> DriverConfig:
-    """Build a :class:`DriverConfig` from the ``driver`` section (a nested dict)."""
+def check_driver_schema(schema: Schema) -> None:
+    """Refuse a schema whose ``driver`` sections do not declare exactly the dataclasses' fields.
+
+    Raises
+    ------
+    ConfigError
+        One line: a field without an entry or an entry without a field (as
+        :func:`hipwalk_control.core.config.check_section`), a leg calibration
+        of another sensor, or a watchdog ceiling other than the protocol's.
+    """
+    check_section(schema, SECTION, DriverConfig, {"calibration"})
+    prefix = f"{SECTION}.calibration.{EACH_LEG}."
+    declared = sorted(s[len(prefix):] for s in schema if s.startswith(prefix))
+    expected = sorted((*SENSORS, "valve"))
+    _require(declared == expected, f"parameters.schema.yaml: {prefix}*: the sections must be "
+                                   f"{', '.join(expected)}, got {', '.join(declared)}")
+    for name in SENSORS:
+        check_section(schema, prefix + name, _SENSOR_CLASSES[name])
+    check_section(schema, prefix + "valve", ValveCalibration)
+    ceiling = dict(schema[SECTION]["watchdog_ms"].validation).get("lt_eq<>")
+    _require(ceiling == (codec.WATCHDOG_CEILING_MS,),
+             f"parameters.schema.yaml: driver.watchdog_ms: lt_eq<> must be "
+             f"[{codec.WATCHDOG_CEILING_MS}] (hipwalk_driver/core/codec.py)")
+
+
+def driver_schema(config_dir: str | Path) -> Schema:
+    """The checked schema of the configuration folder ``config_dir`` (driver sections too).
+
+    Raises
+    ------
+    ConfigError
+        One line: any reason of :func:`hipwalk_control.core.config.read_schema`
+        or :func:`check_driver_schema`.
+    """
+    schema = read_schema(config_dir)
+    check_driver_schema(schema)
+    return schema
+
+
+def calibration_section(dotted: str) -> str:
+    """The schema section of a calibration key (``driver.calibration.leg1.valve``:
+    ``driver.calibration.__each_leg.valve``); any other section unchanged."""
+    parts = dotted.split(".")
+    if parts[:2] == [SECTION, "calibration"] and len(parts) > 2:
+        parts[2] = EACH_LEG
+    return ".".join(parts)
+
+
+def driver_config_from_section(values: Mapping[str, Any], schema: Schema) -> DriverConfig:
+    """Build a :class:`DriverConfig` from the ``driver`` section (a nested dict).
+
+    Parameters
+    ----------
+    values : Mapping
+        The section, as :func:`load_driver_sections` reads it.
+    schema : Mapping
+        :func:`driver_schema` of the configuration folder: every value is checked against it.
+
+    Raises
+    ------
+    ConfigError
+        One line: a missing or unknown key, a value the schema refuses, or
+        fields that contradict each other.
+    """
     _require(isinstance(values, Mapping), "driver section must be a mapping")
     values = dict(values)
     calibration = values.pop("calibration", None)
@@ -299,15 +345,15 @@ def driver_config_from_section(values: Mapping[str, Any]) -> DriverConfig:
         unknown, missing = set(body) - names, names - set(body)
         _require(not unknown, f"driver.calibration.{slot}: unknown key(s) {', '.join(sorted(unknown))}")
         _require(not missing, f"driver.calibration.{slot}: missing key(s) {', '.join(sorted(missing))}")
-        parts = {name: P.build_section(_SENSOR_CLASSES[name], body[name],
-                                       f"driver.calibration.{slot}.{name}") for name in SENSORS}
-        parts["valve"] = P.build_section(ValveCalibration, body["valve"],
-                                         f"driver.calibration.{slot}.valve")
+        parts = {name: _build_checked(schema, _SENSOR_CLASSES.get(name, ValveCalibration),
+                                      body[name], f"driver.calibration.{slot}.{name}")
+                 for name in (*SENSORS, "valve")}
         legs.append(LegCalibration(**parts))
     names = {f.name for f in fields(DriverConfig)} - {"calibration"}
     unknown, missing = set(values) - names, names - set(values)
     _require(not unknown, f"section 'driver': unknown key(s) {', '.join(sorted(unknown))}")
     _require(not missing, f"section 'driver': missing key(s) {', '.join(sorted(missing))}")
+    check_values(schema[SECTION], values, SECTION)
     kwargs: dict[str, Any] = {}
     for f in fields(DriverConfig):
         if f.name in values:
@@ -322,6 +368,11 @@ def driver_config_from_section(values: Mapping[str, Any]) -> DriverConfig:
         raise ConfigError(f"section 'driver': {exc}") from exc
 
 
+def _build_checked(schema: Schema, cls: type, values: Any, section: str) -> Any:
+    specs = schema[calibration_section(section)]
+    return P.build_section(cls, values, section, lambda v: check_values(specs, v, section))
+
+
 def load_driver_sections(path: str | Path) -> dict[str, Any]:
     """The ``driver`` section of the file ``path`` (a driver.yaml) as a nested dict."""
     path = Path(path)
@@ -331,8 +382,8 @@ def load_driver_sections(path: str | Path) -> dict[str, Any]:
     return sections[SECTION]
 
 
-def load_driver_config(path: str | Path,
-                       overrides: Mapping[str, Any] | None = None) -> DriverConfig:
+def load_driver_config(path: str | Path, overrides: Mapping[str, Any] | None = None,
+                       schema_dir: str | Path | None = None) -> DriverConfig:
     """Load driver.yaml into a :class:`DriverConfig`.
 
     Parameters
@@ -341,11 +392,16 @@ def load_driver_config(path: str | Path,
         The file (the configuration folder's ``driver.yaml``, :data:`DRIVER_FILE`).
     overrides
         Keys below ``driver`` to replace, dotted, e.g. ``{"watchdog_ms": 20}``.
+    schema_dir
+        The configuration folder whose parameters.schema.yaml checks the
+        values (default: the folder of ``path``; a rig's own file elsewhere
+        needs it).
     """
+    schema = driver_schema(Path(path).parent if schema_dir is None else schema_dir)
     section = load_driver_sections(path)
     for dotted, value in (overrides or {}).items():
         P.apply_override(section, dotted, value)
-    return driver_config_from_section(section)
+    return driver_config_from_section(section, schema)
 
 
 def flatten(section: Mapping[str, Any], prefix: str = SECTION) -> dict[str, Any]:
@@ -361,25 +417,3 @@ def flatten(section: Mapping[str, Any], prefix: str = SECTION) -> dict[str, Any]
 
     walk(prefix, section)
     return flat
-
-
-_KEY = re.compile(r"^(?P<indent>\s*)(?P<key>[A-Za-z_][\w]*):(?P<rest>.*)$")
-
-
-def yaml_comments(path: str | Path) -> dict[str, str]:
-    """Dotted key -> the comment written beside it in driver.yaml (parameter descriptions)."""
-    path = Path(path)
-    comments: dict[str, str] = {}
-    stack: list[tuple[int, str]] = []
-    for line in path.read_text(encoding="utf-8").splitlines():
-        match = _KEY.match(line)
-        if not match:
-            continue
-        indent = len(match["indent"])
-        while stack and stack[-1][0] >= indent:
-            stack.pop()
-        stack.append((indent, match["key"]))
-        if "#" in match["rest"]:
-            keys = [k for _, k in stack if k not in ("/**", "ros__parameters")]
-            comments[".".join(keys)] = match["rest"].split("#", 1)[1].strip()
-    return comments

@@ -18,7 +18,9 @@ What is physically impossible is refused with :class:`CalibrationRefused`,
 one line naming the step: a saturated count, a span below
 ``calibrate.min_span_counts``, noise above ``calibrate.max_noise_fraction``
 of the span, no flow anywhere in the valve search. The numbers are
-``src/hipwalk_bringup/config/calibrate.yaml`` (:func:`load_settings`).
+``src/hipwalk_bringup/config/calibrate.yaml`` (:func:`load_settings`),
+checked against the ``calibrate`` section of
+``src/hipwalk_bringup/config/parameters.schema.yaml``.
 """
 from __future__ import annotations
 
@@ -30,6 +32,8 @@ from typing import Callable, Protocol
 import numpy as np
 
 from hipwalk_control.core import params as P
+from hipwalk_control.core.config import check_section, read_schema
+from hipwalk_control.core.param_schema import check_values
 from hipwalk_control.core.params import ConfigError
 
 SETTINGS_FILE = "calibrate.yaml"
@@ -42,7 +46,8 @@ class CalibrationRefused(Exception):
 
 @dataclass(frozen=True)
 class CalibrationSettings:
-    """The ``calibrate`` section of calibrate.yaml (see the comments there)."""
+    """The ``calibrate`` section of calibrate.yaml (parameters.schema.yaml, section
+    ``calibrate``, declares each field and its range; :func:`load_settings` checks them)."""
 
     first_frame_timeout_s: float
     settle_s: float
@@ -59,37 +64,39 @@ class CalibrationSettings:
     valve_flow_counts: float
     valve_retries: int
 
-    def __post_init__(self) -> None:
-        for name in ("first_frame_timeout_s", "average_s", "min_span_counts",
-                     "max_noise_fraction", "valve_search_a", "valve_coarse_step_a",
-                     "valve_precondition_s", "valve_coarse_window_s", "valve_fine_window_s",
-                     "valve_flow_counts"):
-            value = getattr(self, name)
-            if not (isinstance(value, float) and math.isfinite(value) and value > 0.0):
-                raise ConfigError(f"calibrate.{name} must be a number > 0, got {value!r}")
-        for name in ("settle_s", "valve_settle_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, float) and math.isfinite(value) and value >= 0.0):
-                raise ConfigError(f"calibrate.{name} must be a number >= 0, got {value!r}")
-        for name in ("valve_edge_samples", "valve_retries"):
-            value = getattr(self, name)
-            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
-                raise ConfigError(f"calibrate.{name} must be an integer >= 1, got {value!r}")
-
     def samples(self, seconds: float, rate_hz: float) -> int:
         """Samples in ``seconds`` of the Arduino's clock at ``rate_hz`` (at least 1)."""
         return max(1, round(seconds * rate_hz))
 
 
-def load_settings(path: str | Path) -> CalibrationSettings:
-    """The file ``path`` (a calibrate.yaml, :data:`SETTINGS_FILE`) as :class:`CalibrationSettings`."""
+def load_settings(path: str | Path, schema_dir: str | Path | None = None) -> CalibrationSettings:
+    """The file ``path`` (a calibrate.yaml, :data:`SETTINGS_FILE`) as :class:`CalibrationSettings`.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    schema_dir : str or Path, optional
+        The configuration folder whose parameters.schema.yaml checks the
+        values (default: the folder of ``path``).
+
+    Raises
+    ------
+    ConfigError
+        One line: the file or its section is missing, a key is unknown or
+        missing, a value is out of the schema's range, or the schema's
+        ``calibrate`` section does not declare exactly the fields.
+    """
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"missing calibration settings file {path}")
+    schema = read_schema(path.parent if schema_dir is None else schema_dir)
+    check_section(schema, SECTION, CalibrationSettings)
     sections = P.load_sections([path])
     if SECTION not in sections:
         raise ConfigError(f"{path}: no '{SECTION}' section")
-    return P.build_section(CalibrationSettings, sections[SECTION], SECTION)
+    return P.build_section(CalibrationSettings, sections[SECTION], SECTION,
+                           lambda values: check_values(schema[SECTION], values, SECTION))
 
 
 @dataclass(frozen=True)

@@ -70,8 +70,8 @@ from hipwalk_control.ros.spin import run_node
 from hipwalk_control.ros.stamps import to_stamp
 from hipwalk_control.ros.writer_watch import WriterWatch
 from hipwalk_control.core.params import Config, ConfigError, kernel_params
-from hipwalk_control.ros.ros_params import ConfigParameters
-from hipwalk_control.ros.config_location import config_file
+from hipwalk_control.ros.ros_params import ConfigParameters, descriptor
+from hipwalk_control.ros.config_location import config_dir, config_file
 from hipwalk_driver.core import calibration as cal
 from hipwalk_driver.core.link import SerialLink
 from hipwalk_driver.core.link_diagnosis import diagnose
@@ -92,22 +92,28 @@ def _descriptor(text: str, read_only: bool = False) -> ParameterDescriptor:
 
 
 class DriverParameters:
-    """The ``driver.*`` parameters of driver.yaml, declared and kept valid (cf. ros_params)."""
+    """The ``driver.*`` parameters of driver.yaml, declared and kept valid (cf. ros_params).
+
+    Defaults from the installed driver.yaml, descriptors (description, unit,
+    constraints, range) from parameters.schema.yaml, as
+    :func:`hipwalk_control.ros.ros_params.descriptor` makes them.
+    """
 
     def __init__(self, node: LifecycleNode, check, apply) -> None:
         self._node = node
         self._check = check
         self._apply = apply
+        self._schema = cal.driver_schema(config_dir())
         self._section = cal.load_driver_sections(config_file(cal.DRIVER_FILE))
-        comments = cal.yaml_comments(config_file(cal.DRIVER_FILE))
         self._names = list(cal.flatten(self._section))
         for dotted, default in cal.flatten(self._section).items():
-            node.declare_parameter(dotted, default, ParameterDescriptor(
-                description=comments.get(dotted, dotted), dynamic_typing=True))
+            section, _, name = cal.calibration_section(dotted).rpartition(".")
+            node.declare_parameter(dotted, default,
+                                   descriptor(self._schema[section][name], ranged=True))
         for dotted in self._names:
             P.apply_override(self._section, dotted.split(".", 1)[1],
                              node.get_parameter(dotted).value)
-        self.config = cal.driver_config_from_section(self._section)  # raises ConfigError
+        self.config = cal.driver_config_from_section(self._section, self._schema)  # ConfigError
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._applied)
 
@@ -116,7 +122,7 @@ class DriverParameters:
         for change in changes:
             if change.name.startswith(cal.SECTION + "."):
                 P.apply_override(section, change.name.split(".", 1)[1], change.value)
-        return section, cal.driver_config_from_section(section)
+        return section, cal.driver_config_from_section(section, self._schema)
 
     def _validate(self, changes) -> SetParametersResult:
         if not any(c.name.startswith(cal.SECTION + ".") for c in changes):

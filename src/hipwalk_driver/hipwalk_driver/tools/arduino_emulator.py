@@ -77,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
             events.flush()
 
     try:
-        driver = load_driver_config(config_file(DRIVER_FILE, options.driver_config))
+        driver = load_driver_config(config_file(DRIVER_FILE, options.driver_config),
+                                    schema_dir=config_dir())
         emulator = ArduinoEmulator(load_config(config_dir()), driver,
                                    n_legs=options.legs, link=options.link,
                                    start_us=options.start_us, seed=options.seed,

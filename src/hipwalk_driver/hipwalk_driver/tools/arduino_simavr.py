@@ -34,7 +34,8 @@ def main(argv: list[str] | None = None) -> int:
                              "(default 0: off)")
     options = parser.parse_args(sys.argv[1:] if argv is None else argv)
     try:
-        driver = load_driver_config(config_file(DRIVER_FILE, options.driver_config))
+        driver = load_driver_config(config_file(DRIVER_FILE, options.driver_config),
+                                    schema_dir=config_dir())
         arduino = SimavrArduino(load_config(config_dir()), driver,
                                 board=options.board, build=options.build, link=options.link)
     except (ConfigError, ValueError, FileNotFoundError, RuntimeError) as exc:

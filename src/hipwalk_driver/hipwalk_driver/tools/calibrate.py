@@ -59,7 +59,7 @@ import numpy as np
 import serial
 import yaml
 
-from hipwalk_control.core.config import load_config
+from hipwalk_control.core.config import Schema, load_config
 from hipwalk_control.ros.config_location import config_dir, config_file
 from hipwalk_control.core.params import Config, ConfigError
 from hipwalk_driver.core import calibration as cal
@@ -459,15 +459,19 @@ def calibration_document(legs: list[LegResult], port: str, base_file: str,
     return header + _dump(document)
 
 
-def checked_config(base_section: dict, legs: list[LegResult]) -> cal.DriverConfig:
-    """The driver configuration the file makes of the base one; Refused if it is invalid."""
+def checked_config(base_section: dict, legs: list[LegResult], schema: Schema) -> cal.DriverConfig:
+    """The driver configuration the file makes of the base one; Refused if it is invalid.
+
+    ``schema`` is :func:`hipwalk_driver.core.calibration.driver_schema` of the
+    configuration folder.
+    """
     section = dict(base_section)
     calibration = dict(section["calibration"])
     for index, leg in enumerate(legs):
         calibration[f"leg{index}"] = leg.calibration
     section["calibration"] = calibration
     try:
-        return cal.driver_config_from_section(section)
+        return cal.driver_config_from_section(section, schema)
     except ConfigError as exc:
         raise Refused(f"the measured calibration is not a valid driver configuration: {exc}") \
             from None
@@ -517,8 +521,11 @@ def run(options: argparse.Namespace, out: TextIO) -> int:
     config = load_config(config_dir())
     base_path = str(config_file(cal.DRIVER_FILE, options.driver_config))
     base_section = cal.load_driver_sections(base_path)
-    base = dataclasses.replace(cal.driver_config_from_section(base_section), port=options.port)
-    settings = rc.load_settings(config_file(rc.SETTINGS_FILE, options.settings))
+    schema = cal.driver_schema(config_dir())
+    base = dataclasses.replace(cal.driver_config_from_section(base_section, schema),
+                               port=options.port)
+    settings = rc.load_settings(config_file(rc.SETTINGS_FILE, options.settings),
+                                schema_dir=config_dir())
     if options.legs > len(base.calibration):
         raise Refused(f"--legs {options.legs}: {base_path} has {len(base.calibration)} leg slot(s)")
     check_port(options.port, base.baud)
@@ -538,7 +545,7 @@ def run(options: argparse.Namespace, out: TextIO) -> int:
         rig.stop()
         if answers is not sys.stdin:
             answers.close()
-    checked_config(base_section, results)
+    checked_config(base_section, results, schema)
     date = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     text = calibration_document(results, options.port, os.path.abspath(base_path),
                                 board_identity(options.port, rig.link.identity), date)

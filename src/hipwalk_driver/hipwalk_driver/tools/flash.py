@@ -39,7 +39,7 @@ import serial
 
 from hipwalk_control.core.params import ConfigError
 from hipwalk_driver.core import codec, identity
-from hipwalk_control.ros.config_location import config_file
+from hipwalk_control.ros.config_location import config_dir, config_file
 from hipwalk_driver.core.calibration import DRIVER_FILE, load_driver_config
 from hipwalk_driver.core.link import IDENTIFY_RETRY_S
 from hipwalk_driver.core.simavr import BOARDS, WORKSPACE, default_build
@@ -215,7 +215,8 @@ def run(options: argparse.Namespace) -> str:
     if not os.path.exists(options.port):
         raise Refused(f"port {options.port} does not exist (is the board plugged in?)")
     try:
-        driver = load_driver_config(config_file(DRIVER_FILE, options.driver_config))
+        driver = load_driver_config(config_file(DRIVER_FILE, options.driver_config),
+                                    schema_dir=config_dir())
     except ConfigError as exc:
         raise Refused(str(exc)) from exc
     settings = upload_settings(options.board)
