@@ -4,6 +4,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import shutil
+import subprocess
+import sys
 
 import pytest
 import yaml
@@ -126,6 +128,20 @@ def test_kernel_params_mirror_the_dataclass():
     assert act.annulus_area_m2 == pytest.approx(config.actuator.piston_area_m2 - config.actuator.rod_area_m2)
     gains = P.kernel_params(config.trajectory)
     assert gains.leg_model_id == P.LEG_MODEL_IDS[config.trajectory.leg_model]
+
+
+def test_a_kernel_type_is_found_by_name_before_any_kernel_view_was_made():
+    # numba's cache unpickles a cached kernel's argument types by name, in a process
+    # that may not have made them yet.
+    script = ("import pickle\n"
+              "from hipwalk_control.core import params\n"
+              "kind = pickle.loads(pickle.dumps(params.ForceGainsK))\n"
+              "print(' '.join(kind._fields))\n")
+    fields = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                            check=True).stdout.split()
+    assert fields == list(P.kernel_params(load_config(CONFIG_DIR).force)._fields)
+    with pytest.raises(AttributeError):
+        P.NoSuchParamsK  # noqa: B018
 
 
 @pytest.mark.parametrize("validation, kind, value, words", [

@@ -20,7 +20,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -498,38 +498,54 @@ _KERNEL_EXTRAS = {
 _KERNEL_TYPES: dict[type, type] = {}
 
 
+def _kernel_fields(cls: type) -> list[tuple[str, str, Any]]:
+    """(kernel name, field name, id table or None) of the fields a kernel sees, in order."""
+    out = []
+    for f in fields(cls):
+        if f.name in _ENCODED:
+            kernel_name, ids = _ENCODED[f.name]
+            out.append((kernel_name, f.name, ids))
+        elif f.type in ("str", str) or f.name == "named" or f.metadata.get("derived"):
+            continue
+        else:
+            out.append((f.name, f.name, None))
+    return out
+
+
+def _kernel_type(cls: type) -> type:
+    """The NamedTuple type of ``cls``'s kernel view (made once, from the field declarations)."""
+    if cls not in _KERNEL_TYPES:
+        names = [name for name, _, _ in _kernel_fields(cls)] + list(_KERNEL_EXTRAS.get(cls, ()))
+        kernel_type = collections.namedtuple(cls.__name__ + "K", names)
+        # Importable as hipwalk_control.core.params.<Name>K (see __getattr__): numba's
+        # on-disk cache pickles argument types, and a class that cannot be found by
+        # name is pickled by value, so every process would see a "new" type, miss the
+        # cache and recompile every kernel.
+        globals()[kernel_type.__name__] = kernel_type
+        _KERNEL_TYPES[cls] = kernel_type
+    return _KERNEL_TYPES[cls]
+
+
 def kernel_params(obj: Any) -> tuple:
     """Flat NamedTuple of a parameter dataclass, for the compiled kernels.
 
     Float fields keep their names; ``leg_model`` becomes ``leg_model_id``
     (index into :data:`LEG_MODELS`) and ``controller`` ``controller_id``
-    (index into :data:`CONTROLLERS`); ``Gait.name`` and derived fields
-    (``Gait.fourier``) are dropped; booleans become 0.0/1.0; properties
+    (index into :data:`CONTROLLERS`); string fields, ``Gait.name`` and derived
+    fields (``Gait.fourier``) are dropped; booleans become 0.0/1.0; properties
     listed for the class are added.
     """
     cls = type(obj)
-    names: list[str] = []
-    values: list[float] = []
-    for f in fields(obj):
-        value = getattr(obj, f.name)
-        if f.name in _ENCODED:
-            kernel_name, ids = _ENCODED[f.name]
-            names.append(kernel_name)
-            values.append(ids[value])
-        elif isinstance(value, str) or f.name == "named" or f.metadata.get("derived"):
-            continue
-        else:
-            names.append(f.name)
-            values.append(float(value))
-    for extra in _KERNEL_EXTRAS.get(cls, ()):
-        names.append(extra)
-        values.append(float(getattr(obj, extra)))
-    if cls not in _KERNEL_TYPES:
-        kernel_type = collections.namedtuple(cls.__name__ + "K", names)
-        # Make the type importable as hipwalk_control.core.params.<Name>K: numba's
-        # on-disk cache pickles argument types, and a class that cannot be found
-        # by name is pickled by value, so every process would see a "new" type,
-        # miss the cache and recompile every kernel.
-        globals()[kernel_type.__name__] = kernel_type
-        _KERNEL_TYPES[cls] = kernel_type
-    return _KERNEL_TYPES[cls](*values)
+    values = [ids[getattr(obj, name)] if ids is not None else float(getattr(obj, name))
+              for _, name, ids in _kernel_fields(cls)]
+    values += [float(getattr(obj, extra)) for extra in _KERNEL_EXTRAS.get(cls, ())]
+    return _kernel_type(cls)(*values)
+
+
+def __getattr__(name: str) -> type:
+    # A cached kernel loaded before this process made its argument type: numba
+    # unpickles ``<Name>K`` by name, so it is made here from the dataclass.
+    cls = globals().get(name[:-1]) if name.endswith("K") else None
+    if isinstance(cls, type) and is_dataclass(cls):
+        return _kernel_type(cls)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
