@@ -25,6 +25,7 @@ setup(
             "arduino_simavr = hipwalk_driver.tools.arduino_simavr:main",
             "flash = hipwalk_driver.tools.flash:main",
             "calibrate = hipwalk_driver.tools.calibrate:main",
+            "rig_check = hipwalk_driver.tools.rig_check:main",
         ],
     },
 )

@@ -279,6 +279,44 @@ def check_bandwidth(baud: int, n_legs: int, rate_hz: float) -> None:
              f"{need:.0f} bit/s, at most {MAX_LINK_LOAD:.0%} of the baud rate (docs/PROTOCOL.md)")
 
 
+def check_link_setup(driver: DriverConfig, n_legs: int, rate_hz: float,
+                     centre_current_a: float) -> int:
+    """ConfigError unless ``driver`` can serve ``n_legs`` legs at ``rate_hz``.
+
+    The checks of every host of the link (driver_node, rig_check): a
+    calibration slot per leg, a baud rate that carries the frames
+    (:func:`check_bandwidth`), the valve's centre current (the safe state)
+    within the command limits, a sample period of whole microseconds.
+
+    Parameters
+    ----------
+    driver : DriverConfig
+        The driver's configuration.
+    n_legs : int
+        Legs the Arduino serves.
+    rate_hz : float
+        The sample rate (control.rate_hz), Hz.
+    centre_current_a : float
+        The valve's centre current (actuator.valve_current_center_a), A.
+
+    Returns
+    -------
+    int
+        The sample period the configuration frame carries, us.
+    """
+    _require(len(driver.calibration) >= n_legs,
+             f"driver.calibration has {len(driver.calibration)} slot(s) for {n_legs} legs")
+    check_bandwidth(driver.baud, n_legs, rate_hz)
+    _require(driver.current_min_a <= centre_current_a <= driver.current_max_a,
+             f"the valve's centre current {centre_current_a} A (the safe state) is outside "
+             f"driver.current_min_a .. current_max_a")
+    period_us = 1e6 / rate_hz
+    _require(abs(period_us - round(period_us)) <= 1e-6,
+             f"control.rate_hz = {rate_hz} gives a sample period that is not a whole number of "
+             f"microseconds")
+    return round(period_us)
+
+
 # --- Loading ----------------------------------------------------------------
 
 def driver_config_from_section(values: Mapping[str, Any]) -> DriverConfig:
@@ -343,6 +381,43 @@ def load_driver_config(path: str | Path,
         Keys below ``driver`` to replace, dotted, e.g. ``{"watchdog_ms": 20}``.
     """
     section = load_driver_sections(path)
+    for dotted, value in (overrides or {}).items():
+        P.apply_override(section, dotted, value)
+    return driver_config_from_section(section)
+
+
+def load_driver_config_files(path: str | Path, params_files: list[str | Path],
+                             overrides: Mapping[str, Any] | None = None) -> DriverConfig:
+    """driver.yaml with the ``driver`` keys of parameter files on top, as the driver
+    node takes them (``--params-file``).
+
+    Parameters
+    ----------
+    path
+        The driver.yaml (the configuration folder's, :data:`DRIVER_FILE`).
+    params_files
+        Parameter files in driver.yaml's layout, in order: each key a file
+        sets replaces that key alone (a calibration file may carry one leg
+        slot's sensors only); files without a ``driver`` section add nothing.
+    overrides
+        Dotted keys below ``driver`` applied last, e.g. ``{"port": "/dev/ttyACM0"}``.
+
+    Raises
+    ------
+    ConfigError
+        A key the driver does not have, an unreadable file, an invalid result.
+    """
+    section = load_driver_sections(path)
+    for given_path in params_files:
+        given = P.load_sections([Path(given_path)]).get(SECTION)
+        if given is None:
+            continue
+        _require(isinstance(given, Mapping), f"{given_path}: section 'driver' is not a mapping")
+        for dotted, value in flatten(given).items():  # ('driver.a.b': the parameter's name)
+            try:
+                P.apply_override({SECTION: section}, dotted, value)
+            except ConfigError as exc:
+                raise ConfigError(f"{given_path}: {exc}") from None
     for dotted, value in (overrides or {}).items():
         P.apply_override(section, dotted, value)
     return driver_config_from_section(section)

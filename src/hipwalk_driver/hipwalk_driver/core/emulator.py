@@ -37,7 +37,9 @@ out on the emulator's own clock. That clock is the plant's: every bound
 (watchdog + one period) is then measured on it, whatever the host's load.
 
 Faults (:mod:`hipwalk_driver.core.faults`: ``corrupt P``, ``drop P``, ``stall S``,
-``unplug S [reset]``, ``clear``) and rig actions (what a person does to the
+``unplug S [reset]``, ``clear``), rig faults (what ``rig_check`` must catch;
+:mod:`hipwalk_driver.core.rig_faults`: ``sensor``, ``slow``, ``jitter``,
+``watchdog``, ``reversed``, ``estop``) and rig actions (what a person does to the
 rig by hand, for ``calibrate``; :mod:`hipwalk_driver.core.rig`) are switched
 at run time by datagrams on ``--control``. An unplug closes the pty (the host
 sees a hang-up) and removes its link; a new pty appears under the same link
@@ -58,7 +60,7 @@ from pathlib import Path
 from typing import Callable
 
 from hipwalk_control.core.params import Config
-from hipwalk_driver.core import codec, faults, host_lockstep, rig
+from hipwalk_driver.core import codec, faults, host_lockstep, rig, rig_faults
 from hipwalk_driver.core.arduino_rig import ArduinoRig
 from hipwalk_driver.core.calibration import DriverConfig
 from hipwalk_driver.core.emulator_clock import EmulatorClock, Pacer
@@ -146,6 +148,8 @@ class ArduinoEmulator:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self.faults = faults.FaultInjector(seed, self.fault_clock_us, self._lock)
+        self.rig_faults = rig_faults.RigFaults(n_legs, driver.adc_bits, driver.dac_bits,
+                                               self.period_us, seed)
         # Host lockstep: frames read while holding (applied at the next tick), whether the
         # host spoke on this pty, its silence, and the sequence of this tick's intact
         # sensor frame (None: none sent, nothing to answer).
@@ -206,7 +210,12 @@ class ArduinoEmulator:
         name, args = words[0], words[1:]
         try:
             if self.faults.control(name, args):
-                pass
+                if name == "clear":
+                    with self._lock:
+                        self.rig_faults.clear()
+            elif name in rig_faults.COMMANDS:
+                with self._lock:  # (between two periods)
+                    self.rig_faults.control(name, args)
             elif name == "quit" and not args:
                 self.request_stop()
             elif name in rig.COMMANDS:
@@ -351,24 +360,29 @@ class ArduinoEmulator:
             self._rx_overflow = True  # (the firmware reports only over-long pieces this way)
             self._decoder_length_errors = self._decoder.errors["length"]
         # 2. The watchdog.
-        self.supervisor.tick(t_wire)
+        self.rig_faults.watchdog_tick(self.supervisor, t_wire)
         self._record_transitions(wall_ns, "watchdog")
         self._send_identity_if_due(now)
         # 3. Sample, send.
         frame = codec.SensorFrame(
-            seq=self._seq & _U32, t_us=t_wire,
+            seq=self._seq & _U32, t_us=self.rig_faults.stamp(t_wire),
             status=((codec.STATUS_CONFIGURED if self.supervisor.configured else 0)
                     | (codec.STATUS_OVERRUN if self._overrun else 0)
                     | (codec.STATUS_RX_OVERFLOW if self._rx_overflow else 0)),
             safe_mask=self.supervisor.safe_mask, watchdog_mask=self.supervisor.watchdog_mask,
             rx_errors=self._rx_errors & 0xFFFF, cmd_seq=self.supervisor.cmd_seq & _U32,
-            legs=tuple(self.rig.sample_counts(i) for i in range(self.n_legs)))
-        self._overrun = self._rx_overflow = False
-        self._seq += 1
-        self._awaiting = frame.seq if self._send(codec.encode(frame), now) else None
+            legs=tuple(self.rig_faults.counts(i, self.rig.sample_counts(i))
+                       for i in range(self.n_legs)))
+        if self.rig_faults.frame_skipped(self.counters.ticks):
+            self._awaiting = None
+        else:
+            self._overrun = self._rx_overflow = False
+            self._seq += 1
+            self._awaiting = frame.seq if self._send(codec.encode(frame), now) else None
         # 4. The plant over the next period, valve set-points held.
         for i in range(self.n_legs):
-            self.rig.advance_plant(i, self.supervisor.outputs[i] if self.supervisor.configured
+            self.rig.advance_plant(i, self.rig_faults.valve_output(self.supervisor, i)
+                                   if self.supervisor.configured
                                    else None)  # DAC mid-scale before configuration: spool centred
         self.clock.advance()
         self.counters.ticks += 1
@@ -410,6 +424,7 @@ class ArduinoEmulator:
                 self._rx_errors += 1
         elif isinstance(frame, codec.CommandFrame):
             if self.supervisor.on_command(frame, t_wire):
+                self.rig_faults.unlatched_estop(self.supervisor, frame, t_wire)
                 self.counters.commands += 1
                 for i in range(self.n_legs):
                     bit = 1 << i

@@ -520,7 +520,7 @@ class SerialLink:
                 self.counters.configs_sent += 1
                 self._config_sent_generation = generation
 
-    def command(self, leg: int, current_a: float, enable: bool, sequence: int) -> str:
+    def command(self, leg: int, current_a: float, enable: bool, sequence: int, fresh: bool = True) -> str:
         """Send leg ``leg``'s valve command now.
 
         Parameters
@@ -533,6 +533,9 @@ class SerialLink:
             False: the leg goes to its safe state.
         sequence : int
             Published sequence of the sample this command answers.
+        fresh : bool
+            False: enable bit set, fresh bit clear: a stale set-point the
+            Arduino must not apply (:mod:`hipwalk_driver.core.rig_check`).
 
         Returns
         -------
@@ -554,8 +557,8 @@ class SerialLink:
                 enable = False
             elif problem:
                 self.counters.commands_clamped += 1
-            self._commands.set(leg, value, enable, self._monotonic() if enable else None)
-            frame = self._commands.frame((1 << leg) if enable else 0,
+            self._commands.set(leg, value, enable, self._monotonic() if enable and fresh else None)
+            frame = self._commands.frame((1 << leg) if enable and fresh else 0,
                                          self._sequence.wire_seq(sequence), config)
         unsent = self._write(codec.encode(frame))
         if unsent:

@@ -54,10 +54,10 @@ class LegCommands:
 
     def set(self, leg: int, current_a: float | None, enable: bool, now_s: float | None) -> None:
         """Leg ``leg`` commanded ``current_a`` (A; None: none), enabled or not; ``now_s``:
-        the link clock (s) of an enabled (fresh) command."""
+        the link clock (s) of an enabled fresh command (None: not fresh, the time kept)."""
         self.enabled[leg] = bool(enable)
         self.current_a[leg] = current_a if enable else None
-        if enable:
+        if enable and now_s is not None:
             self.at_s[leg] = now_s
 
     def disable_all(self) -> None:

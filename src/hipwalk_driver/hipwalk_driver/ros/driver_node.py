@@ -231,18 +231,8 @@ class DriverNode(LifecycleNode):
     def _check(self, driver: cal.DriverConfig, config: Config | None) -> None:
         """ConfigError unless ``driver`` (with ``config``) can run ``self._legs``."""
         config = config or self._params.config
-        if len(driver.calibration) < len(self._legs):
-            raise ConfigError(f"driver.calibration has {len(driver.calibration)} slot(s) for "
-                              f"{len(self._legs)} legs")
-        cal.check_bandwidth(driver.baud, len(self._legs), config.control.rate_hz)
-        centre = config.actuator.valve_current_center_a
-        if not driver.current_min_a <= centre <= driver.current_max_a:
-            raise ConfigError(f"the valve's centre current {centre} A (the safe state) is outside "
-                              f"driver.current_min_a .. current_max_a")
-        period_us = 1e6 / config.control.rate_hz
-        if abs(period_us - round(period_us)) > 1e-6:
-            raise ConfigError(f"control.rate_hz = {config.control.rate_hz} gives a sample period "
-                              f"that is not a whole number of microseconds")
+        cal.check_link_setup(driver, len(self._legs), config.control.rate_hz,
+                             config.actuator.valve_current_center_a)
 
     def _configure_numbers(self, config: Config) -> None:
         self._act = kernel_params(config.actuator)

@@ -35,10 +35,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--link", help="symlink to the pty, kept across unplug (e.g. /tmp/hipwalk_arduino)")
     parser.add_argument("--events", help="write valve safe-state events (JSON lines) to this file")
     parser.add_argument("--control", help="Unix datagram socket for fault commands "
-                                          "(corrupt P | drop P | stall S | unplug S [reset] | clear | quit) "
-                                          "and rig actions (supply on|off | piston L "
+                                          "(corrupt P | drop P | stall S | unplug S [reset] | clear | quit), "
+                                          "rig actions (supply on|off | piston L "
                                           "retracted|extended|free | knee L stop|ANGLE|free | "
-                                          "gauge L C PA|off)")
+                                          "gauge L C PA|off) and rig faults (sensor LEG NAME COUNTS | "
+                                          "slow N | jitter US | watchdog late MS | watchdog never | "
+                                          "reversed LEG | estop unlatched)")
     parser.add_argument("--driver-config", help="driver.yaml to take the calibration from "
                                                 "(default: the installed one)")
     parser.add_argument("--start-us", type=int, default=0,
