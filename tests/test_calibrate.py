@@ -23,7 +23,7 @@ from graph import Processes, wait_until
 from hipwalk_control.ros.install_paths import executable
 from hipwalk_control.core import params as P
 from hipwalk_control.core.config import load_config
-from source_tree import CONFIG_DIR
+from source_tree import CONFIG_DIR, DRIVER_FILE
 from hipwalk_driver.core import calibration as cal
 
 LEG = "leg0"
@@ -57,7 +57,7 @@ SCRIPT = [
 
 
 def _driver_file(path: Path, leg0: dict) -> Path:
-    document = yaml.safe_load(cal.default_driver_file().read_text())
+    document = yaml.safe_load(DRIVER_FILE.read_text())
     calibration = document["/**"]["ros__parameters"]["driver"]["calibration"]
     for sensor, values in leg0.items():
         calibration[LEG][sensor].update(values)

@@ -21,7 +21,7 @@ def test_driver_yaml_loads_with_two_leg_slots_and_the_documented_failsafe():
 
 
 def test_every_driver_key_has_a_description():
-    comments = cal.yaml_comments()
+    comments = cal.yaml_comments(DRIVER_FILE)
     flat = cal.flatten(cal.load_driver_sections(DRIVER_FILE))
     top_level = [k for k in flat if k.count(".") == 1]
     assert top_level and all(k in comments for k in top_level), set(top_level) - set(comments)
@@ -41,7 +41,7 @@ def test_invalid_values_are_refused_with_their_reason(override, words):
 
 
 def test_unknown_and_missing_keys_are_errors(tmp_path):
-    text = cal.default_driver_file().read_text()
+    text = DRIVER_FILE.read_text()
     (tmp_path / "extra.yaml").write_text(text.replace("      baud: 1000000",
                                                       "      baud: 1000000\n      bauds: 1"))
     with pytest.raises(ConfigError, match="unknown key.*bauds"):
