@@ -91,7 +91,9 @@ def test_driver_refuses_out_of_range_counts_and_duplicates_and_reports_them(proc
         wait_until(lambda: len(samples) >= 200, 120.0, ros_node.spin_once, "200 samples")
         # A report of a streaming link: one made while the scripted Arduino was held up
         # by a busy machine says "stream stalled" and is an ERROR for that reason.
-        wait_until(lambda: streaming_reports(link_status), 120.0, ros_node.spin_once,
+        reports = len(link_status)
+        wait_until(lambda: len(link_status) > reports + 1
+                   and streaming_reports(link_status[reports + 1:]), 120.0, ros_node.spin_once,
                    "a report of the refused and duplicate frames while streaming",
                    explain=lambda: [s.message for s in link_status[-3:]])
         assert driver.poll() is None, processes.output("driver_node")
