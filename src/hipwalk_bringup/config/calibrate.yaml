@@ -20,7 +20,7 @@
       valve_precondition_s: 0.5       # held at one end of the search first: the chambers filled one way, s
       valve_settle_s: 0.02            # after each step of the command, before measuring (spool settling), s
       valve_coarse_window_s: 0.05     # measuring window of a coarse probe, s
-      valve_fine_window_s: 0.2        # measuring window of a fine probe, s
-      valve_edge_samples: 20          # samples averaged at each end of a window to see the pressures move
+      valve_fine_window_s: 0.5        # measuring window of a fine probe, s
+      valve_edge_samples: 50          # samples averaged at each end of a window to see the pressures move
       valve_flow_counts: 3.0          # a chamber pressure moving this many ADC counts in a window: flow
       valve_retries: 3                # valve made safe by the Arduino during a search: searched again up to this often
