@@ -67,7 +67,7 @@ def test_live_switch_to_the_passive_gait_and_the_hybrid_controller(processes, ro
         assert result.successful, result.reason
     switched_after = max(torque.messages)
     wait_until(lambda: sim.poll() is not None, 240.0, ros_node.spin_once, "the sim to finish")
-    wait_until(lambda: len(torque.messages) >= 3000, 10.0, ros_node.spin_once, "the last messages")
+    wait_until(lambda: len(torque.messages) >= 3000, 60.0, ros_node.spin_once, "the last messages")
     theta1d = np.array([torque.messages[k].theta1_desired_rad for k in range(3000)])
     passive = load_config(CONFIG_DIR).gaits.get("passive")
     # Continuous through the switch: no step beyond either gait's travel in 1 ms (+ 5 %).

@@ -30,7 +30,8 @@ class Recorder:
     def __init__(self, node, msg_type, topic: str) -> None:
         self.messages: dict[int, object] = {}
         self.subscription = node.create_subscription(
-            msg_type, topic, lambda m: self.messages.__setitem__(m.sequence, m), topics.STATE_QOS)
+            msg_type, topic, lambda m: self.messages.__setitem__(m.sequence, m),
+            topics.LISTENER_QOS)  # 10 s deep: a test process slowed by load loses none
 
 
 def run_lockstep(processes: Processes, ros_node, duration_s: float, extra: list[str] | None = None,
