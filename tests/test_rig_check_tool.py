@@ -9,8 +9,9 @@ the check starts; the table must fail exactly that fault's line and
 firmware under simavr (``arduino_simavr --host-lockstep 0.05``: its clock,
 the simulated AVR's, held for the host's answers as in
 tests/test_graph_simavr.py) must pass every line and exit 0. The Ctrl-C test
-waits for states (the tool announced the watchdog check, a valve went
-active), never for a time. Every wait is a bound on progress. Judgments on
+holds the tool in a direction test it cannot finish (1 pA off the centre,
+10 minutes long) and waits for states (the check announced, the valve active),
+never for a time. Every wait is a bound on progress. Judgments on
 scripted frames: src/hipwalk_driver/test/test_rig_check.py.
 """
 from __future__ import annotations
@@ -135,24 +136,32 @@ def test_the_real_firmware_under_simavr_passes_every_line(processes, harness_bui
 def test_ctrl_c_leaves_every_valve_safe(processes, tmp_path):
     _, link = start_emulator(processes, tmp_path)
     events = tmp_path / "events.jsonl"
+    # A direction test that cannot end before the Ctrl-C: 1 pA off the centre (the piston
+    # stays), no travel bound reached, 10 minutes of the Arduino's clock. The
+    # valve is enabled and commanded every period, so only the tool can make it safe.
+    held = tmp_path / "held.yaml"
+    held.write_text("/**:\n  ros__parameters:\n    rig_check:\n      valve_step_a: 1.0e-12\n"
+                    "      valve_travel_m: 1.0\n      valve_time_max_s: 600.0\n")
 
     def valve_events() -> list[dict]:
         return [e for e in map(json.loads, events.read_text().splitlines())
                 if e.get("event") in ("safe", "active")]
 
-    check = processes.start("hipwalk_driver", "rig_check", "--port", str(link))
-    # A state, not a time: the watchdog check has started and its centred commands
-    # enabled the valve; interrupt now.
-    wait_until(lambda: "rig_check: checking watchdog" in processes.output("rig_check")
-               and any(e["event"] == "active" for e in valve_events()), RUN_TIMEOUT_S,
-               what="rig_check in its watchdog check, a valve enabled")
+    check = processes.start("hipwalk_driver", "rig_check", "--port", str(link),
+                            "--params-file", str(held))
+    wait_until(lambda: check.poll() is not None
+               or ("rig_check: checking valve direction" in processes.output("rig_check")
+                   and valve_events()[-1]["event"] == "active"), RUN_TIMEOUT_S,
+               what="rig_check driving a valve in its direction test")
+    assert check.poll() is None, processes.output("rig_check")
     check.send_signal(signal.SIGINT)
     assert check.wait(timeout=RUN_TIMEOUT_S) == 1
     output = processes.output("rig_check")
     assert "interrupted; every valve was sent to its safe state" in output
     assert "Traceback" not in output
     wait_until(lambda: valve_events()[-1]["event"] == "safe", RUN_TIMEOUT_S, what="the valve safe")
-    assert valve_events()[-1]["reason"] in ("disabled", "watchdog")
+    # Disabled by the tool's last command, not left to the watchdog.
+    assert valve_events()[-1]["reason"] == "disabled", valve_events()[-3:]
 
 
 def test_bad_input_and_a_missing_or_busy_port_are_refused_in_one_line(processes, tmp_path):

@@ -276,6 +276,7 @@ def test_a_diverging_plant_raises_plant_failure_naming_what_left_its_range():
     with pytest.raises(PlantFailure, match=r"spool rate = nan\).*diverged"):
         for _ in range(1000):  # within ~0.1 s
             leg.advance(config.actuator.valve_current_center_a + 0.004)
-    nominal = SimulatedLeg(load_config(CONFIG_DIR), seed=0)
-    for _ in range(1000):
-        nominal.advance(load_config(CONFIG_DIR).actuator.valve_current_center_a + 0.004)  # no failure
+    nominal_config = load_config(CONFIG_DIR)
+    nominal = SimulatedLeg(nominal_config, seed=0)
+    for _ in range(1000):  # no failure
+        nominal.advance(nominal_config.actuator.valve_current_center_a + 0.004)
