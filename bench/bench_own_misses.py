@@ -99,7 +99,7 @@ from graph_processes import longest_run, machine
 
 import numpy as np
 
-from hipwalk_bringup.core.cli import ArgumentParser
+from hipwalk_control.core.cli import ArgumentParser
 from hipwalk_control.core.config import load_config
 from hipwalk_control.ros.config_location import config_dir
 from hipwalk_control.ros.realtime import GC_TRACE_ENV, hold_cpu_wake_latency

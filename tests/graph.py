@@ -8,9 +8,11 @@ when the test fails, and so is every process those started (stop_all).
 """
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
+import sys
 import time
 import uuid
 from pathlib import Path
@@ -146,6 +148,16 @@ def python_program(pid: int) -> str | None:
     if len(command) < 2 or "python" not in Path(command[0].decode(errors="replace")).name:
         return None
     return Path(command[1].decode(errors="replace")).name
+
+
+def json_lines_of(script: str, argument: object, domain_id: int) -> list[dict]:
+    """Run ``script`` in a fresh Python (ROS on ``domain_id``, this host only) with
+    ``argument`` as JSON in argv[1]; its stdout's JSON lines."""
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+           "ROS_DOMAIN_ID": str(domain_id)}
+    out = subprocess.run([sys.executable, "-c", script, json.dumps(argument)],
+                         capture_output=True, text=True, timeout=120, check=True, env=env).stdout
+    return [json.loads(line) for line in out.splitlines()]
 
 
 def _cmdline(pid: int) -> str:

@@ -129,8 +129,8 @@ def test_flash_refuses_a_missing_port_an_unknown_board_and_an_avrdude_failure_in
     env, log = avrdude
     code, output = flash(processes, env, "--board", "uno", "--port", str(tmp_path / "none"),
                          label="missing")
-    assert (code, output_lines(output)) == (2, [f"flash: port {tmp_path / 'none'} does not exist "
-                                                f"(is the board plugged in?)"])
+    assert (code, output_lines(output)) == (2, [f"flash: port {tmp_path / 'none'} is not there "
+                                                f"(is the Arduino plugged in?)"])
     code, output = flash(processes, env, "--board", "leonardo", "--port", "/dev/null",
                          label="board")
     assert (code, output_lines(output)) == (2, ["flash: unknown board 'leonardo': one of mega, "

@@ -31,7 +31,7 @@ from hipwalk_msgs.msg import ForceState, HipTorque
 
 from graph import Processes, python_program, wait_until
 from hipwalk_control.ros.install_paths import executable
-from hipwalk_control.ros.stamps import stamp_ns
+from hipwalk_control.core.stamps import stamp_ns
 from test_graph_lockstep import Recorder
 
 DURATION_S = 1.5

@@ -824,6 +824,215 @@ calibrate:
     description: "valve made safe by the Arduino during a search: searched again up to this often",
     validation: {gt_eq<>: [1]},
   }
+# The rig check's pass/fail limits (rig_check.yaml; hipwalk_driver/tools/rig_check.py,
+# hipwalk_driver/core/rig_check.py). Times are on the Arduino's clock (the frames'
+# t_us) unless the description says wall clock.
+rig_check:
+  connect_timeout_s: {
+    type: double,
+    unit: "s",
+    description: "wall clock: the first configured frame within this (a USB Arduino resets when the port opens, ~2 s)",
+    validation: {gt<>: [0]},
+  }
+  frame_timeout_s: {
+    type: double,
+    unit: "s",
+    description: "wall clock: no frame for this long ends the check (stream lost)",
+    validation: {gt<>: [0]},
+  }
+  rest_frames: {
+    type: int,
+    unit: "1",
+    description: "frames at rest, valves safe, for the sensor and stream lines",
+    validation: {gt_eq<>: [10]},
+  }
+  sensor_noise_max_counts: {
+    type: double,
+    unit: "1",
+    description: "a sensor at rest: standard deviation at most this, ADC counts",
+    validation: {gt<>: [0]},
+  }
+  rate_tolerance: {
+    type: double,
+    unit: "1",
+    description: "the Arduino's sample rate within this fraction of control.rate_hz",
+    validation: {gt<>: [0]},
+  }
+  jitter_max_us: {
+    type: double,
+    unit: "us",
+    description: "every sample instant within this of the mean period's grid",
+    validation: {gt<>: [0]},
+  }
+  frames_lost_max_fraction: {
+    type: double,
+    unit: "1",
+    description: "frames lost (sequence gaps) or flagged OVERRUN: at most this share",
+    validation: {gt<>: [0]},
+  }
+  enable_frames: {
+    type: int,
+    unit: "1",
+    description: "frames of centred (no flow) commands that enable the valves before the watchdog and e-stop tests",
+    validation: {gt<>: [0]},
+  }
+  watchdog_wait_ms: {
+    type: double,
+    unit: "ms",
+    description: "the watchdog test waits this long for the safe state",
+    validation: {gt<>: [0]},
+  }
+  watchdog_slack_ms: {
+    type: double,
+    unit: "ms",
+    description: "the watchdog bound beyond watchdog_ms + one period: the firmware checks after the sample's ADC conversion and frame (docs/PROTOCOL.md 'Failsafe': (50, 51.5] ms on the chip)",
+    validation: {gt<>: [0]},
+  }
+  estop_safe_max_ms: {
+    type: double,
+    unit: "ms",
+    description: "the e-stop (enable bits cleared) and the reset show within this",
+    validation: {gt<>: [0]},
+  }
+  estop_hold_frames: {
+    type: int,
+    unit: "1",
+    description: "frames of stale set-points (enable bit set, fresh bit clear) a stopped leg must ignore",
+    validation: {gt<>: [0]},
+  }
+  valve_step_a: {
+    type: double,
+    unit: "A",
+    description: "the direction test's valve current off the centre (actuator.valve_current_center_a)",
+    validation: {gt<>: [0]},
+  }
+  valve_time_max_s: {
+    type: double,
+    unit: "s",
+    description: "longest a direction test drives the valve",
+    validation: {gt<>: [0]},
+  }
+  valve_travel_m: {
+    type: double,
+    unit: "m",
+    description: "a direction test stops once the piston moved this far",
+    validation: {gt<>: [0]},
+  }
+  valve_end_margin_m: {
+    type: double,
+    unit: "m",
+    description: "... or came this close to an end of the stroke",
+    validation: {gt<>: [0]},
+  }
+  valve_min_travel_m: {
+    type: double,
+    unit: "m",
+    description: "a direction passes if the piston moved the expected way by more than this, m ...",
+    validation: {gt<>: [0]},
+  }
+  valve_noise_factor: {
+    type: double,
+    unit: "1",
+    description: "... and by more than this many times the piston's noise at rest",
+    validation: {gt<>: [0]},
+  }
+  settle_frames: {
+    type: int,
+    unit: "1",
+    description: "frames with the valves safe after each direction test",
+    validation: {gt<>: [0]},
+  }
+# The parameters of one node, not of a configuration file (hipwalk_control/ros/node_parameters.py):
+# declared by that node alone under their plain name (`sim_node --ros-args -p
+# duration_s:=5`), read once at start-up, default the schema's default_value. bringup
+# sets them for its children from its own options.
+nodes:
+  sim_node:
+    legs: {
+      type: string_array,
+      description: "leg namespaces: [''] for one leg, ['left', 'right'] for two (distinct names)",
+      default_value: [""],
+    }
+    timing_mode: {
+      type: string,
+      description: "lockstep (each sample waits for the command answering the previous one) or realtime (one sample per period of the wall clock)",
+      validation: {one_of<>: [[lockstep, realtime]]},
+      default_value: lockstep,
+    }
+    lockstep_timeout_s: {
+      type: double,
+      unit: "s",
+      description: "lockstep: the sample is sent again after this long (wall clock) without a command",
+      validation: {gt<>: [0]},
+      default_value: 2.0,
+    }
+    duration_s: {
+      type: double,
+      unit: "s",
+      description: "stop after this much simulated time (0: run on)",
+      validation: {gt_eq<>: [0]},
+      default_value: 0.0,
+    }
+    min_sensor_subscribers: {
+      type: int,
+      unit: "1",
+      description: "start once every leg's hip/sensors has this many subscribers",
+      validation: {gt_eq<>: [0]},
+      default_value: 1,
+    }
+    joint_state_divider: {
+      type: int,
+      unit: "1",
+      description: "publish joint_states every N samples",
+      validation: {gt_eq<>: [1]},
+      default_value: 1,
+    }
+    stats_file: {
+      type: string,
+      description: "write the loop's timing statistics (JSON) to this file at the end (empty: none)",
+      default_value: "",
+    }
+    events_file: {
+      type: string,
+      description: "write every valve transition (JSON lines) to this file (empty: none)",
+      default_value: "",
+    }
+    missed_file: {
+      type: string,
+      description: "realtime: write every missed deadline (JSON: per leg sequence, published, next published and answered times, monotonic s) to this file at the end (empty: none)",
+      default_value: "",
+    }
+  driver_node:
+    legs: {
+      type: string_array,
+      description: "leg namespaces: [''] for one leg, ['left', 'right'] for two; leg i is the Arduino's slot i",
+      default_value: [""],
+    }
+    autostart: {
+      type: bool,
+      description: "configure and activate at start (false: wait for a lifecycle manager)",
+      default_value: true,
+    }
+    duration_s: {
+      type: double,
+      unit: "s",
+      description: "stop after this much Arduino time of published samples (0: run on)",
+      validation: {gt_eq<>: [0]},
+      default_value: 0.0,
+    }
+    joint_state_divider: {
+      type: int,
+      unit: "1",
+      description: "publish joint_states every N samples",
+      validation: {gt_eq<>: [1]},
+      default_value: 1,
+    }
+  trajectory_node:
+    mirror_gait: {
+      type: bool,
+      description: "track -theta1d (the second leg of a two-leg walk, in antiphase)",
+      default_value: false,
+    }
 # How a node's process runs (hipwalk_control/ros/runtime.py): read-only ROS
 # parameters of every node, read once at start-up; bringup sets them from
 # --executor, --rt-priority, --cpu-pinning. No YAML file holds them.

@@ -3,9 +3,10 @@
 # Every time is on the Arduino's clock (the frames' t_us) unless it says "wall
 # clock": a loaded host must not fail a healthy rig. Loaded by
 # hipwalk_driver.core.rig_check.load_limits; a --params-file with a rig_check section
-# overrides these keys. The calibration is driver.yaml's, the watchdog bound
-# driver.watchdog_ms + one period of control.rate_hz, the sensor ranges
-# sim.yaml's `sensors` (hipwalk_control.core.safety.sample_limits).
+# overrides these keys. Type, unit, range and description of every key:
+# parameters.schema.yaml (section rig_check). The calibration is driver.yaml's,
+# the watchdog bound driver.watchdog_ms + one period of control.rate_hz, the
+# sensor ranges sim.yaml's `sensors` (hipwalk_control.core.safety.sample_limits).
 /**:
   ros__parameters:
     rig_check:

@@ -1,12 +1,9 @@
 """The runtime parameters of a node's process: declared with descriptors, read, refused in one line."""
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
 import textwrap
 
+from graph import json_lines_of
 from hipwalk_control.ros import runtime
 
 #: Declares the runtime parameters on two nodes of one process for each command line
@@ -38,10 +35,7 @@ _SCRIPT = textwrap.dedent("""
 
 
 def _runtime_of(*command_lines: list[str]) -> list[dict]:
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "92"}
-    out = subprocess.run([sys.executable, "-c", _SCRIPT, json.dumps(list(command_lines))],
-                         capture_output=True, text=True, timeout=120, check=True, env=env).stdout
-    return [json.loads(line) for line in out.splitlines()]
+    return json_lines_of(_SCRIPT, list(command_lines), domain_id=92)
 
 
 def test_the_runtime_parameters_come_from_the_command_line_and_are_checked():

@@ -55,7 +55,7 @@ def test_the_limits_come_from_rig_check_yaml_and_a_params_file_overrides_single_
     with pytest.raises(ConfigError, match="unknown parameter 'rig_check.jitter_us'"):
         rc.load_limits(LIMITS_FILE, [bad])
     bad.write_text("/**:\n  ros__parameters:\n    rig_check:\n      rest_frames: -1\n")
-    with pytest.raises(ConfigError, match="rest_frames must be a positive integer"):
+    with pytest.raises(ConfigError, match=r"rig_check.rest_frames must be >= 10, got -1"):
         rc.load_limits(LIMITS_FILE, [bad])
 
 

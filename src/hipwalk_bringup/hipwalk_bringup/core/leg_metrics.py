@@ -35,6 +35,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from hipwalk_control.core import stamps
 from hipwalk_control.core.params import Config
 from hipwalk_control.core.gaits import gait_kernel_args
 from hipwalk_sim.core.metrics import KNEE_RELEASE_RAD, TrackingMetrics, compute_metrics, knee_contact
@@ -60,11 +61,6 @@ def gait_peaks(config: Config) -> tuple[float, float, np.ndarray]:
     return gait_kernel_args(config.gait)
 
 
-def _stamp_ns(message: Any) -> int:
-    stamp = message.header.stamp
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
 def _torque_values(msg: Any) -> tuple[float, float, float, float]:
     """theta1d, error, torque, s_traj of a ``hipwalk_msgs/HipTorque``."""
     return (msg.theta1_desired_rad, msg.theta1_error_rad, msg.hip_torque_nm, msg.s_radps)
@@ -88,7 +84,7 @@ class SampleIndex:
     def __call__(self, message: Any) -> int:
         if self._time_axis == "sequence":
             return int(message.sequence)
-        stamp_ns = _stamp_ns(message)
+        stamp_ns = stamps.stamp_ns(message.header.stamp)
         if self._origin_ns is None:
             self._origin_ns = stamp_ns
         return round((stamp_ns - self._origin_ns) / self._period_ns)

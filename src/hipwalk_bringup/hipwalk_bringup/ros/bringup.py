@@ -65,7 +65,7 @@ import time
 
 
 from hipwalk_bringup.ros import bag_names, bag_topics
-from hipwalk_bringup.core import cli
+from hipwalk_control.core import cli
 from hipwalk_bringup.ros.children import ChildGroup
 from hipwalk_driver.ros.bringup_support import driver_command, legs_parameter
 from hipwalk_control.ros import runtime

@@ -19,7 +19,7 @@ import yaml
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from hipwalk_bringup.core import cli
+from hipwalk_control.core import cli
 from hipwalk_control.ros.spin import run_node
 
 

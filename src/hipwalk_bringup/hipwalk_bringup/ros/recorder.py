@@ -56,7 +56,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from hipwalk_bringup.ros import bag_names, bag_topics, bag_writer, reception, typestore
-from hipwalk_bringup.core import cli
+from hipwalk_control.core import cli
 from hipwalk_control.core.config import load_config
 from hipwalk_control.ros.config_location import config_dir
 from hipwalk_control.core.params import GAIT_NAMES, ConfigError, flatten

@@ -23,7 +23,7 @@ import sys
 from pathlib import Path
 
 from hipwalk_bringup.ros import bag_names
-from hipwalk_bringup.core import cli
+from hipwalk_control.core import cli
 
 GAITS = ("stroll", "average", "brisk")
 

@@ -34,7 +34,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from hipwalk_bringup.core import cli
+from hipwalk_control.core import cli
 # bringup's record of the messages, metrics and table rows, reused as they are.
 from hipwalk_bringup.core.leg_metrics import TABLE_ROWS
 from hipwalk_bringup.tools.report_runs import Run, load_run

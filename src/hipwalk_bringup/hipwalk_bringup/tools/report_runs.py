@@ -18,6 +18,7 @@ from hipwalk_bringup.ros import bag_reader
 from hipwalk_bringup.core.leg_metrics import RunRecord
 from hipwalk_control.core import params as P
 from hipwalk_control.core.config import config_from_sections, read_schema
+from hipwalk_control.core.stamps import stamp_ns
 from hipwalk_control.ros.config_location import config_dir
 
 
@@ -48,7 +49,7 @@ def _stamp_s(message: Any) -> float | None:
         stamp = getattr(message, "clock", None)  # rosgraph_msgs/Clock
     if stamp is None:
         return None
-    return stamp.sec + stamp.nanosec * 1e-9
+    return stamp_ns(stamp) * 1e-9
 
 
 def topic_statistics(topic: bag_reader.TopicData, reception: dict | None = None) -> dict[str, Any]:

@@ -9,9 +9,10 @@ Every value is checked against ``parameters.schema.yaml`` in the same folder
 (:mod:`hipwalk_control.core.param_schema`), and the schema against the
 dataclasses of :mod:`hipwalk_control.core.params`: a field without a schema
 entry, or an entry without a field, is an error. The sections of
-:data:`OWNED_ELSEWHERE` (the driver's, the rig calibration's, the process
-runtime's) are checked the same way, with :func:`check_section`, by the
-modules that own their dataclasses. This module sits above
+:data:`OWNED_ELSEWHERE` (the driver's, the rig calibration's and check's,
+the process runtime's, each node's own) are checked by the modules that own
+them: against their dataclasses with :func:`check_section`, or, for a node's
+own parameters, against the names the node reads. This module sits above
 both the dataclasses and the passive gait solver
 (:mod:`hipwalk_control.core.passive_gait`), which it hands to the gait table.
 
@@ -45,7 +46,9 @@ _TYPES = {"float": "double", "int": "int", "bool": "bool", "str": "string",
 #: that checks them against its fields (with :func:`check_section`).
 OWNED_ELSEWHERE = {"driver": "hipwalk_driver/core/calibration.py",
                    "calibrate": "hipwalk_driver/core/rig_calibration.py",
-                   "runtime": "hipwalk_control/ros/runtime.py"}
+                   "rig_check": "hipwalk_driver/core/rig_check.py",
+                   "runtime": "hipwalk_control/ros/runtime.py",
+                   "nodes": "hipwalk_control/ros/node_parameters.py"}
 #: Choices the code implements (kernel ids, argparse choices): the schema must list the same.
 _CHOICES = {"trajectory.leg_model": LEG_MODELS, "trajectory.controller": CONTROLLERS,
             "control.foreign_valve_commands": FOREIGN_VALVE_COMMANDS, "gait.name": GAIT_NAMES}

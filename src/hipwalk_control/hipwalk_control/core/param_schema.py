@@ -18,7 +18,7 @@ from typing import Any, Mapping
 from hipwalk_control.core.params import ConfigError, read_yaml
 
 SCHEMA_FILE = "parameters.schema.yaml"
-TYPES = ("double", "int", "bool", "string", "int_array")
+TYPES = ("double", "int", "bool", "string", "int_array", "string_array")
 #: Schema key standing for every named gait of the ``gaits`` table.
 EACH_GAIT = "__each_gait"
 #: Schema key standing for every leg slot (``leg0``, ``leg1``) of ``driver.calibration``.

@@ -36,6 +36,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
+from hipwalk_control.core import cli
 from hipwalk_control.ros.force_node import ForceNode
 from hipwalk_control.ros.spin import run_node
 from hipwalk_control.ros.trajectory_node import TrajectoryNode
@@ -48,10 +49,10 @@ LEG_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     """The process's own options (``argv`` without the program name and the ROS arguments).
 
-    Raises ``SystemExit(2)`` with a usage line on a bad option (argparse);
+    Raises ``SystemExit(2)`` with one line on a bad option (:mod:`hipwalk_control.core.cli`);
     a bad leg list raises ``ValueError`` (:func:`check_legs`).
     """
-    parser = argparse.ArgumentParser(prog=PROGRAM, description=__doc__.splitlines()[0])
+    parser = cli.ArgumentParser(prog=PROGRAM, description=__doc__.splitlines()[0])
     parser.add_argument("--legs", nargs="+", metavar="LEG",
                         help="run every leg named here, each in namespace /LEG (default: one "
                              "leg, in the namespace of the command line)")

@@ -38,7 +38,7 @@ from hipwalk_control.core.estimator import new_estimator_state
 from hipwalk_control.core.geometry import piston_position
 from hipwalk_control.ros.callback_guard import CallbackGuard
 from hipwalk_control.ros.spin import run_node
-from hipwalk_control.ros.stamps import samples_elapsed, stamp_ns
+from hipwalk_control.core.stamps import samples_elapsed, stamp_ns
 from hipwalk_control.core.params import Config
 from hipwalk_control.ros.ros_params import ConfigParameters
 from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand

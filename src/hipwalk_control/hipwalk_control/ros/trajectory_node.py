@@ -47,8 +47,9 @@ from hipwalk_control.core.gaits import NO_RAMP, amplitude_ramp, gait_kernel_args
 from hipwalk_control.core.geometry import check_working_range, piston_position
 from hipwalk_control.ros.callback_guard import CallbackGuard
 from hipwalk_control.ros.spin import run_node
-from hipwalk_control.ros.stamps import samples_elapsed, stamp_ns
+from hipwalk_control.core.stamps import samples_elapsed, stamp_ns
 from hipwalk_control.core.params import Config
+from hipwalk_control.ros.node_parameters import declare_node_parameters
 from hipwalk_control.ros.ros_params import ConfigParameters
 from hipwalk_msgs.msg import HipSensors, HipTorque
 from std_srvs.srv import Trigger
@@ -74,8 +75,8 @@ class TrajectoryNode(Node):
     def __init__(self, downstream=None, **node_options) -> None:
         super().__init__("trajectory_controller", **node_options)
         self._downstream = downstream
-        self.declare_parameter("mirror_gait", False)
-        self._mirror = bool(self.get_parameter("mirror_gait").value)
+        self._mirror = declare_node_parameters(self, "trajectory_node", ("mirror_gait",),
+                                               read_only=True)["mirror_gait"]
         self._params = ConfigParameters(self, SECTIONS, apply=self._configure)
         self._t0_ns: int | None = None
         self._first_ns: int | None = None   # the first sample's stamp: the ramps' clock

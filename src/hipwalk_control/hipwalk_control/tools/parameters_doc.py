@@ -12,11 +12,11 @@ while the committed file differs from what this writes.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 from typing import Any, Mapping
 
+from hipwalk_control.core import cli
 from hipwalk_control.core.config import read_schema
 from hipwalk_control.ros.config_location import config_dir
 from hipwalk_control.core.param_schema import EACH_GAIT, EACH_LEG, NO_DEFAULT, SCHEMA_FILE, FieldSpec
@@ -117,7 +117,9 @@ def render(directory: str | Path) -> str:
         "`--params-file`); bringup checks `-p` values against the same schema before it starts",
         "anything. Unit `1`: dimensionless. Relations between fields are named in the",
         "descriptions and checked when the configuration is built. The `runtime` parameters",
-        "have no file: their value here is the schema's default.",
+        "have no file: their value here is the schema's default. The `nodes.NODE` parameters",
+        "are that node's own: declared by it alone under their plain name",
+        "(`sim_node --ros-args -p duration_s:=5`), their value here the schema's default.",
         "",
     ]
     for section, specs in schema.items():
@@ -136,7 +138,7 @@ def render(directory: str | Path) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Write (or, with ``--check``, compare) the parameter reference."""
-    parser = argparse.ArgumentParser(prog="parameters_doc", description=__doc__.splitlines()[0])
+    parser = cli.ArgumentParser(prog="parameters_doc", description=__doc__.splitlines()[0])
     parser.add_argument("--config-dir", default=None,
                         help="configuration folder (default $HIPWALK_CONFIG_DIR, else the "
                              "installed share/hipwalk_bringup/config)")

@@ -5,10 +5,10 @@ line (one-line errors, exit code 2).
 """
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 
+from hipwalk_control.core import cli
 from hipwalk_control.core.param_schema import check_values, load_schema
 from hipwalk_control.core.params import (CONFIG_FILES, ConfigError, PassiveGaitParams, RobotParams,
                                          apply_override, build_section, load_sections)
@@ -20,7 +20,7 @@ def main(argv: list[str] | None = None) -> int:
 
     Run as ``passive_gait [--slope RAD] [--config-dir DIR]``.
     """
-    parser = argparse.ArgumentParser(prog="passive_gait", description=main.__doc__)
+    parser = cli.ArgumentParser(prog="passive_gait", description=main.__doc__)
     parser.add_argument("--slope", type=float, default=None, help="slope (rad), default gaits.yaml")
     parser.add_argument("--config-dir", default=None,
                         help="configuration folder (default $HIPWALK_CONFIG_DIR, else the "

@@ -17,13 +17,14 @@ known to within one frame interval on each side (:func:`judge_watchdog`).
 """
 from __future__ import annotations
 
-import math
 import statistics
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
 from hipwalk_control.core import params as P
+from hipwalk_control.core.config import check_section, read_schema
+from hipwalk_control.core.param_schema import check_values
 from hipwalk_control.core.params import ConfigError
 from hipwalk_driver.core import codec
 from hipwalk_driver.core.calibration import SENSORS, LegCalibration
@@ -42,7 +43,8 @@ _U32 = 0xFFFFFFFF
 
 @dataclass(frozen=True)
 class RigCheckLimits:
-    """The ``rig_check`` section of rig_check.yaml (see the comments there)."""
+    """The ``rig_check`` section of rig_check.yaml (parameters.schema.yaml, section
+    ``rig_check``, declares each field and its range; :func:`load_limits` checks them)."""
 
     connect_timeout_s: float
     frame_timeout_s: float
@@ -64,31 +66,27 @@ class RigCheckLimits:
     valve_noise_factor: float
     settle_frames: int
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            kind = int if f.type == "int" else float
-            if not (isinstance(value, kind) and not isinstance(value, bool)
-                    and math.isfinite(value) and value > 0):
-                raise ConfigError(f"rig_check.{f.name} must be a positive "
-                                  f"{'integer' if kind is int else 'number'}, got {value!r}")
-        if self.rest_frames < 10:
-            raise ConfigError("rig_check.rest_frames must be >= 10")
 
 
-def load_limits(path: str | Path, params_files: Sequence[str | Path] = ()) -> RigCheckLimits:
+def load_limits(path: str | Path, params_files: Sequence[str | Path] = (),
+                schema_dir: str | Path | None = None) -> RigCheckLimits:
     """The limits: the file ``path`` (a rig_check.yaml, :data:`LIMITS_FILE`), then each
     of ``params_files`` that has a ``rig_check`` section (its keys replace those;
-    unknown keys refused).
+    unknown keys refused), checked against the schema of ``schema_dir`` (default:
+    the folder of ``path``).
 
     Raises
     ------
     ConfigError
-        One line: a missing or unreadable file, an unknown key, a bad value.
+        One line: a missing or unreadable file, an unknown key, a value the
+        schema refuses, or a schema section that does not declare exactly the
+        fields of :class:`RigCheckLimits`.
     """
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"missing configuration file {path}")
+    schema = read_schema(path.parent if schema_dir is None else schema_dir)
+    check_section(schema, SECTION, RigCheckLimits)
     sections = P.load_sections([path])
     if SECTION not in sections:
         raise ConfigError(f"{path}: no '{SECTION}' section")
@@ -101,7 +99,8 @@ def load_limits(path: str | Path, params_files: Sequence[str | Path] = ()) -> Ri
             raise ConfigError(f"{given}: section 'rig_check' is not a mapping")
         for key, value in override.items():
             P.apply_override({SECTION: section}, f"{SECTION}.{key}", value)
-    return P.build_section(RigCheckLimits, section, SECTION)
+    return P.build_section(RigCheckLimits, section, SECTION,
+                           lambda values: check_values(schema[SECTION], values, SECTION))
 
 
 @dataclass(frozen=True)

@@ -54,10 +54,9 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import math
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -72,6 +71,7 @@ from hipwalk_control.ros.writer_watch import WriterWatch
 from hipwalk_control.core.params import Config, ConfigError, kernel_params
 from hipwalk_control.ros.ros_params import ConfigParameters, descriptor
 from hipwalk_control.ros.config_location import config_dir, config_file
+from hipwalk_control.ros.node_parameters import declare_node_parameters
 from hipwalk_driver.core import calibration as cal
 from hipwalk_driver.core.link import SerialLink
 from hipwalk_driver.core.link_diagnosis import diagnose
@@ -80,15 +80,13 @@ from hipwalk_msgs.msg import HipSensors, ValveCommand
 
 SECTIONS = ("actuator", "control")
 NODE_NAME = "arduino_driver"
+#: This node's own parameters (parameters.schema.yaml, section ``nodes.driver_node``).
+OWN_PARAMETERS = ("legs", "autostart", "duration_s", "joint_state_divider")
 #: Aggregated diagnostics topic of ROS (absolute name, as diagnostic_updater uses).
 #: How often the diagnostics timer looks for a link state change to report at once (s).
 DIAGNOSTICS_POLL_S = 0.05
 #: How often the driver checks whether joint_states has a subscriber (s).
 JOINT_CHECK_S = 0.1
-
-
-def _descriptor(text: str, read_only: bool = False) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, read_only=read_only)
 
 
 class DriverParameters:
@@ -172,23 +170,13 @@ class DriverNode(LifecycleNode):
             self._service_change_state.callback)
         self.exit_code = 0
         self.done = False
-        legs = list(self.declare_parameter(
-            "legs", [""], _descriptor("leg namespaces: [''] for one leg, ['left', 'right'] for "
-                                      "two; leg i is the Arduino's slot i", read_only=True)).value)
-        self._autostart = bool(self.declare_parameter(
-            "autostart", True, _descriptor("configure and activate at start (false: wait for a "
-                                           "lifecycle manager)", read_only=True)).value)
-        self._duration_s = float(self.declare_parameter(
-            "duration_s", 0.0, _descriptor("stop after this much Arduino time of published "
-                                           "samples, s (0: run on)", read_only=True)).value)
-        self._joint_divider = int(self.declare_parameter(
-            "joint_state_divider", 1, _descriptor("publish joint_states every N samples",
-                                                  read_only=True)).value)
+        own = declare_node_parameters(self, "driver_node", OWN_PARAMETERS, read_only=True)
+        legs = own["legs"]
+        self._autostart = own["autostart"]
+        self._duration_s = own["duration_s"]
+        self._joint_divider = own["joint_state_divider"]
         if len(set(legs)) != len(legs) or not legs or ("" in legs and len(legs) > 1):
             raise ConfigError(f"legs must be [''] or distinct names, got {legs!r}")
-        if not (self._duration_s >= 0.0 and math.isfinite(self._duration_s)
-                and self._joint_divider >= 1):
-            raise ConfigError("duration_s must be >= 0 and joint_state_divider >= 1")
         self._legs = legs
         self._params = ConfigParameters(self, SECTIONS, apply=self._on_config)
         self._driver = DriverParameters(self, self._check, self._on_driver_config)

@@ -20,6 +20,7 @@ import socket
 import sys
 from pathlib import Path
 
+from hipwalk_control.core import cli
 from hipwalk_control.core.config import load_config
 from hipwalk_control.ros.config_location import config_dir, config_file
 from hipwalk_control.core.params import ConfigError
@@ -28,7 +29,7 @@ from hipwalk_driver.core.emulator import ArduinoEmulator
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="arduino_emulator",
         description="Emulate the hipwalk Arduino on a pseudo-terminal, backed by the plant.")
     parser.add_argument("--legs", type=int, default=1, choices=(1, 2), help="legs (default 1)")

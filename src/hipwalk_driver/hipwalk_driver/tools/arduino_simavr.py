@@ -5,10 +5,10 @@ command line (one-line errors, exit code 2).
 """
 from __future__ import annotations
 
-import argparse
 import signal
 import sys
 
+from hipwalk_control.core import cli
 from hipwalk_control.core.config import load_config
 from hipwalk_control.core.params import ConfigError
 from hipwalk_control.ros.config_location import config_dir, config_file
@@ -16,7 +16,7 @@ from hipwalk_driver.core.calibration import DRIVER_FILE, load_driver_config
 from hipwalk_driver.core.simavr import BOARDS, F_CPU_HZ, SimavrArduino, default_build
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="arduino_simavr",
         description="Run the compiled hipwalk firmware under simavr on a pty, with the plant behind it "
                     "(lockstep, the simulated clock paced to the wall clock).")

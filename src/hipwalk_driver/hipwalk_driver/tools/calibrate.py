@@ -55,16 +55,17 @@ from pathlib import Path
 from typing import Callable, TextIO
 
 import numpy as np
-import serial
 import yaml
 
+from hipwalk_control.core import cli
 from hipwalk_control.core.config import Schema, load_config
 from hipwalk_control.ros.config_location import config_dir, config_file
 from hipwalk_control.core.params import Config, ConfigError
 from hipwalk_driver.core import calibration as cal
 from hipwalk_driver.core import codec
 from hipwalk_driver.core import rig_calibration as rc
-from hipwalk_driver.tools.calibrate_link import LinkValveProbe, Refused, RigLink
+from hipwalk_driver.tools.calibrate_link import LinkValveProbe, RigLink
+from hipwalk_driver.tools.port_access import Refused, open_exclusive
 
 PROG = "calibrate"
 #: Indices of the sensors in a leg's counts (frame order, calibration.SENSORS).
@@ -368,7 +369,7 @@ def checked_config(base_section: dict, legs: list[LegResult], schema: Schema) ->
 # --- console script -----------------------------------------------------------
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog=PROG, description="Measure the rig's calibration (driver.yaml's "
         "driver.calibration) step by step on the Arduino's serial port; the driver must not "
         "run meanwhile.")
@@ -394,17 +395,6 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return options
 
 
-def check_port(port: str, baud: int) -> None:
-    """Refused if ``port`` cannot be opened exclusively (missing, or busy: the driver?)."""
-    if not os.path.exists(port):
-        raise Refused(f"--port {port}: no such device (is the Arduino plugged in?)")
-    try:
-        serial.Serial(port=port, baudrate=baud, timeout=0, exclusive=True).close()
-    except (serial.SerialException, OSError) as exc:
-        raise Refused(f"cannot open {port} ({exc}): is driver_node or bringup using it? "
-                      f"Stop it first") from None
-
-
 def run(options: argparse.Namespace, out: TextIO) -> int:
     config = load_config(config_dir())
     base_path = str(config_file(cal.DRIVER_FILE, options.driver_config))
@@ -416,7 +406,7 @@ def run(options: argparse.Namespace, out: TextIO) -> int:
                                 schema_dir=config_dir())
     if options.legs > len(base.calibration):
         raise Refused(f"--legs {options.legs}: {base_path} has {len(base.calibration)} leg slot(s)")
-    check_port(options.port, base.baud)
+    open_exclusive(options.port, base.baud).close()  # missing or busy: refused here
     rig = RigLink(base, options.legs, round(config.control.period_s * 1e6),
                   config.actuator.valve_current_center_a)
     answers = open(options.answers, encoding="utf-8") if options.answers else sys.stdin

@@ -17,13 +17,10 @@ import numpy as np
 from hipwalk_driver.core import calibration as cal
 from hipwalk_driver.core import codec
 from hipwalk_driver.core.link import Sample, SerialLink
+from hipwalk_driver.tools.port_access import Refused
 
 #: Samples the valve is given to leave its safe state once enabled, at most.
 ENABLE_SAMPLES = 200
-
-
-class Refused(Exception):
-    """A refusal: one line for stderr, exit code 2."""
 
 
 # --- the Arduino --------------------------------------------------------------

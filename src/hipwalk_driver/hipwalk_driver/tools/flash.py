@@ -27,18 +27,18 @@ to set as ``driver.firmware_build_id``), exit 0. ``--no-upload`` skips step
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NoReturn
 
 import serial
 
+from hipwalk_control.core import cli
 from hipwalk_control.core.params import ConfigError
 from hipwalk_driver.core import codec, identity
+from hipwalk_driver.tools.port_access import Refused, require_port
 from hipwalk_control.ros.config_location import config_dir, config_file
 from hipwalk_driver.core.calibration import DRIVER_FILE, load_driver_config
 from hipwalk_driver.core.link import IDENTIFY_RETRY_S
@@ -52,10 +52,6 @@ FIRMWARE = WORKSPACE / "firmware"
 #: Bounds on the build and on avrdude (s): a hung tool is refused, not waited for forever.
 BUILD_TIMEOUT_S = 600.0
 UPLOAD_TIMEOUT_S = 300.0
-
-
-class Refused(Exception):
-    """A condition ``flash`` refuses; the message is the one line it prints."""
 
 
 @dataclass(frozen=True)
@@ -187,13 +183,8 @@ def check(board: str, found: codec.IdentityFrame, build_id: int) -> None:
         raise Refused(f"refused the firmware: {reason}")
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:  # one line, not the usage block
-        self.exit(2, f"{self.prog}: {message}\n")
-
-
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = _Parser(prog="flash", description=(
+    parser = cli.ArgumentParser(prog="flash", description=(
         "Build the hipwalk firmware for a board, upload it with avrdude and check the "
         "identity it reports (protocol version, board, legs, build)."))
     parser.add_argument("--board", required=True, help=f"one of {', '.join(sorted(BOARDS))}")
@@ -212,8 +203,7 @@ def run(options: argparse.Namespace) -> str:
     """Every step of ``flash``; returns the success line, raises :class:`Refused`."""
     if options.board not in BOARDS:
         raise Refused(f"unknown board {options.board!r}: one of {', '.join(sorted(BOARDS))}")
-    if not os.path.exists(options.port):
-        raise Refused(f"port {options.port} does not exist (is the board plugged in?)")
+    require_port(options.port)
     try:
         driver = load_driver_config(config_file(DRIVER_FILE, options.driver_config),
                                     schema_dir=config_dir())

@@ -38,8 +38,6 @@ input or a port that is missing or busy.
 from __future__ import annotations
 
 import argparse
-import errno
-import os
 import queue
 import signal
 import statistics
@@ -50,6 +48,7 @@ from typing import Callable, TextIO
 
 import serial
 
+from hipwalk_control.core import cli
 from hipwalk_control.core import safety
 from hipwalk_control.core.config import load_config
 from hipwalk_control.core.params import Config, ConfigError
@@ -59,6 +58,8 @@ from hipwalk_driver.core import rig_check as rc
 from hipwalk_driver.core.calibration import (DRIVER_FILE, SENSORS, DriverConfig, check_link_setup,
                                              load_driver_config_files)
 from hipwalk_driver.core.link import Sample, SerialLink
+from hipwalk_driver.core.serial_io import open_serial
+from hipwalk_driver.tools.port_access import Refused, open_exclusive
 
 PROG = "rig_check"
 #: Frames averaged for a piston position before and after a direction test.
@@ -67,32 +68,6 @@ POSITION_FRAMES = 10
 
 class StreamLost(Exception):
     """No frame within the wall-clock bound (the reason, for the table)."""
-
-
-class Refused(Exception):
-    """Bad input or a port that cannot be used (one line, exit 2)."""
-
-
-def open_port(port: str, baud: int) -> serial.Serial:
-    """The port, opened exclusively as the driver opens it.
-
-    Raises
-    ------
-    Refused
-        The port is not there, is held by another process (the driver?), or
-        cannot be opened (the reason).
-    """
-    if not os.path.exists(port):
-        raise Refused(f"port {port} is not there")
-    try:
-        return serial.Serial(port=port, baudrate=baud, timeout=0.01, write_timeout=0.01,
-                             exclusive=True)
-    except (serial.SerialException, OSError, ValueError) as exc:
-        text = str(exc)
-        if getattr(exc, "errno", None) in (errno.EAGAIN, errno.EBUSY) or "lock" in text.lower():
-            raise Refused(f"port {port} is busy (held by another process: stop driver_node "
-                          f"or bringup first)") from None
-        raise Refused(f"cannot open {port}: {text}") from None
 
 
 class RigRun:
@@ -348,7 +323,7 @@ class RigRun:
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog=PROG, description="Check a calibrated rig over the serial link (the driver must "
                                "not run): sensors, stream, watchdog, e-stop latch, valve "
                                "directions; a pass/fail table, exit 0 only if all pass.")
@@ -372,7 +347,8 @@ def setup(options: argparse.Namespace) -> tuple[Config, DriverConfig, rc.RigChec
         overrides = {"port": options.port} if options.port else None
         driver = load_driver_config_files(config_file(DRIVER_FILE), options.params_file,
                                           overrides)
-        limits = rc.load_limits(config_file(rc.LIMITS_FILE), options.params_file)
+        limits = rc.load_limits(config_file(rc.LIMITS_FILE), options.params_file,
+                                schema_dir=config_dir())
         period_us = check_link_setup(driver, options.legs, config.control.rate_hz,
                                      config.actuator.valve_current_center_a)
     except (ConfigError, ValueError) as exc:
@@ -384,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         options = parse_args(sys.argv[1:] if argv is None else argv)
         config, driver, limits, period_us = setup(options)
-        port = open_port(driver.port, driver.baud)
+        port = open_exclusive(driver.port, driver.baud)
     except Refused as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
@@ -394,8 +370,7 @@ def main(argv: list[str] | None = None) -> int:
         # The port opened above first (its errors were refused there), then as the driver.
         if opened:
             return opened.pop()
-        return serial.Serial(port=name, baudrate=baud, timeout=0.01, write_timeout=0.01,
-                             exclusive=True)
+        return open_serial(name, baud)
 
     samples: "queue.Queue[Sample]" = queue.Queue()
     link = SerialLink(driver, options.legs, period_us,

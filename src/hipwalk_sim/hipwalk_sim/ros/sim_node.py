@@ -49,7 +49,6 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
@@ -62,17 +61,23 @@ from hipwalk_control.ros.spin import run_node
 from hipwalk_control.ros.stamps import to_stamp
 from hipwalk_control.ros.writer_watch import WriterWatch
 from hipwalk_control.core import safety
-from hipwalk_control.core.config import driver_section
+from hipwalk_control.core.config import driver_section, read_schema
 from hipwalk_control.ros.config_location import config_dir
 from hipwalk_control.core.params import Config, ConfigError, kernel_params
-from hipwalk_control.ros.ros_params import ConfigParameters
+from hipwalk_control.ros.node_parameters import declare_node_parameters
+from hipwalk_control.ros.ros_params import ConfigParameters, descriptor
 from hipwalk_msgs.msg import HipSensors, ValveCommand
 from hipwalk_sim.core.simulated_leg import SimulatedLeg, warm_up
 from hipwalk_sim.core.timing import LoopTiming, next_wake
 
 SECTIONS = ("robot", "actuator", "sim", "sensors", "control")
-TIMING_MODES = ("lockstep", "realtime")
 NODE_NAME = "sim"
+#: This node's own parameters (parameters.schema.yaml, section ``nodes.sim_node``).
+OWN_PARAMETERS = ("legs", "timing_mode", "lockstep_timeout_s", "duration_s",
+                  "min_sensor_subscribers", "joint_state_divider", "stats_file", "events_file",
+                  "missed_file")
+#: The driver's parameters the simulated Arduino keeps to (driver.yaml, schema section ``driver``).
+DRIVER_PARAMETERS = ("watchdog_ms", "diagnostics_period_s", "current_min_a", "current_max_a")
 #: How often the diagnostics timer looks for a valve change to report at once (s).
 DIAGNOSTICS_POLL_S = 0.05
 #: Exit code of a plant failure.
@@ -84,11 +89,6 @@ LOOP_JOIN_TIMEOUT_S = 1.0
 MISSED_RING = 256
 #: missed_file: at most this many missed deadlines per leg are recorded.
 MISSED_LOG_MAX = 200_000
-
-
-def _descriptor(text: str) -> ParameterDescriptor:
-    # dynamic typing: `-p duration_s:=5` (an integer) is as good as 5.0
-    return ParameterDescriptor(description=text, dynamic_typing=True)
 
 
 class LegPort:
@@ -133,58 +133,22 @@ class SimNode(Node):
         super().__init__(NODE_NAME)
         self.exit_code = 0
         self.done = False
-        legs = self.declare_parameter(
-            "legs", [""], _descriptor("leg namespaces: [''] for one leg, ['left', 'right'] for two")
-        ).value
-        self._mode = self.declare_parameter(
-            "timing_mode", "lockstep", _descriptor("lockstep | realtime")).value
-        self._timeout_s = (self.declare_parameter(
-            "lockstep_timeout_s", 2.0,
-            _descriptor("lockstep: resend the sample after this long without a command, s")).value)
-        self._duration_s = (self.declare_parameter(
-            "duration_s", 0.0, _descriptor("stop after this much simulated time, s (0: run on)")).value)
-        self._min_subscribers = (self.declare_parameter(
-            "min_sensor_subscribers", 1,
-            _descriptor("start once every leg's hip/sensors has this many subscribers")).value)
-        self._stats_file = str(self.declare_parameter(
-            "stats_file", "", _descriptor("write loop timing statistics (JSON) here at the end")).value)
-        self._joint_divider = (self.declare_parameter(
-            "joint_state_divider", 1, _descriptor("publish joint_states every N samples")).value)
-        self._events_file = str(self.declare_parameter(
-            "events_file", "", _descriptor("write every valve transition (JSON lines) here")).value)
-        self._missed_file = str(self.declare_parameter(
-            "missed_file", "", _descriptor(
-                "realtime: write every missed deadline (JSON: per leg sequence, published, next "
-                "published and answered times, monotonic s) here at the end")).value)
-        driver = driver_section(config_dir())
-        self._watchdog_ms = self.declare_parameter(
-            "driver.watchdog_ms", driver["watchdog_ms"],
-            _descriptor("realtime: a valve goes safe after this long without a valid command, ms "
-                        "(driver.yaml, the Arduino's watchdog)")).value
-        self._diagnostics_period_s = self.declare_parameter(
-            "driver.diagnostics_period_s", driver["diagnostics_period_s"],
-            _descriptor("/diagnostics period, s (driver.yaml)")).value
-        self._current_range_a = tuple(self.declare_parameter(
-            f"driver.{key}", driver[key],
-            _descriptor(f"a valve current {word} this is clamped to it, A (driver.yaml, the "
-                        f"driver's command limit)")).value
-            for key, word in (("current_min_a", "below"), ("current_max_a", "above")))
-        try:
-            self._watchdog_ms = float(self._watchdog_ms)
-            self._diagnostics_period_s = float(self._diagnostics_period_s)
-            self._current_range_a = tuple(float(v) for v in self._current_range_a)
-            self._timeout_s = float(self._timeout_s)
-            self._duration_s = float(self._duration_s)
-            self._joint_divider = int(self._joint_divider)
-            self._min_subscribers = int(self._min_subscribers)
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f"sim_node parameters must be numbers: {exc}") from exc
-        if self._mode not in TIMING_MODES:
-            raise ConfigError(f"timing_mode must be one of {', '.join(TIMING_MODES)}, got {self._mode!r}")
-        if not (self._timeout_s > 0.0 and self._duration_s >= 0.0 and self._joint_divider >= 1):
-            raise ConfigError("lockstep_timeout_s must be > 0, duration_s >= 0, joint_state_divider >= 1")
-        if not (self._watchdog_ms > 0.0 and self._diagnostics_period_s > 0.0):
-            raise ConfigError("driver.watchdog_ms and driver.diagnostics_period_s must be > 0")
+        schema = read_schema(config_dir())
+        own = declare_node_parameters(self, "sim_node", OWN_PARAMETERS, read_only=False,
+                                      schema=schema)
+        legs = own["legs"]
+        self._mode = own["timing_mode"]
+        self._timeout_s = own["lockstep_timeout_s"]
+        self._duration_s = own["duration_s"]
+        self._min_subscribers = own["min_sensor_subscribers"]
+        self._stats_file = own["stats_file"]
+        self._joint_divider = own["joint_state_divider"]
+        self._events_file = own["events_file"]
+        self._missed_file = own["missed_file"]
+        driver = self._declare_driver(schema)
+        self._watchdog_ms = driver["watchdog_ms"]
+        self._diagnostics_period_s = driver["diagnostics_period_s"]
+        self._current_range_a = (driver["current_min_a"], driver["current_max_a"])
         if not self._current_range_a[0] < self._current_range_a[1]:
             raise ConfigError("driver.current_max_a must exceed driver.current_min_a")
         if len(set(legs)) != len(legs) or not legs or ("" in legs and len(legs) > 1):
@@ -232,6 +196,21 @@ class SimNode(Node):
                                f"trajectory_node)")
 
     # --- common ---------------------------------------------------------------
+    def _declare_driver(self, schema) -> dict[str, float]:
+        """The ``driver.*`` parameters of :data:`DRIVER_PARAMETERS`: driver.yaml's values,
+        the schema's descriptors and checks (dynamic typing: 50 is as good as 50.0)."""
+        shipped = driver_section(config_dir())
+        values = {}
+        for key in DRIVER_PARAMETERS:
+            spec = schema["driver"][key]
+            value = self.declare_parameter(f"driver.{key}", shipped[key],
+                                           descriptor(spec, ranged=False)).value
+            if not isinstance(value, (int, float)) or isinstance(value, bool):
+                raise ConfigError(f"driver.{key} must be a number, got {value!r}")
+            spec.check("driver", value)
+            values[key] = float(value)
+        return values
+
     def _stamp_ns(self) -> int:
         if self._mode == "lockstep":
             return self._k * self._period_ns

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from hipwalk_control.core import cli
 from hipwalk_control.core.config import load_config
 from hipwalk_control.ros.config_location import config_dir
 from hipwalk_control.core.params import CONTROLLERS, GAIT_NAMES, ConfigError
@@ -40,16 +41,9 @@ from hipwalk_control.core.params import CONTROLLERS, GAIT_NAMES, ConfigError
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error message (no usage dump), exit status 2."""
-
-    def error(self, message: str):  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The command-line parser of ``offline_sim``."""
-    p = _Parser(
+    p = cli.ArgumentParser(
         prog="offline_sim",
         description="Offline closed-loop simulation of the hip-actuated leg "
                     "(trajectory SMC -> force SMC -> valve, tubes, cylinder, leg, knee stop).")

@@ -1,4 +1,4 @@
-"""Command lines of the bringup package's tools: a refused argument is one line, exit code 2."""
+"""Command lines of every hipwalk tool: a refused argument is one line, exit code 2."""
 from __future__ import annotations
 
 import argparse
