@@ -150,6 +150,21 @@ def python_program(pid: int) -> str | None:
     return Path(command[1].decode(errors="replace")).name
 
 
+def drain(node, count: Callable[[], int], quiet_s: float = 0.5, timeout_s: float = 60.0) -> None:
+    """Spin ``node`` until ``count()`` (messages heard so far) stays the same for
+    ``quiet_s`` of spinning: what its subscriptions had queued is taken, however far
+    a loaded machine made this process lag (one spin_once takes one message).
+    Bounded by ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        before = count()
+        quiet_until = time.monotonic() + quiet_s
+        while time.monotonic() < quiet_until:
+            node.spin_once(timeout_sec=0.05)
+        if count() == before:
+            return
+
+
 def json_lines_of(script: str, argument: object, domain_id: int) -> list[dict]:
     """Run ``script`` in a fresh Python (ROS on ``domain_id``, this host only) with
     ``argument`` as JSON in argv[1]; its stdout's JSON lines."""

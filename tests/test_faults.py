@@ -26,7 +26,7 @@ from hipwalk_control.core.config import driver_section, load_config
 from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand
 
-from graph import call_until_answered, python_program, wait_until
+from graph import call_until_answered, drain, python_program, wait_until
 from test_graph_lockstep import Recorder
 
 CONFIG = load_config(CONFIG_DIR)
@@ -213,9 +213,7 @@ def test_controllers_hold_the_valve_safe_on_nan_and_sensor_loss(processes, ros_n
     # Stall: the force node commands the safe state, once, and says so once.
     wait_until(lambda: any(c.sequence == 299 and not c.enable for c in commands), 10.0,
                ros_node.spin_once, "the safe command on sensor loss")
-    time.sleep(0.5)
-    for _ in range(20):
-        ros_node.spin_once(timeout_sec=0.01)
+    drain(ros_node, lambda: len(commands))  # whatever else came, taken
     assert [c.enable for c in commands if c.sequence == 299] == [True, False]
     assert commands[-1].sequence == 299  # nothing after it while no sample comes
     print(f"\nsensor stall: the force node's safe command arrived "

@@ -12,7 +12,7 @@ from __future__ import annotations
 import re
 import subprocess
 
-from graph import wait_until
+from graph import drain, wait_until
 from hipwalk_control.ros.install_paths import executable
 
 
@@ -103,8 +103,7 @@ def test_the_gait_ramps_up_on_the_rig_and_down_again_before_the_estop(processes,
     os.kill(bringup.pid, signal.SIGINT)
     wait_until(lambda: bringup.poll() is not None, 60.0, ros_node.spin_once, "bringup to stop",
                lambda: processes.tails("bringup"))
-    for _ in range(20):
-        ros_node.spin_once(timeout_sec=0.01)
+    drain(ros_node, lambda: len(torque.messages))  # every message bringup's run sent
     ros_node.destroy_subscription(torque.subscription)
     output = processes.output("bringup")
     assert "ramping the gait down over 1 s" in output, output

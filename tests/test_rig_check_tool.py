@@ -133,7 +133,13 @@ def test_the_real_firmware_under_simavr_passes_every_line(processes, harness_bui
     assert set(table(result.stdout).values()) == {"PASS"}
 
 
-def test_ctrl_c_leaves_every_valve_safe(processes, tmp_path):
+#: Starts a command with SIGINT ignored, as a background job of a script or CI runner
+#: starts (a non-interactive shell's ``tool &``): Python then installs no Ctrl-C handler.
+SIGINT_IGNORED = ("sh", "-c", 'trap "" INT; exec "$0" "$@"')
+
+
+@pytest.mark.parametrize("prefix", [(), SIGINT_IGNORED], ids=["from-a-terminal", "sigint-ignored"])
+def test_ctrl_c_leaves_every_valve_safe(processes, tmp_path, prefix):
     _, link = start_emulator(processes, tmp_path)
     events = tmp_path / "events.jsonl"
     # A direction test that cannot end before the Ctrl-C: 1 pA off the centre (the piston
@@ -148,7 +154,7 @@ def test_ctrl_c_leaves_every_valve_safe(processes, tmp_path):
                 if e.get("event") in ("safe", "active")]
 
     check = processes.start("hipwalk_driver", "rig_check", "--port", str(link),
-                            "--params-file", str(held))
+                            "--params-file", str(held), prefix=prefix)
     wait_until(lambda: check.poll() is not None
                or ("rig_check: checking valve direction" in processes.output("rig_check")
                    and valve_events()[-1]["event"] == "active"), RUN_TIMEOUT_S,

@@ -159,3 +159,22 @@ def test_the_end_of_a_run_is_heard_only_when_both_topics_of_every_leg_reached_it
     assert not running.heard_through(9)   # the right leg's last force is still missing
     running.on_force("right", messages[-1][1])
     assert running.heard_through(9) and running.heard_through(8) and not running.heard_through(10)
+
+
+def test_a_ramped_down_gait_is_at_rest_once_every_leg_asked_for_zero_long_enough():
+    running = RunningRecord(["left", "right"], load_config(CONFIG_DIR), 0.0)
+
+    def hear(leg: str, sequence: int, theta1d_rad: float) -> None:
+        torque, _ = _messages(sequence, sequence * PERIOD_NS, 0.0)
+        torque.theta1_desired_rad = theta1d_rad
+        running.on_torque(leg, torque)
+
+    for k in range(100):  # the ramp's end: theta1d reaches exactly 0 at sample 60
+        hear("left", k, max(0.0, 0.3 * (60 - k) / 60))
+    for k in range(95):
+        hear("right", k, max(0.0, 0.3 * (60 - k) / 60))
+    assert running.gait_at_rest(39) is False   # right: heard to 94, 35 samples after its last 59
+    hear("right", 99, 0.0)
+    assert running.gait_at_rest(40) and not running.gait_at_rest(41)
+    hear("left", 97, 0.01)  # a late message of a moving gait: not at rest any more
+    assert not running.gait_at_rest(39)

@@ -164,11 +164,17 @@ def test_a_watchdog_that_never_fires_or_a_safe_state_without_its_bit_fails():
 
 # --- the e-stop ---------------------------------------------------------------------------
 
-def estop_record(comes_back: bool) -> rc.EstopRecord:
-    enabled = tuple(frame(k, safe=0) for k in range(20))
-    held = tuple(frame(k, safe=0 if k == 20 or (comes_back and k > 21 and k % 2 == 0) else 1)
+def estop_record(comes_back: bool, echo_delay: int = 0, safe_delay: int = 0) -> rc.EstopRecord:
+    """Frame k echoes the command answering k - 1 as applied (``cmd_seq``), but the
+    e-stop's echo comes ``echo_delay`` frames late (a host or line that lagged), and
+    the leg shows safe ``safe_delay`` frames after that echo."""
+    enabled = tuple(frame(k, safe=0, cmd_seq=k - 1) for k in range(20))
+    echo = 21 + echo_delay
+    held = tuple(frame(k, cmd_seq=19 if k < echo else k - 1,
+                       safe=0 if k < echo + safe_delay
+                       or (comes_back and k > echo + safe_delay and k % 2 == 0) else 1)
                  for k in range(20, 61))
-    released = tuple(frame(k, safe=1 if k == 61 else 0) for k in range(61, 65))
+    released = tuple(frame(k, safe=1 if k == 61 else 0, cmd_seq=k - 1) for k in range(61, 65))
     return rc.EstopRecord(enabled, 20, held, 61, released)
 
 
@@ -176,6 +182,15 @@ def test_the_estop_must_make_the_leg_safe_hold_it_through_stale_set_points_and_r
     assert rc.judge_estop(estop_record(False), 0, LIMITS).passed
     unlatched = rc.judge_estop(estop_record(True), 0, LIMITS)
     assert not unlatched.passed and "active in 20 of 40" in unlatched.measured
+    # Timed from the frame that shows the e-stop applied: a host three frames late
+    # passes, an Arduino that takes 4 ms once it has the e-stop fails.
+    late_host = rc.judge_estop(estop_record(False, echo_delay=3), 0, LIMITS)
+    assert late_host.passed and "safe after 0.0 ms" in late_host.measured
+    slow = rc.judge_estop(estop_record(False, safe_delay=4), 0, LIMITS)
+    assert not slow.passed and "safe after 4.0 ms" in slow.measured
+    unechoed = dataclasses.replace(estop_record(False), held=tuple(
+        dataclasses.replace(f, cmd_seq=19) for f in estop_record(False).held))
+    assert "no frame echoes" in rc.judge_estop(unechoed, 0, LIMITS).measured
     record = estop_record(False)
     never_safe = dataclasses.replace(record, held=tuple(dataclasses.replace(f, safe_mask=0)
                                                         for f in record.held))

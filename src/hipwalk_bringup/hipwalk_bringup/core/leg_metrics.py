@@ -180,6 +180,7 @@ class _RunningLeg:
         self.newest = -1
         self.newest_torque = -1        # the newest sample index heard on each topic
         self.newest_force = -1
+        self.newest_moving = -1        # the newest sample index whose theta1d is not 0
         self.samples = 0
         self.late = 0                  # messages that came after their sample was folded
         self.knee_on = False
@@ -269,6 +270,8 @@ class RunningRecord:
             state = self.legs[leg]
             k = self._index(msg)
             state.newest_torque = max(state.newest_torque, k)
+            if msg.theta1_desired_rad != 0.0:
+                state.newest_moving = max(state.newest_moving, k)
             if self._accept(state, k):
                 state.pending.torque[k] = _torque_values(msg)
                 state.pending.knee[k] = msg.theta2_rad
@@ -293,6 +296,14 @@ class RunningRecord:
         """Every leg's torque and force of sample ``index`` (or a later one) have come."""
         with self._lock:
             return all(min(state.newest_torque, state.newest_force) >= index
+                       for state in self.legs.values())
+
+    def gait_at_rest(self, samples: int) -> bool:
+        """Every leg's torque of ``samples`` samples after its last nonzero theta1d has come
+        (a ramped-down gait asks for exactly 0 rad): a state of the legs, read from the
+        samples themselves, whatever this listener's lag behind the controllers."""
+        with self._lock:
+            return all(state.newest_torque - state.newest_moving >= samples
                        for state in self.legs.values())
 
     def last_index(self, duration_s: float) -> int:

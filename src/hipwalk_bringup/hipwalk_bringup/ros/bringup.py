@@ -359,20 +359,20 @@ def client_call(client):
 def ramp_down(monitor, executor, legs: list[str], ramp_s: float) -> int:
     """Ask every leg's trajectory controller to ramp its gait down; wait for the ramp.
 
-    The ramp runs on the samples' clock (the Arduino's), so the wait is counted
-    in samples heard: until every leg's messages of ``ramp_s`` + RAMP_REST_S
-    worth of samples after the request have come (an emulator held for the
-    host runs slower than the wall clock). Bounded: each request gets
-    ESTOP_TIMEOUT_S to be answered, the wait 3 x ``ramp_s`` + 2 s of wall clock
-    (``ramp_s`` is at most ``params.MAX_RAMP_S``). Returns how many legs ramp
-    down (a leg that did not answer is left to the e-stop that follows).
+    The ramp runs on the samples' clock (the Arduino's), so the wait is for a
+    state of the samples: every leg's theta1d has been exactly 0 (the ramp's end)
+    for RAMP_REST_S worth of samples (an emulator held for the host runs slower
+    than the wall clock, and this listener may lag behind the controllers).
+    Bounded: each request gets ESTOP_TIMEOUT_S to be answered, the wait 3 x
+    ``ramp_s`` + 2 s of wall clock (``ramp_s`` is at most ``params.MAX_RAMP_S``).
+    Returns how many legs ramp down (a leg that did not answer is left to the
+    e-stop that follows).
     """
     from std_srvs.srv import Trigger
 
     from hipwalk_control.ros.services import call_until_answered
 
     record = monitor.record
-    first = max(record.newest_heard(), 0)
     started = 0
     for leg in legs:
         name = f"{'/' + leg if leg else ''}/trajectory_controller/ramp_down"
@@ -389,9 +389,9 @@ def ramp_down(monitor, executor, legs: list[str], ramp_s: float) -> int:
         finally:
             monitor.destroy_client(client)
     if started:
-        last = first + math.ceil((ramp_s + RAMP_REST_S) / record.period_s)
+        rest = math.ceil(RAMP_REST_S / record.period_s)
         deadline = time.monotonic() + 3.0 * ramp_s + 2.0
-        while not record.heard_through(last):
+        while not record.gait_at_rest(rest):
             if time.monotonic() > deadline:
                 print(f"bringup: the ramp down was not heard to its end within "
                       f"{3.0 * ramp_s + 2.0:g} s", flush=True)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 from typing import NoReturn
 
 
@@ -14,3 +15,15 @@ class ArgumentParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def interrupt_on_stop_signals() -> None:
+    """Ctrl-C (SIGINT) and SIGTERM raise ``KeyboardInterrupt`` in the main thread.
+
+    Set explicitly, because Python installs its SIGINT handler only when the
+    signal is not ignored at start, and a background job of a non-interactive
+    shell (``tool &`` in a script, a CI runner) starts with SIGINT ignored: a
+    tool that must make the valves safe on Ctrl-C would then never hear it.
+    """
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)

@@ -138,6 +138,12 @@ def _dseq(later: int, earlier: int) -> int:
     return (later - earlier) & _U32
 
 
+def _first_echo(frames: Sequence[codec.SensorFrame], seq: int) -> codec.SensorFrame | None:
+    """The first of ``frames`` whose status echoes a command for frame ``seq`` or a later
+    one as applied (``cmd_seq``, modulo 2^32); None if none does."""
+    return next((f for f in frames if _dseq(f.cmd_seq, seq) < 1 << 31), None)
+
+
 # --- sensors at rest ----------------------------------------------------------------
 
 def judge_sensors(frames: Sequence[codec.SensorFrame], leg: int, calibration: LegCalibration,
@@ -320,8 +326,11 @@ def judge_estop(record: EstopRecord, leg: int, limits: RigCheckLimits) -> Line:
     and forwards no command until ``~/reset``; what it relies on in the
     Arduino is that a cleared bit makes the leg safe at once and that a
     set-point without its fresh bit (as the driver sends another leg's) never
-    brings it back. Times from the frame the e-stop (or the reset) answered
-    to the first frame that shows it, on the Arduino's clock.
+    brings it back. Times, on the Arduino's clock, from the first frame that
+    echoes the e-stop's (or the reset's) command as applied (its ``cmd_seq``,
+    as :func:`judge_watchdog` reads it) to the first frame that shows its
+    effect: the Arduino's own reaction, not the host's or the line's delay
+    (a loaded host must not fail a healthy rig).
     """
     bit = 1 << leg
     check = f"e-stop latch leg{leg}"
@@ -330,18 +339,21 @@ def judge_estop(record: EstopRecord, leg: int, limits: RigCheckLimits) -> Line:
              f"<= {limits.estop_safe_max_ms:g} ms")
     if not record.enabled or record.enabled[-1].safe_mask & bit:
         return Line(check, "the centred command did not enable the valve", limit, False)
-    start = next((f for f in record.held if f.seq == record.stop_seq), None)
-    safe_at = next((f for f in record.held if _dseq(f.seq, record.stop_seq) < 1 << 31
+    start = _first_echo(record.held, record.stop_seq)
+    if start is None:
+        return Line(check, "no frame echoes the e-stop's command as applied", limit, False)
+    safe_at = next((f for f in record.held if _dseq(f.seq, start.seq) < 1 << 31
                     and f.safe_mask & bit), None)
-    if start is None or safe_at is None:
+    if safe_at is None:
         return Line(check, "never safe after the e-stop", limit, False)
     stop_ms = _dt_us(safe_at.t_us, start.t_us) * 1e-3
     after = [f for f in record.held if _dseq(f.seq, safe_at.seq) < 1 << 31]
     came_back = sum(1 for f in after if not f.safe_mask & bit)
-    reset = next((f for f in record.released if f.seq == record.reset_seq), None)
-    active_at = next((f for f in record.released if _dseq(f.seq, record.reset_seq) < 1 << 31
-                      and not f.safe_mask & bit), None)
-    release_ms = (None if reset is None or active_at is None
+    reset = _first_echo(record.released, record.reset_seq)
+    active_at = None if reset is None else next(
+        (f for f in record.released if _dseq(f.seq, reset.seq) < 1 << 31
+         and not f.safe_mask & bit), None)
+    release_ms = (None if active_at is None
                   else _dt_us(active_at.t_us, reset.t_us) * 1e-3)
     measured = (f"safe after {stop_ms:.1f} ms, active in {came_back} of {len(after)} frames "
                 f"of stale set-points, "

@@ -437,6 +437,7 @@ def run(options: argparse.Namespace, out: TextIO) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     options = parse_args(sys.argv[1:] if argv is None else argv)
+    cli.interrupt_on_stop_signals()  # Ctrl-C or SIGTERM: the valve safe, nothing written
     try:
         return run(options, sys.stdout)
     except (Refused, rc.CalibrationRefused, ConfigError) as exc:

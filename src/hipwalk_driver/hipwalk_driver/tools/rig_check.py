@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import argparse
 import queue
-import signal
 import statistics
 import sys
 import time
@@ -377,7 +376,7 @@ def main(argv: list[str] | None = None) -> int:
                       [config.actuator.valve_current_center_a] * options.legs, samples.put,
                       serial_factory=factory)
     # SIGTERM as Ctrl-C: either way the valves go safe before the port closes.
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    cli.interrupt_on_stop_signals()
     run = RigRun(link, samples, config, driver, limits)
     interrupted = False
     print(f"{PROG}: {driver.port}, {options.legs} leg(s), watchdog {driver.watchdog_ms} ms, "
