@@ -30,6 +30,14 @@ _EMPTY_ARRAY = {"string_array": Parameter.Type.STRING_ARRAY,
                 "int_array": Parameter.Type.INTEGER_ARRAY}
 
 
+def declared_default(spec: FieldSpec) -> Any:
+    """What to declare a schema entry with: its default, or for an empty array the
+    array's type (rclpy cannot infer a type from [])."""
+    if spec.type in _EMPTY_ARRAY and not spec.default_value:
+        return _EMPTY_ARRAY[spec.type]
+    return spec.default_value
+
+
 def node_specs(node_name: str, reads: Sequence[str], schema: Schema | None = None
                ) -> dict[str, FieldSpec]:
     """The schema entries of ``node_name``'s own parameters.
@@ -105,10 +113,8 @@ def declare_node_parameters(node: Node, node_name: str, reads: Sequence[str],
     """
     values = {}
     for name, spec in node_specs(node_name, reads, schema).items():
-        default = spec.default_value
-        if spec.type in _EMPTY_ARRAY and not default:
-            default = _EMPTY_ARRAY[spec.type]
-        node.declare_parameter(name, default, descriptor(spec, ranged=False, read_only=read_only))
+        node.declare_parameter(name, declared_default(spec),
+                               descriptor(spec, ranged=False, read_only=read_only))
         value = _typed(f"{node_name}.{name}", spec, node.get_parameter(name).value)
         spec.check(node_name, value)
         values[name] = value

@@ -24,11 +24,11 @@ from typing import Sequence
 
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 from hipwalk_control.core.config import Schema, check_section, read_schema
 from hipwalk_control.core.params import ConfigError
 from hipwalk_control.ros.config_location import config_dir
+from hipwalk_control.ros.node_parameters import declared_default
 from hipwalk_control.ros.ros_params import descriptor
 
 SECTION = "runtime"
@@ -108,9 +108,7 @@ def declare_runtime_parameters(node: Node, schema: Schema | None = None) -> Runt
     specs = schema[SECTION]
     for name, spec in specs.items():
         # An empty list says no type: the array is declared by its type alone (unset).
-        default = (Parameter.Type.INTEGER_ARRAY if spec.type == "int_array"
-                   and not spec.default_value else spec.default_value)
-        node.declare_parameter(f"{SECTION}.{name}", default, descriptor(spec, ranged=False,
+        node.declare_parameter(f"{SECTION}.{name}", declared_default(spec), descriptor(spec, ranged=False,
                                                                          read_only=True))
     executor = node.get_parameter(EXECUTOR).value
     try:
