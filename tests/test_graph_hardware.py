@@ -12,7 +12,7 @@ from __future__ import annotations
 import re
 import subprocess
 
-from graph import drain, wait_until
+from graph import wait_until
 from hipwalk_control.ros.install_paths import executable
 
 
@@ -73,50 +73,61 @@ def test_the_gait_ramps_up_on_the_rig_and_down_again_before_the_estop(processes,
     """--ramp 1: theta1d grows from 0 over 1 s; Ctrl-C brings it back to 0, then the e-stop.
 
     The emulator holds its clock for the host (--host-lockstep): the ramps run on the
-    Arduino's clock (the samples' stamps), whatever the machine's load.
+    Arduino's clock (the samples' stamps), whatever the machine's load. The run is
+    judged from its bag (the recorder is stopped last, after the e-stop): a listener
+    in this process only says when 2.6 s of the gait have gone, and leaves before the
+    stop, since a reader that lags on a loaded machine is not owed the run's tail (the
+    controllers wait for their readers' acknowledgement for 1 s when they stop).
     """
     import math
     import os
     import signal
 
+    from hipwalk_bringup.ros import bag_reader
+    from hipwalk_control.core.stamps import stamp_ns
+    from hipwalk_control.ros import topics
     from hipwalk_msgs.msg import HipTorque
-    from test_graph_lockstep import Recorder
 
     link = tmp_path / "arduino"
     processes.start("hipwalk_driver", "arduino_emulator", "--link", str(link),
                     "--host-lockstep", "0.03")
     wait_until(link.is_symlink, 60.0, what="the emulator's pty")
-    torque = Recorder(ros_node, HipTorque, "/hip/torque")
+    stamps_ns: list[int] = []  # the first and the newest stamp heard (O(1) per message)
+
+    def heard(msg) -> None:
+        stamp = stamp_ns(msg.header.stamp)
+        if not stamps_ns:
+            stamps_ns[:] = [stamp, stamp]
+        stamps_ns[1] = max(stamps_ns[1], stamp)
+
+    listener = ros_node.create_subscription(HipTorque, "/hip/torque", heard,
+                                            topics.LISTENER_QOS)
     bringup = processes.start("hipwalk_bringup", "bringup", "--hardware", "--port", str(link),
-                              "--ramp", "1", "--quiet")
-
-    def heard() -> list:
-        messages = sorted(torque.messages.values(),
-                          key=lambda m: (m.header.stamp.sec, m.header.stamp.nanosec))
-        t0 = messages[0].header.stamp.sec + messages[0].header.stamp.nanosec * 1e-9 if messages else 0
-        return [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 - t0, m.theta1_desired_rad)
-                for m in messages]
-
-    wait_until(lambda: bool(torque.messages) and heard()[-1][0] > 2.6, 180.0,
+                              "--ramp", "1", "--quiet", "--record", str(tmp_path),
+                              "--bag-name", "ramps")
+    wait_until(lambda: bool(stamps_ns) and stamps_ns[1] - stamps_ns[0] > 2.6e9, 180.0,
                ros_node.spin_once, "2.6 s of the gait", lambda: processes.tails("bringup"))
-    start = heard()
     os.kill(bringup.pid, signal.SIGINT)
-    wait_until(lambda: bringup.poll() is not None, 60.0, ros_node.spin_once, "bringup to stop",
-               lambda: processes.tails("bringup"))
-    drain(ros_node, lambda: len(torque.messages))  # every message bringup's run sent
-    ros_node.destroy_subscription(torque.subscription)
+    ros_node.destroy_subscription(listener)
+    wait_until(lambda: bringup.poll() is not None, 60.0, what="bringup to stop",
+               explain=lambda: processes.tails("bringup"))
     output = processes.output("bringup")
+    assert bringup.returncode == 0, output
     assert "ramping the gait down over 1 s" in output, output
-    assert output.index("ramping the gait down") < output.index("/estop"), output
+    # bringup heard the gait at rest in the samples, then sent the e-stop.
+    assert (output.index("ramping the gait down") < output.index("bringup: the gait is at rest")
+            < output.index("/estop")), output
+    torques = bag_reader.read_bag(tmp_path / "ramps", ["/hip/torque"]).topics["/hip/torque"]
+    samples = sorted((stamp_ns(m.header.stamp), m.theta1_desired_rad) for m in torques.messages)
+    run = [((stamp - samples[0][0]) * 1e-9, value) for stamp, value in samples]
     # The start: from rest (sin 0 = 0, and the ramp's own zero), well below the gait's
     # 0.3 rad for the first 0.3 s (the ramp's scale is 0.16 at 0.3 s: 6u^5 - 15u^4 + 10u^3),
     # the full gait (peaks 0.3 rad at t = 1.5 s and 2.5 s of the average walk) after it.
-    assert abs(start[0][1]) < 1e-3, start[:3]
-    assert max(abs(value) for t, value in start if t < 0.3) < 0.06
-    assert max(abs(value) for t, value in start if 1.0 < t < 2.6) > 0.29
+    assert abs(run[0][1]) < 1e-3, run[:3]
+    assert max(abs(value) for t, value in run if t < 0.3) < 0.06
+    assert max(abs(value) for t, value in run if 1.0 < t < 2.6) > 0.29
     # The end: every sample of the last 0.05 s before the stop asks for 0 rad (the scale
     # reached 0), and theta1d never jumps (at most A (omega + 1.9/ramp) per ms).
-    end = heard()
-    assert all(value == 0.0 for t, value in end if t > end[-1][0] - 0.05), end[-60:]
-    steps = [abs(b[1] - a[1]) for a, b in zip(end, end[1:]) if b[0] - a[0] < 0.0015]
+    assert all(value == 0.0 for t, value in run if t > run[-1][0] - 0.05), run[-60:]
+    steps = [abs(b[1] - a[1]) for a, b in zip(run, run[1:]) if b[0] - a[0] < 0.0015]
     assert len(steps) > 1000 and max(steps) < 0.3 * (math.pi + 1.9) * 1e-3 * 1.2, max(steps)

@@ -391,12 +391,16 @@ def ramp_down(monitor, executor, legs: list[str], ramp_s: float) -> int:
     if started:
         rest = math.ceil(RAMP_REST_S / record.period_s)
         deadline = time.monotonic() + 3.0 * ramp_s + 2.0
+        requested = time.monotonic()
         while not record.gait_at_rest(rest):
             if time.monotonic() > deadline:
                 print(f"bringup: the ramp down was not heard to its end within "
                       f"{3.0 * ramp_s + 2.0:g} s", flush=True)
                 break
             executor.spin_once(timeout_sec=0.05)
+        else:
+            print(f"bringup: the gait is at rest (theta1d 0 rad for {rest} samples on every "
+                  f"leg), {time.monotonic() - requested:.1f} s after the request", flush=True)
     return started
 
 
