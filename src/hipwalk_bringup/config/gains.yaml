@@ -20,10 +20,19 @@
       # momentum across the impact). The fields below are the hybrid's only.
       controller: paper               # trajectory controller: paper | hybrid
       # The knee sensor resolves 3 rad in 10 bits (2.9 mrad per count, 1 mrad noise):
-      # detect the stop with two counts to enter and seven to leave (hysteresis).
-      knee_lock_enter_rad: 0.006      # hybrid: knee on its stop once theta2 >= stop - this, rad
-      knee_lock_exit_rad: 0.02        # hybrid: knee off its stop once theta2 < stop - this, rad
+      # detect the stop with two counts to enter and seven to leave (hysteresis),
+      # against the knee's measured extension limit L (not the calibrated angle).
+      knee_lock_enter_rad: 0.006      # hybrid: knee on its stop once theta2 >= L - this, rad
+      knee_lock_exit_rad: 0.02        # hybrid: knee off its stop once theta2 < L - this, rad
       knee_lock_rate_radps: 3.0       # hybrid: not on the stop while flexing faster than this, rad/s
+      # L follows the knee up slowly (an impact overshoots by ~0.02 rad for a few ms)
+      # and down more slowly still (a free phase lasts up to 2 s in the stroll).
+      knee_limit_rise_radps: 0.5      # hybrid: L follows a knee beyond it at most this fast, rad/s
+      knee_limit_decay_radps: 0.03    # hybrid: L relaxes towards a knee below it this fast, rad/s
+      knee_stop_absent_rad: 0.08      # hybrid: L this far beyond robot.knee_stop_angle_rad: no stop, rad
+      knee_arrive_radps: 0.5          # hybrid: a knee extending faster than this arrives at L, rad/s
+      knee_rest_radps: 1.0            # hybrid: an arrived knee slower than this at L rests there, rad/s
+      knee_rest_s: 0.01               # hybrid: resting this long confirms the stop (until then: the paper's law), s
       impact_horizon_s: 0.04          # hybrid: knee impact predicted within this: track the hip momentum, s
       reach_rate_per_s: 20.0          # hybrid: extra reaching rate for |s| beyond the layer, 1/s (0: none)
     force:

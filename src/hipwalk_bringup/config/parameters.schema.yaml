@@ -348,19 +348,55 @@ trajectory:
   knee_lock_enter_rad: {
     type: double,
     unit: "rad",
-    description: "hybrid: knee on its stop once theta2 >= stop - this, rad",
+    description: "hybrid: knee on its stop once theta2 >= L - this (L: the knee's measured extension limit), rad",
     validation: {gt_eq<>: [0]},
   }
   knee_lock_exit_rad: {
     type: double,
     unit: "rad",
-    description: "hybrid: knee off its stop once theta2 < stop - this, rad; must exceed knee_lock_enter_rad (hysteresis)",
+    description: "hybrid: knee off its stop once theta2 < L - this, rad; must exceed knee_lock_enter_rad (hysteresis)",
     validation: {gt<>: [0]},
   }
   knee_lock_rate_radps: {
     type: double,
     unit: "rad/s",
     description: "hybrid: not on the stop while flexing faster than this, rad/s",
+    validation: {gt_eq<>: [0]},
+  }
+  knee_limit_rise_radps: {
+    type: double,
+    unit: "rad/s",
+    description: "hybrid: the knee's measured extension limit L follows a knee beyond it at most this fast, rad/s",
+    validation: {gt<>: [0]},
+  }
+  knee_limit_decay_radps: {
+    type: double,
+    unit: "rad/s",
+    description: "hybrid: L relaxes towards a knee below it this fast, rad/s",
+    validation: {gt_eq<>: [0]},
+  }
+  knee_stop_absent_rad: {
+    type: double,
+    unit: "rad",
+    description: "hybrid: L this far beyond robot.knee_stop_angle_rad means no stop (the paper's law), rad",
+    validation: {gt<>: [0]},
+  }
+  knee_arrive_radps: {
+    type: double,
+    unit: "rad/s",
+    description: "hybrid: a knee extending faster than this arrives at L, rad/s",
+    validation: {gt_eq<>: [0]},
+  }
+  knee_rest_radps: {
+    type: double,
+    unit: "rad/s",
+    description: "hybrid: an arrived knee slower than this within knee_lock_enter_rad of L rests there, rad/s",
+    validation: {gt<>: [0]},
+  }
+  knee_rest_s: {
+    type: double,
+    unit: "s",
+    description: "hybrid: resting this long confirms the stop; until then the law is the paper's, s",
     validation: {gt_eq<>: [0]},
   }
   impact_horizon_s: {

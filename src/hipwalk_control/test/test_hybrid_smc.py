@@ -1,9 +1,11 @@
-"""Hybrid (knee-stop-aware) trajectory SMC: detection, locked model, momentum, transition.
+"""Hybrid (knee-stop-aware) trajectory SMC: stop evidence, detection, locked model, momentum,
+transition, and never worse than the paper's law.
 
 Independent references: Table 1 for the rigid leg; a separate RK4
 integration of the two-link leg with a stiff knee stop for the momentum
-fact; the paper's law for the free-knee branch; a quantised, noisy sensor
-written out here for the detection.
+fact; the paper's law for the free-knee branch (and for every sample before
+a stop is confirmed); a quantised, noisy sensor written out here for the
+detection.
 """
 from __future__ import annotations
 
@@ -21,8 +23,8 @@ from hipwalk_control.core.cascade import (TRAJECTORY_STATE_SIZE, GaitArgs, Senso
 from hipwalk_control.core.estimator import ESTIMATOR_STATE_SIZE
 from hipwalk_control.core.kernel import rk4_integrator
 from hipwalk_control.core.hybrid_smc import (HYBRID_CONTROLLER, HYBRID_STATE_SIZE, PAPER_CONTROLLER,
-                                        hybrid_smc, impact_weight, knee_on_stop, locked_knee_model,
-                                        locked_rate)
+                                        hybrid_smc, impact_weight, knee_on_stop,
+                                        knee_stop_evidence, locked_knee_model, locked_rate)
 from hipwalk_control.core.trajectory_smc import trajectory_smc_law
 
 
@@ -41,8 +43,30 @@ def rk(cfg):
     return P.kernel_params(cfg.robot)
 
 
+DT_S = 1e-3
+
+
 def knee_count_rad(cfg) -> float:
     return cfg.sensors.knee_range_rad / (2 ** cfg.sensors.adc_bits - 1)
+
+
+def arrive_and_rest(gk, rk, state, stop_rad: float, rest_s: float = 0.05) -> bool:
+    """Feed the stop evidence a knee that extends onto ``stop_rad`` at 1 rad/s and rests
+    there for ``rest_s``; whether the stop is confirmed at the end."""
+    confirmed = False
+    for k in range(30, 0, -1):
+        confirmed = knee_stop_evidence(stop_rad - k * DT_S, 1.0, DT_S, gk, rk, state)[1]
+    for _ in range(round(rest_s / DT_S)):
+        confirmed = knee_stop_evidence(stop_rad, 0.0, DT_S, gk, rk, state)[1]
+    return confirmed
+
+
+def confirmed_state(gk, rk, stop_rad: float = 0.0):
+    """A hybrid state that has seen the knee arrive at ``stop_rad`` and rest (off it now)."""
+    state = np.zeros(HYBRID_STATE_SIZE)
+    assert arrive_and_rest(gk, rk, state, stop_rad)
+    state[0] = 0.0  # the on-stop flag: the tests set the knee where they want it
+    return state
 
 
 # --- configuration ------------------------------------------------------------
@@ -70,6 +94,80 @@ def test_detection_thresholds_are_wider_than_the_sensors_flicker(cfg):
     assert gains.knee_lock_exit_rad - gains.knee_lock_enter_rad > count + 6 * cfg.sensors.knee_noise_rad
 
 
+# --- where the stop is, and whether there is one ----------------------------------
+
+def test_a_knee_resting_from_the_start_does_not_confirm_a_stop(cfg, gk, rk):
+    # A straight knee at rest is what a leg without a stop shows too before it moves.
+    state = np.zeros(HYBRID_STATE_SIZE)
+    stop = cfg.robot.knee_stop_angle_rad
+    for _ in range(2000):
+        assert knee_stop_evidence(stop, 0.0, DT_S, gk, rk, state) == (stop, False)
+
+
+def test_arriving_and_resting_confirms_the_stop(cfg, gk, rk):
+    g = cfg.trajectory
+    stop = cfg.robot.knee_stop_angle_rad
+    state = np.zeros(HYBRID_STATE_SIZE)
+    assert not arrive_and_rest(gk, rk, state, stop, rest_s=g.knee_rest_s - 2 * DT_S)
+    assert arrive_and_rest(gk, rk, np.zeros(HYBRID_STATE_SIZE), stop, rest_s=g.knee_rest_s + DT_S)
+    # Passing through the stop's angle without resting (a free knee) confirms nothing.
+    state = np.zeros(HYBRID_STATE_SIZE)
+    for k in range(-60, 60):
+        assert not knee_stop_evidence(stop + k * 2e-3, 2.0, DT_S, gk, rk, state)[1]
+
+
+def test_a_knee_far_beyond_the_calibrated_stop_means_no_stop(cfg, gk, rk):
+    g = cfg.trajectory
+    stop = cfg.robot.knee_stop_angle_rad
+    state = confirmed_state(gk, rk, stop)
+    # The knee hyperextends to 0.3 rad and back: L follows at rise rate, past the bound.
+    path = np.concatenate([np.linspace(stop, 0.3, 300), np.linspace(0.3, stop, 300)])
+    answers = [knee_stop_evidence(th2, 0.0, DT_S, gk, rk, state) for th2 in path]
+    limits = np.array([a[0] for a in answers])
+    assert np.all(np.diff(limits[:300]) <= g.knee_limit_rise_radps * DT_S + 1e-15)
+    crossed = int(np.argmax(limits > stop + g.knee_stop_absent_rad))
+    assert crossed > 0 and not any(a[1] for a in answers[crossed:])
+    # Back at the calibrated angle and resting: still no stop (L is far beyond it).
+    assert not arrive_and_rest(gk, rk, state, stop)
+
+
+def test_the_limit_finds_a_stop_off_its_calibration(cfg, gk, rk):
+    g = cfg.trajectory
+    calibrated = cfg.robot.knee_stop_angle_rad
+    for offset_rad in (-0.02, 0.02):
+        true_stop = calibrated + offset_rad
+        state = np.zeros(HYBRID_STATE_SIZE)
+        # The knee swings up onto the true stop once a second and rests there 0.4 s.
+        confirmed_at = None
+        for stride in range(5):
+            for _ in range(600):  # free, flexed
+                knee_stop_evidence(true_stop - 0.2, 0.0, DT_S, gk, rk, state)
+            if arrive_and_rest(gk, rk, state, true_stop, rest_s=0.4) and confirmed_at is None:
+                confirmed_at = stride
+        assert confirmed_at is not None and confirmed_at <= 1, offset_rad
+        assert state[2] == pytest.approx(true_stop, abs=1e-3)  # L, rad
+    # An impact's overshoot (0.02 rad for 3 ms) moves L by at most rise x 3 ms.
+    state = confirmed_state(gk, rk, calibrated)
+    before = state[2]
+    for _ in range(3):
+        knee_stop_evidence(calibrated + 0.02, 0.0, DT_S, gk, rk, state)
+    assert state[2] - before <= 3 * DT_S * g.knee_limit_rise_radps + 1e-15
+
+
+def test_before_the_stop_is_confirmed_the_law_is_the_papers(cfg, gk, rk):
+    # The knee on the calibrated stop, at rest since the start: locked if the
+    # angle were trusted, but no stop is confirmed yet, so every term is the paper's.
+    state = np.zeros(HYBRID_STATE_SIZE)
+    rng = np.random.default_rng(5)
+    stop = cfg.robot.knee_stop_angle_rad
+    for _ in range(50):
+        th1d, dth1d, ddth1d = rng.uniform(-0.3, 0.3), rng.uniform(-2, 2), rng.uniform(-10, 10)
+        th1, dth1 = th1d + rng.uniform(-0.05, 0.05), dth1d + rng.uniform(-2, 2)  # also outside the layer
+        hybrid = hybrid_smc(th1d, dth1d, ddth1d, th1, dth1, stop, 0.0, DT_S, gk, rk, state)
+        paper = trajectory_smc_law(th1d, dth1d, ddth1d, th1, dth1, stop, 0.0, gk, rk)
+        assert hybrid == pytest.approx(paper, rel=1e-12, abs=1e-12)
+
+
 # --- detection -----------------------------------------------------------------
 
 def test_detection_has_hysteresis(cfg, gk, rk):
@@ -89,18 +187,18 @@ def test_detection_has_hysteresis(cfg, gk, rk):
     ]
     on = False
     for theta2, expected in sequence:
-        on = knee_on_stop(on, theta2, 0.0, gk, rk)
+        on = knee_on_stop(on, theta2, 0.0, gk, stop)
         assert on is expected, (theta2, expected)
 
 
 def test_a_knee_flexing_away_fast_is_off_the_stop(cfg, gk, rk):
     rate = cfg.trajectory.knee_lock_rate_radps
     stop = cfg.robot.knee_stop_angle_rad
-    assert knee_on_stop(True, stop, -0.9 * rate, gk, rk)
-    assert not knee_on_stop(True, stop, -1.1 * rate, gk, rk)
-    assert not knee_on_stop(False, stop, -1.1 * rate, gk, rk)
+    assert knee_on_stop(True, stop, -0.9 * rate, gk, stop)
+    assert not knee_on_stop(True, stop, -1.1 * rate, gk, stop)
+    assert not knee_on_stop(False, stop, -1.1 * rate, gk, stop)
     # Extending into the stop (an impact) is on it.
-    assert knee_on_stop(False, stop, 8.0, gk, rk)
+    assert knee_on_stop(False, stop, 8.0, gk, stop)
 
 
 def _quantised_knee(cfg, true_rad: np.ndarray, rng) -> np.ndarray:
@@ -121,7 +219,7 @@ def test_detection_does_not_toggle_on_quantised_noise(cfg, gk, rk):
     readings = _quantised_knee(cfg, np.full(20000, stop + 5e-4), rng)
     history = []
     for reading in readings:
-        on = knee_on_stop(on, reading, 0.0, gk, rk)
+        on = knee_on_stop(on, reading, 0.0, gk, stop)
         history.append(on)
     assert all(history)
     # Knee held flexed two counts beyond the enter band: never locked.
@@ -130,7 +228,7 @@ def test_detection_does_not_toggle_on_quantised_noise(cfg, gk, rk):
                                             - 2 * count), rng)
     history = []
     for reading in readings:
-        on = knee_on_stop(on, reading, 0.0, gk, rk)
+        on = knee_on_stop(on, reading, 0.0, gk, stop)
         history.append(on)
     assert not any(history)
 
@@ -141,14 +239,14 @@ def test_impact_weight_rises_linearly_over_the_horizon(cfg, gk, rk):
     horizon = cfg.trajectory.impact_horizon_s
     stop = cfg.robot.knee_stop_angle_rad
     rate = 5.0
-    assert impact_weight(stop - 0.1, -rate, gk, rk) == 0.0           # flexing: no impact
-    assert impact_weight(stop - 0.1, 0.0, gk, rk) == 0.0
-    assert impact_weight(stop - 1.5 * horizon * rate, rate, gk, rk) == 0.0
-    assert impact_weight(stop - 0.5 * horizon * rate, rate, gk, rk) == pytest.approx(0.5)
-    assert impact_weight(stop - 0.25 * horizon * rate, rate, gk, rk) == pytest.approx(0.75)
-    assert impact_weight(stop + 0.001, rate, gk, rk) == 1.0
+    assert impact_weight(stop - 0.1, -rate, gk, stop) == 0.0           # flexing: no impact
+    assert impact_weight(stop - 0.1, 0.0, gk, stop) == 0.0
+    assert impact_weight(stop - 1.5 * horizon * rate, rate, gk, stop) == 0.0
+    assert impact_weight(stop - 0.5 * horizon * rate, rate, gk, stop) == pytest.approx(0.5)
+    assert impact_weight(stop - 0.25 * horizon * rate, rate, gk, stop) == pytest.approx(0.75)
+    assert impact_weight(stop + 0.001, rate, gk, stop) == 1.0
     off = P.kernel_params(P.replace(cfg.trajectory, impact_horizon_s=0.0))
-    assert impact_weight(stop - 0.001, rate, off, rk) == 0.0
+    assert impact_weight(stop - 0.001, rate, off, stop) == 0.0
 
 
 # --- models ---------------------------------------------------------------------
@@ -207,25 +305,25 @@ def test_hip_momentum_is_continuous_through_a_knee_impact(cfg, rk):
 # --- the law -----------------------------------------------------------------------
 
 def test_free_knee_far_from_the_stop_is_the_papers_law(cfg, gk, rk):
-    state = np.zeros(HYBRID_STATE_SIZE)
+    state = confirmed_state(gk, rk, cfg.robot.knee_stop_angle_rad)
     rng = np.random.default_rng(3)
     for _ in range(50):
         th1d, dth1d, ddth1d = rng.uniform(-0.3, 0.3), rng.uniform(-2, 2), rng.uniform(-10, 10)
         th1 = th1d + rng.uniform(-0.005, 0.005)
         dth1 = dth1d + rng.uniform(-0.1, 0.1)          # |s| inside the boundary layer
         th2, dth2 = rng.uniform(-1.0, -0.1), rng.uniform(-3.0, 0.5)  # no impact ahead
-        hybrid = hybrid_smc(th1d, dth1d, ddth1d, th1, dth1, th2, dth2, gk, rk, state)
+        hybrid = hybrid_smc(th1d, dth1d, ddth1d, th1, dth1, th2, dth2, DT_S, gk, rk, state)
         paper = trajectory_smc_law(th1d, dth1d, ddth1d, th1, dth1, th2, dth2, gk, rk)
         assert hybrid == pytest.approx(paper, rel=1e-12, abs=1e-12)
         assert state[0] == 0.0
 
 
 def test_locked_mode_uses_the_rigid_leg_and_the_momentum(cfg, gk, rk):
-    state = np.zeros(HYBRID_STATE_SIZE)
+    state = confirmed_state(gk, rk, cfg.robot.knee_stop_angle_rad)
     g = cfg.trajectory
     th1d, dth1d, ddth1d = -0.2, 0.9, 5.0
     th1, dth1, th2, dth2 = -0.199, 0.92, 0.0, 0.0
-    torque, s, error, gain = hybrid_smc(th1d, dth1d, ddth1d, th1, dth1, th2, dth2, gk, rk, state)
+    torque, s, error, gain = hybrid_smc(th1d, dth1d, ddth1d, th1, dth1, th2, dth2, DT_S, gk, rk, state)
     m, _, g1 = locked_knee_model(th1, dth1, rk, ld.PHYSICAL_MODEL)
     g1 = ld.gravity_vector(th1, th2, rk, ld.PHYSICAL_MODEL)[0]
     e = th1 - th1d
@@ -244,16 +342,16 @@ def test_transition_through_the_impact_is_continuous(cfg, gk, rk):
     th1, dth1 = 0.29, -0.3
     dth2 = 6.0
     m11, m12, _ = ld.mass_matrix(0.0, 0.0, rk, ld.PHYSICAL_MODEL)
-    state = np.zeros(HYBRID_STATE_SIZE)
+    state = confirmed_state(gk, rk)  # the stop was seen in an earlier stride
     outputs = []
-    for k in range(40, 0, -1):  # the last 40 ms before the impact
+    for k in range(45, 0, -1):  # the last 45 ms before the impact (the horizon is 40 ms)
         th2 = -k * dt * dth2
-        outputs.append(hybrid_smc(th1d, dth1d, ddth1d, th1, dth1, th2, dth2, gk, rk, state)[:2])
+        outputs.append(hybrid_smc(th1d, dth1d, ddth1d, th1, dth1, th2, dth2, DT_S, gk, rk, state)[:2])
     before = outputs[-1]
     # Impact: the knee stops, the hip rate jumps to nu (momentum conserved).
     m11_bent, m12_bent, _ = ld.mass_matrix(0.0, -dt * dth2, rk, ld.PHYSICAL_MODEL)
     nu = (m11_bent * dth1 + m12_bent * dth2) / m11
-    after = hybrid_smc(th1d, dth1d, ddth1d, th1, nu, 0.0, 0.0, gk, rk, state)[:2]
+    after = hybrid_smc(th1d, dth1d, ddth1d, th1, nu, 0.0, 0.0, DT_S, gk, rk, state)[:2]
     assert state[0] == 1.0
     jump_hybrid = abs(after[1] - before[1])
     jump_paper = abs(trajectory_smc_law(th1d, dth1d, ddth1d, th1, nu, 0.0, 0.0, gk, rk)[1]
@@ -264,12 +362,13 @@ def test_transition_through_the_impact_is_continuous(cfg, gk, rk):
     assert abs(after[0] - before[0]) < 0.1                 # N m, versus several N m of K and reach
     # Far from the impact the law is still the free one (weight 0).
     assert outputs[0] == pytest.approx(trajectory_smc_law(
-        th1d, dth1d, ddth1d, th1, dth1, -40 * dt * dth2, dth2, gk, rk)[:2])
+        th1d, dth1d, ddth1d, th1, dth1, -45 * dt * dth2, dth2, gk, rk)[:2])
 
 
 def test_hybrid_needs_its_state(gk, rk):
     with pytest.raises(ValueError, match="state array too short"):
-        hybrid_smc(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, gk, rk, np.zeros(HYBRID_STATE_SIZE - 1))
+        hybrid_smc(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, DT_S, gk, rk,
+                   np.zeros(HYBRID_STATE_SIZE - 1))
 
 
 def test_trajectory_step_selects_the_controller(cfg):
@@ -284,10 +383,11 @@ def test_trajectory_step_selects_the_controller(cfg):
     for name in ("paper", "hybrid"):
         gains = P.kernel_params(P.replace(cfg.trajectory, controller=name))
         state = new_trajectory_state()
-        for k in range(30):  # leg at rest at -0.2 rad, knee on its stop
+        for k in range(90):  # leg at rest at -0.2 rad, the knee extending onto its stop
+            knee_rad = min(0.0, -0.06 + 2e-3 * k)
             out = trajectory_step(state, k * 1e-3,
-                                  SensorSample(piston_position(-0.2, ak), 0.0, 3e5, 3e5), 1e-3,
-                                  GaitArgs(0.3, math.pi, SINE_SHAPE), NO_RAMP,
+                                  SensorSample(piston_position(-0.2, ak), knee_rad, 3e5, 3e5),
+                                  1e-3, GaitArgs(0.3, math.pi, SINE_SHAPE), NO_RAMP,
                                   TrajectoryParams(gains, rk_, ek, ak, 6.0))
         results[name] = (out, state[ESTIMATOR_STATE_SIZE:].copy())
     assert results["paper"][1].tolist() == [0.0] * HYBRID_STATE_SIZE   # untouched

@@ -200,6 +200,56 @@ def test_each_draw_changes_the_plant_only(cfg):
         assert many["rms_error_rad"][i] != base, name   # the draw did change something
 
 
+def test_a_knee_stop_draw_changes_the_plants_stop_only(cfg):
+    """A knee-stop draw acts like the same stop given to the plant (controller nominal)."""
+    stop = cfg.robot
+    changes = [{"knee_stop_angle_rad": stop.knee_stop_angle_rad + 0.015},
+               {"knee_stop_stiffness_nm_per_rad": 0.6 * stop.knee_stop_stiffness_nm_per_rad},
+               {"knee_stop_damping_nms_per_rad": 1.4 * stop.knee_stop_damping_nms_per_rad},
+               {}]                                           # the nominal stop
+    draws = dr.nominal_draws(cfg, len(changes) + 1)
+    for name in cl.KNEE_STOP_FIELDS:
+        section = getattr(cfg, cl.KNEE_STOP_FIELDS[name])
+        draws[name] = np.full(len(changes) + 1, float(getattr(section, name)))
+    for i, change in enumerate(changes):
+        for name, value in change.items():
+            draws[name][i] = value
+    draws["knee_stop_enabled"][-1] = 0.0                    # and one without a stop
+    many = dr.run_draws(cfg, draws, "brisk", duration_s=1.5, settle_s=0.5)
+    for i, change in enumerate(changes):
+        single = cl.run_closed_loop(cfg, "brisk", duration_s=1.5, settle_s=0.5,
+                                    plant_overrides=change)
+        assert many["rms_error_rad"][i] == pytest.approx(single.metrics["rms_error_rad"],
+                                                         rel=1e-12), change
+    assert len(set(many["rms_error_rad"][:3])) == 3 and many["rms_error_rad"][0] != many["rms_error_rad"][3]
+    free = cl.run_closed_loop(cfg, "brisk", duration_s=1.5, settle_s=0.5, knee_stop=False)
+    assert many["rms_error_rad"][-1] == pytest.approx(free.metrics["rms_error_rad"], rel=1e-12)
+    assert many["knee_impacts"][-1] == 0.0 < many["knee_impacts"][3]
+
+
+def test_knee_stop_draws_are_reproducible_spread_and_checked(cfg):
+    d1 = dr.draw_knee_stops(cfg, 400, seed=5)
+    assert all(np.array_equal(d1[k], v) for k, v in dr.draw_knee_stops(cfg, 400, seed=5).items())
+    r = cfg.robot
+    angle_error = d1["knee_stop_angle_rad"] - r.knee_stop_angle_rad
+    assert np.abs(angle_error).max() <= 0.02 and np.std(angle_error) > 0.008
+    for name in ("knee_stop_stiffness_nm_per_rad", "knee_stop_damping_nms_per_rad"):
+        ratio = d1[name] / getattr(r, name)
+        assert 0.5 <= ratio.min() and ratio.max() <= 1.5 and np.std(ratio) > 0.2
+    assert set(np.unique(d1["knee_stop_enabled"])) == {0.0, 1.0}
+    assert 0.12 < 1.0 - d1["knee_stop_enabled"].mean() < 0.28   # a fifth without a stop
+    base = dr.nominal_draws(cfg, 2)
+    for bad in ({"knee_stop_stiffness_nm_per_rad": np.array([200.0, 0.0])},
+                {"knee_stop_enabled": np.array([1.0, 0.5])},
+                {"knee_stop_angle_rad": np.array([0.0, np.nan])},
+                {"knee_stop_damping_nms_per_rad": np.ones(3)}):
+        with pytest.raises(ValueError, match="knee"):
+            dr.run_draws(cfg, {**base, **bad}, "stroll", duration_s=0.1)
+    for bad_args in ({"angle_error_rad": -0.1}, {"spread": 1.0}, {"no_stop_share": 1.5}):
+        with pytest.raises(ValueError):
+            dr.draw_knee_stops(cfg, 10, **bad_args)
+
+
 def test_random_draws_are_reproducible_and_spread(cfg):
     d1 = dr.draw_parameters(cfg, 50, 0.2, seed=5)
     d2 = dr.draw_parameters(cfg, 50, 0.2, seed=5)

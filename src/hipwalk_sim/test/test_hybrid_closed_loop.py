@@ -1,17 +1,22 @@
-"""The hybrid controller's measured goal and the passive gait, on the full plant (offline).
+"""The hybrid controller's measured goals and the passive gait, on the full plant (offline).
 
-Issue 9: on the brisk walk the hybrid controller's RMS theta1 error after
-settling is at most half the paper controller's, and no worse on stroll and
-average (same plant, same seed). Short runs: 6 s, 2 s settling. Measured
-here (seed 1): stroll 0.0059 -> 0.0034, average 0.0045 -> 0.0034, brisk
-0.118 -> 0.011 rad; passive gait 0.029 -> 0.0074 rad.
+On the brisk walk the hybrid controller's RMS theta1 error after settling is
+at most half the paper controller's, and no worse on stroll and average
+(same plant, same seed). Short runs: 6 s, 2 s settling. Measured here (seed
+1): stroll 0.0059 -> 0.0037, average 0.0045 -> 0.0031, brisk 0.118 -> 0.010
+rad; passive gait 0.029 -> 0.0070 rad. And a contact model that is wrong
+must not cost: with the plant's knee stop off its calibration by +-0.02 rad,
+soft or stiff, or missing, the hybrid is no worse than the paper's law
+(10 s runs, the six cells of docs/MODEL.md §9 and their knee-stop corners).
 """
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from hipwalk_control.core.config import load_config
 from source_tree import CONFIG_DIR
+from hipwalk_sim.core import draws as dr
 from hipwalk_sim.core.closed_loop import run_closed_loop
 from hipwalk_sim.tools.offline_sim import main as offline_main
 
@@ -34,7 +39,7 @@ def test_hybrid_halves_the_brisk_error(results):
     paper, hybrid = results["brisk", "paper"], results["brisk", "hybrid"]
     assert paper["rms_error_rad"] > 0.08           # the paper's finding: brisk fails
     assert hybrid["rms_error_rad"] <= 0.5 * paper["rms_error_rad"]
-    assert hybrid["rms_error_rad"] < 0.02          # measured 0.011
+    assert hybrid["rms_error_rad"] < 0.02          # measured 0.010
     assert hybrid["failed"] == 0.0
 
 
@@ -52,7 +57,7 @@ def test_passive_gait_is_tracked(results):
     gait = load_config(CONFIG_DIR).gaits.get("passive")
     for m in (paper, hybrid):
         assert m["failed"] == 0.0
-        assert m["rms_error_rad"] < 0.2 * gait.amplitude_rad  # measured 0.029 and 0.0074 rad
+        assert m["rms_error_rad"] < 0.2 * gait.amplitude_rad  # measured 0.029 and 0.0070 rad
     assert hybrid["rms_error_rad"] < 0.015
     assert hybrid["rms_error_rad"] < paper["rms_error_rad"]
 
@@ -76,3 +81,36 @@ def test_offline_sim_takes_the_controller_and_the_passive_gait(capsys):
                          "--duration", "0.5"]) == 0
     assert capsys.readouterr().out.startswith("hybrid controller; gait brisk")
     assert offline_main(["--controller", "clever"]) == 2
+
+
+#: The plant's knee stop in each draw of the corner test: (angle off the calibrated
+#: one, rad; stiffness and damping x nominal; a stop at all).
+KNEE_STOP_CORNERS = [(angle, scale, scale, 1.0) for angle in (-0.02, 0.0, 0.02)
+                     for scale in (0.5, 1.5)] + [(0.0, 1.0, 1.0, 0.0)]
+
+
+@pytest.mark.parametrize("gait", ("stroll", "average", "brisk"))
+def test_a_wrong_or_missing_knee_stop_never_makes_the_hybrid_worse(gait):
+    """Per draw (nominal masses, the same noise): hybrid RMS <= 1.02 x the paper's; and
+    where the stop is there, wherever it is, the hybrid still wins clearly."""
+    cfg = load_config(CONFIG_DIR)
+    n = len(KNEE_STOP_CORNERS)
+    draws = dr.nominal_draws(cfg, n)
+    corners = np.array(KNEE_STOP_CORNERS)
+    robot = cfg.robot
+    draws.update({
+        "knee_stop_angle_rad": robot.knee_stop_angle_rad + corners[:, 0],
+        "knee_stop_stiffness_nm_per_rad": robot.knee_stop_stiffness_nm_per_rad * corners[:, 1],
+        "knee_stop_damping_nms_per_rad": robot.knee_stop_damping_nms_per_rad * corners[:, 2],
+        "knee_stop_enabled": corners[:, 3]})
+    errors = {}
+    for controller in ("paper", "hybrid"):
+        c_cfg = load_config(CONFIG_DIR, overrides={"trajectory.controller": controller})
+        metrics = dr.run_draws(c_cfg, draws, gait, duration_s=10.0, settle_s=SETTLE_S)
+        assert not metrics["failed"].any()
+        errors[controller] = metrics["rms_error_rad"]
+    ratio = errors["hybrid"] / errors["paper"]
+    assert np.all(ratio <= 1.02), dict(zip(KNEE_STOP_CORNERS, ratio.round(3)))
+    with_stop = corners[:, 3] == 1.0
+    # Measured: at most 0.72 (average, the stop 0.02 rad beyond its calibration).
+    assert np.all(ratio[with_stop] < 0.85), dict(zip(KNEE_STOP_CORNERS, ratio.round(3)))

@@ -64,3 +64,24 @@ def test_offline_sim_study_option(tmp_path, capsys):
                          "--study-gaits", "average", "--no-figures", "--out", str(tmp_path)]) == 0
     assert "| average | hybrid |" in capsys.readouterr().out
     assert (tmp_path / "robustness.md").is_file() and not (tmp_path / "robustness.png").exists()
+
+
+def test_the_study_draws_the_knee_stop_on_request(tmp_path, capsys):
+    cfg = load_config(CONFIG_DIR)
+    study = robustness.run_study(cfg, N_DRAWS, gaits=("average",), duration_s=2.0,
+                                 settle_s=1.0, knee_stops=True)
+    assert study["options"]["knee_stops"] is True
+    stops = study["parameters"]["knee_stop_enabled"]
+    assert stops.shape == (N_DRAWS,) and set(np.unique(stops)) <= {0.0, 1.0}
+    assert np.ptp(study["parameters"]["knee_stop_angle_rad"]) > 0.0
+    table = robustness.markdown_table(study)
+    assert "the knee stop drawn too" in table and "| median / first | p90 / first |" in table
+    assert "| average | paper | " in table and table.splitlines()[-2].endswith(" 1.000 | 1.000 |")
+    # Without the knee-stop draws the same seed gives the same other draws.
+    plain = robustness.run_study(cfg, N_DRAWS, gaits=("average",), duration_s=0.5,
+                                 settle_s=0.0)
+    assert np.array_equal(plain["parameters"]["upper_mass_kg"],
+                          study["parameters"]["upper_mass_kg"])
+    assert offline_main(["--knee-stops"]) == 2                       # needs --draws
+    assert offline_main(["--knee-stops", "--draws", "2", "--no-knee-stop"]) == 2
+    assert "--knee-stops needs --draws" in capsys.readouterr().err

@@ -144,7 +144,7 @@ def trajectory_step(state, t_s: float, sample: SensorSample, dt_s: float, gait: 
         shaped_reference(t_s, gait.amplitude_rad, gait.omega_radps, gait.shape), ramp)
     if gains.controller_id == HYBRID_CONTROLLER:
         torque, s, error, switching_gain = hybrid_smc(
-            theta1d, dtheta1d, ddtheta1d, theta1, dtheta1, theta2, dtheta2, gains, robot,
+            theta1d, dtheta1d, ddtheta1d, theta1, dtheta1, theta2, dtheta2, dt_s, gains, robot,
             state[ESTIMATOR_STATE_SIZE:])
     else:
         torque, s, error, switching_gain = trajectory_smc_law(

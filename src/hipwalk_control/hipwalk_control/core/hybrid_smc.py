@@ -42,12 +42,30 @@ The law
 The paper's structure is kept (lambda, Phi, K = f |tau^| + eta, the model
 factors of eqs 26-28 applied to whichever model is used):
 
-* **Detection with hysteresis** (:func:`knee_on_stop`) from the measured
-  theta2 (passed through by the estimator; 10-bit ADC over 3 rad, i.e.
-  2.9 mrad per count plus 1 mrad of noise, and the stop angle falls between
-  two ADC levels) and the estimated theta2': the knee is on its stop from
-  theta2 >= stop - ``knee_lock_enter_rad`` (two counts) until
-  theta2 < stop - ``knee_lock_exit_rad`` (seven counts), or while it flexes
+* **Where the stop is, and whether there is one** (:func:`knee_stop_evidence`),
+  from the measured theta2 and its estimated rate only. The law does not
+  trust robot.knee_stop_angle_rad: a rig's stop wears, is calibrated with
+  error, or is missing. It measures the knee's *extension limit* L: L
+  follows a knee beyond it at most ``knee_limit_rise_radps`` (an impact's
+  overshoot of a few ms is not the stop) and relaxes towards a knee below
+  it at ``knee_limit_decay_radps`` (a stop more flexed than calibrated is
+  found within a stride or two). The stop is *confirmed* once the knee has
+  been seen to arrive at L (extending faster than ``knee_arrive_radps``)
+  and rest there (slower than ``knee_rest_radps`` within
+  ``knee_lock_enter_rad`` of L) for ``knee_rest_s``: a straight knee at rest
+  at the start, or a free knee swinging through the calibrated angle, does
+  not confirm it. An L more than ``knee_stop_absent_rad`` beyond the
+  calibrated angle means no stop (a free knee hyperextends by 0.4 rad in
+  the average walk, 1.5 rad in the brisk one; a stop lets it penetrate a few
+  mrad). Until the stop is confirmed, and once it is known to be absent,
+  the law is the paper's, term for term: a controller whose contact model
+  is wrong must not be worse than one without a contact model (why this
+  evidence, and the alternatives measured: docs/MODEL.md §9).
+* **Detection with hysteresis** (:func:`knee_on_stop`), once the stop is
+  confirmed, against L (the ADC's 2.9 mrad per count plus 1 mrad of noise;
+  the stop angle falls between two ADC levels): the knee is on its stop
+  from theta2 >= L - ``knee_lock_enter_rad`` (two counts) until
+  theta2 < L - ``knee_lock_exit_rad`` (seven counts), or while it flexes
   faster than ``knee_lock_rate_radps``. One flickering count cannot toggle
   the mode; the rate threshold is above the observer's transient after an
   impact (about -2 rad/s), which would otherwise release the knee falsely.
@@ -66,8 +84,8 @@ factors of eqs 26-28 applied to whichever model is used):
   (:func:`impact_weight`). The hip momentum is thus steered onto the
   reference before the impact, and s, tau^ and so the torque are continuous
   through it: there is no jump left for the law to reject.
-* **Switched reaching** (``reach_rate_per_s``, k): outside the boundary
-  layer the torque gets an extra -k M^ (s - Phi sat(s/Phi)), a reaching law
+* **Switched reaching** (``reach_rate_per_s``, k; once the stop is
+  confirmed): outside the boundary layer the torque gets an extra -k M^ (s - Phi sat(s/Phi)), a reaching law
   s' = -k s for the part of s beyond the layer (M^ the blended model
   inertia). Inside the layer the law is the paper's. What is left of an
   impact is removed in about 1/k = 50 ms instead of at the pace of K.
@@ -80,14 +98,13 @@ needs (M21 th1r'' + G2 at the stop) turns positive. Off the sliding surface
 the leg's acceleration is not th1r'', so this released the knee while it
 still sat on its stop; in momentum form a late release costs little.
 
-Measured (offline_sim, 10 s, settle 2 s, seeds 1-6, gains.yaml with its
-model error), RMS theta1 error paper -> hybrid: stroll 0.0059 -> 0.0035
-rad, average 0.0045 -> 0.0035 rad, brisk 0.117 -> 0.011 rad (the README has
-the table with the graph's figures).
+Measured: docs/MODEL.md §9 has the table of the six cells (with and without
+the stop) and of the robustness study with knee-stop draws
+(``offline_sim --study --knee-stops``).
 
 The kernel :func:`hybrid_smc` keeps its mode in a small state array
-(:data:`HYBRID_STATE_SIZE` floats: the on-stop flag and the weight w of the
-last period), the tail of the trajectory controller's state
+(:data:`HYBRID_STATE_SIZE` floats: the on-stop flag, the weight w of the
+last period and the stop evidence), the tail of the trajectory controller's state
 (:func:`hipwalk_control.core.cascade.new_trajectory_state`).
 
 What it does not know, like the paper's law: the stop's compliance (it
@@ -108,13 +125,19 @@ PAPER_CONTROLLER: int = CONTROLLER_IDS["paper"]
 HYBRID_CONTROLLER: int = CONTROLLER_IDS["hybrid"]
 
 #: Floats of the hybrid controller's state.
-HYBRID_STATE_SIZE: int = 2
+HYBRID_STATE_SIZE: int = 7
 _AT_STOP = 0      # 1.0 while the knee is detected on its stop (the hysteresis memory)
 _WEIGHT = 1       # weight w of the locked (momentum) form in the last period
+_LIMIT = 2        # the knee's measured extension limit L, rad
+_STARTED = 3      # 1.0 once L was set (to the calibrated stop angle)
+_CONFIRMED = 4    # 1.0 once the knee was seen to arrive at L and rest there
+_ARRIVING = 5     # 1.0 since the knee extended towards L (until it left L's band)
+_REST_S = 6       # time the arriving knee has rested at L, s
 
 
 @kernel
-def knee_on_stop(was_on_stop: bool, theta2: float, dtheta2: float, gains, robot) -> bool:
+def knee_on_stop(was_on_stop: bool, theta2: float, dtheta2: float, gains,
+                 stop_rad: float) -> bool:
     """Knee-stop detection with hysteresis.
 
     Parameters
@@ -127,15 +150,15 @@ def knee_on_stop(was_on_stop: bool, theta2: float, dtheta2: float, gains, robot)
         Estimated knee rate (rad/s).
     gains : TrajectoryGainsK
         ``knee_lock_enter_rad``, ``knee_lock_exit_rad``, ``knee_lock_rate_radps``.
-    robot : RobotParamsK
-        ``knee_stop_angle_rad``.
+    stop_rad : float
+        Where the stop is (the measured extension limit, :func:`knee_stop_evidence`), rad.
 
     Returns
     -------
     bool
         True while the knee is on its stop.
     """
-    gap = robot.knee_stop_angle_rad - theta2
+    gap = stop_rad - theta2
     if dtheta2 < -gains.knee_lock_rate_radps:
         return False  # flexing away
     if was_on_stop:
@@ -144,23 +167,77 @@ def knee_on_stop(was_on_stop: bool, theta2: float, dtheta2: float, gains, robot)
 
 
 @kernel
-def impact_weight(theta2: float, dtheta2: float, gains, robot) -> float:
+def impact_weight(theta2: float, dtheta2: float, gains, stop_rad: float) -> float:
     """Weight w in [0, 1] of the momentum form before a predicted knee impact.
 
-    0 unless the knee extends towards the stop; then 1 - t_impact / horizon
-    with t_impact = (stop - theta2)/theta2' (s), clipped to [0, 1]; 1 at or
-    past the stop.
+    0 unless the knee extends towards the stop (at ``stop_rad``, rad); then
+    1 - t_impact / horizon with t_impact = (stop - theta2)/theta2' (s),
+    clipped to [0, 1]; 1 at or past the stop.
     """
     horizon = gains.impact_horizon_s
     if horizon <= 0.0 or dtheta2 <= 0.0:
         return 0.0
-    gap = robot.knee_stop_angle_rad - theta2
+    gap = stop_rad - theta2
     if gap <= 0.0:
         return 1.0
     t_impact = gap / dtheta2
     if t_impact >= horizon:
         return 0.0
     return 1.0 - t_impact / horizon
+
+
+@kernel
+def knee_stop_evidence(theta2: float, dtheta2: float, dt_s: float, gains, robot,
+                       state) -> tuple:
+    """Update the measured extension limit L and whether a stop is there (module docstring).
+
+    Parameters
+    ----------
+    theta2 : float
+        Measured knee angle, rad.
+    dtheta2 : float
+        Estimated knee rate, rad/s.
+    dt_s : float
+        Time since the previous sample, s.
+    gains : TrajectoryGainsK
+        ``knee_limit_rise_radps``, ``knee_limit_decay_radps``,
+        ``knee_stop_absent_rad``, ``knee_arrive_radps``, ``knee_rest_radps``,
+        ``knee_rest_s``, ``knee_lock_enter_rad``, ``knee_lock_exit_rad``.
+    robot : RobotParamsK
+        ``knee_stop_angle_rad``: the calibrated stop, L's start.
+    state : ndarray of float64
+        The hybrid controller's state, updated in place.
+
+    Returns
+    -------
+    (limit_rad, confirmed) : tuple of (float, bool)
+        L, and True once the stop is confirmed and not known to be absent.
+    """
+    calibrated = robot.knee_stop_angle_rad
+    if state[_STARTED] == 0.0:
+        state[_STARTED] = 1.0
+        state[_LIMIT] = calibrated
+    limit = state[_LIMIT]
+    limit += min(max(theta2 - limit, -gains.knee_limit_decay_radps * dt_s),
+                 gains.knee_limit_rise_radps * dt_s)
+    state[_LIMIT] = limit
+    if limit > calibrated + gains.knee_stop_absent_rad:
+        state[_CONFIRMED] = 0.0  # the knee extends far past any stop: there is none
+        state[_ARRIVING] = 0.0
+        return limit, False
+    if state[_CONFIRMED] == 0.0:
+        gap = limit - theta2
+        if dtheta2 > gains.knee_arrive_radps:
+            state[_ARRIVING] = 1.0
+            state[_REST_S] = 0.0
+        elif gap > gains.knee_lock_exit_rad:
+            state[_ARRIVING] = 0.0
+        if (state[_ARRIVING] != 0.0 and gap <= gains.knee_lock_enter_rad
+                and abs(dtheta2) < gains.knee_rest_radps):
+            state[_REST_S] += dt_s
+            if state[_REST_S] >= gains.knee_rest_s:
+                state[_CONFIRMED] = 1.0
+    return limit, state[_CONFIRMED] != 0.0
 
 
 @kernel
@@ -195,7 +272,7 @@ def locked_rate(theta2: float, dtheta1: float, dtheta2: float, robot, model: int
 
 @kernel
 def hybrid_smc(theta1d: float, dtheta1d: float, ddtheta1d: float, theta1: float, dtheta1: float,
-               theta2: float, dtheta2: float, gains, robot, state) -> tuple:
+               theta2: float, dtheta2: float, dt_s: float, gains, robot, state) -> tuple:
     """Hip torque of the hybrid trajectory SMC for one sample.
 
     Parameters
@@ -206,6 +283,8 @@ def hybrid_smc(theta1d: float, dtheta1d: float, ddtheta1d: float, theta1: float,
         Measured hip angle (rad) and estimated rate (rad/s).
     theta2, dtheta2 : float
         Measured knee angle (rad) and estimated rate (rad/s).
+    dt_s : float
+        Time since the previous sample (s).
     gains : TrajectoryGainsK
     robot : RobotParamsK
     state : ndarray of float64, shape (>= HYBRID_STATE_SIZE,)
@@ -226,8 +305,12 @@ def hybrid_smc(theta1d: float, dtheta1d: float, ddtheta1d: float, theta1: float,
     dtheta1r = dtheta1d - lam * error
     ddtheta1r = ddtheta1d - lam * (dtheta1 - dtheta1d)
 
-    locked = knee_on_stop(state[_AT_STOP] != 0.0, theta2, dtheta2, gains, robot)
-    weight = 1.0 if locked else impact_weight(theta2, dtheta2, gains, robot)
+    limit, confirmed = knee_stop_evidence(theta2, dtheta2, dt_s, gains, robot, state)
+    if confirmed:
+        locked = knee_on_stop(state[_AT_STOP] != 0.0, theta2, dtheta2, gains, limit)
+        weight = 1.0 if locked else impact_weight(theta2, dtheta2, gains, limit)
+    else:
+        locked, weight = False, 0.0  # no stop known: the paper's law, term for term
 
     # Free knee: the paper's reduced model (eqs 15-18).
     m_red, c_red, g_red = reduced_model(theta1, theta2, dtheta1, dtheta2, robot, model)
@@ -256,8 +339,10 @@ def hybrid_smc(theta1d: float, dtheta1d: float, ddtheta1d: float, theta1: float,
     saturated = sat(s / phi)
     # Minus: the switching term opposes s (as in the paper's law, sign corrected).
     torque = tau_hat - switching_gain * saturated
-    # Reaching beyond the layer: s' = -k s for the part of s outside it.
-    torque -= gains.reach_rate_per_s * m_hat * (s - phi * saturated)
+    # Reaching beyond the layer: s' = -k s for the part of s outside it (it removes
+    # what is left of an impact: none without a stop).
+    if confirmed:
+        torque -= gains.reach_rate_per_s * m_hat * (s - phi * saturated)
     state[_AT_STOP] = 1.0 if locked else 0.0
     state[_WEIGHT] = weight
     return torque, s, error, switching_gain

@@ -150,6 +150,12 @@ class TrajectoryGains:
     knee_lock_enter_rad: float
     knee_lock_exit_rad: float
     knee_lock_rate_radps: float
+    knee_limit_rise_radps: float
+    knee_limit_decay_radps: float
+    knee_stop_absent_rad: float
+    knee_arrive_radps: float
+    knee_rest_radps: float
+    knee_rest_s: float
     impact_horizon_s: float
     reach_rate_per_s: float
 

@@ -82,6 +82,16 @@ DRAW_FIELDS = {
 }
 DRAW_NAMES = tuple(DRAW_FIELDS)
 
+#: The plant's knee stop, which a run may set apart from the controller's too
+#: (``plant_overrides``: the three robot fields; ``knee_stop``: whether there is one)
+#: and the vectorised mode may draw (:func:`hipwalk_sim.core.draws.draw_knee_stops`).
+KNEE_STOP_FIELDS = {
+    "knee_stop_angle_rad": "robot",
+    "knee_stop_stiffness_nm_per_rad": "robot",
+    "knee_stop_damping_nms_per_rad": "robot",
+    "knee_stop_enabled": "sim",          # 1.0: a stop, 0.0: none
+}
+
 
 @kernel
 def _run_single(state, hist, est_traj, est_force, noise, run, gait, plant, traj, force, sensors,
@@ -176,12 +186,13 @@ def _plant_params(cfg: Config, overrides: dict | None) -> tuple[RobotParams, Act
     # DRAW_FIELDS replaced (the controller keeps the nominal ones).
     if not overrides:
         return cfg.robot, cfg.actuator
-    unknown = [name for name in overrides if name not in DRAW_FIELDS]
+    fields = {**DRAW_FIELDS, **{k: v for k, v in KNEE_STOP_FIELDS.items() if v == "robot"}}
+    unknown = [name for name in overrides if name not in fields]
     if unknown:
         raise ValueError(f"plant_overrides: unknown parameter(s) {', '.join(unknown)}; "
-                         f"expected some of {', '.join(DRAW_NAMES)}")
-    robot = {k: float(v) for k, v in overrides.items() if DRAW_FIELDS[k] == "robot"}
-    act = {k: float(v) for k, v in overrides.items() if DRAW_FIELDS[k] == "actuator"}
+                         f"expected some of {', '.join(fields)}")
+    robot = {k: float(v) for k, v in overrides.items() if fields[k] == "robot"}
+    act = {k: float(v) for k, v in overrides.items() if fields[k] == "actuator"}
     return replace(cfg.robot, **robot), replace(cfg.actuator, **act)
 
 
@@ -266,7 +277,8 @@ def run_closed_loop(cfg: Config, gait: Gait | str | None = None, duration_s: flo
     initial_theta1_rad : float, optional
         Initial hip angle (rad, default 0, at rest).
     plant_overrides : dict of str -> float, optional
-        True plant values of some :data:`DRAW_FIELDS` parameters (SI units);
+        True plant values of some :data:`DRAW_FIELDS` parameters and of the knee
+        stop's angle, stiffness and damping (:data:`KNEE_STOP_FIELDS`; SI units);
         the controller keeps the nominal ones.
 
     Returns

@@ -2,7 +2,10 @@
 
 :func:`draw_parameters` draws the plant parameters of
 :data:`hipwalk_sim.core.closed_loop.DRAW_FIELDS` (masses, inertias, friction,
-supply pressure); :func:`run_draws` runs the closed loop of
+supply pressure); :func:`draw_knee_stops` draws the plant's knee stop
+(:data:`hipwalk_sim.core.closed_loop.KNEE_STOP_FIELDS`: its angle off the calibrated one, its stiffness
+and damping, or no stop at all), which :func:`run_draws` takes too (the
+nominal stop where it is not given); :func:`run_draws` runs the closed loop of
 :func:`hipwalk_sim.core.loop_kernel.simulate` once per draw (numba ``prange``
 over draws, each a scalar closed loop), metric arrays out. The controller
 keeps the nominal parameters (that is the robustness question); all draws
@@ -13,14 +16,15 @@ draws reproduce the single run of
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numba
 import numpy as np
 
 from hipwalk_control.core.cascade import TRAJECTORY_STATE_SIZE, ForceParams, GaitArgs, TrajectoryParams
 from hipwalk_control.core.kernel import parallel_kernel, prange
-from hipwalk_control.core.params import ActuatorParams, Config, Gait, RobotParams
-from hipwalk_sim.core.closed_loop import DRAW_FIELDS, DRAW_NAMES, prepare
+from hipwalk_control.core.params import ActuatorParams, Config, Gait, RobotParams, SimParams
+from hipwalk_sim.core.closed_loop import DRAW_FIELDS, DRAW_NAMES, KNEE_STOP_FIELDS, prepare
 from hipwalk_sim.core.loop_kernel import N_CHANNELS, simulate
 from hipwalk_sim.core.metrics import METRIC_NAMES, N_METRICS
 from hipwalk_sim.core.plant import PlantParams
@@ -39,6 +43,10 @@ _I_I2 = _field_index(RobotParams, "lower_inertia_kgm2")
 _I_BETA = _field_index(ActuatorParams, "viscous_friction_nspm")
 _I_FC = _field_index(ActuatorParams, "coulomb_friction_n")
 _I_PS = _field_index(ActuatorParams, "supply_pressure_pa")
+_I_STOP_ANGLE = _field_index(RobotParams, "knee_stop_angle_rad")
+_I_STOP_K = _field_index(RobotParams, "knee_stop_stiffness_nm_per_rad")
+_I_STOP_C = _field_index(RobotParams, "knee_stop_damping_nms_per_rad")
+_I_STOP_ON = _field_index(SimParams, "knee_stop_enabled")
 
 if numba.config.DISABLE_JIT:
     def _with_item(tup, index, value):
@@ -71,7 +79,7 @@ else:
 
 
 @parallel_kernel
-def _run_many(draws, state0, hist0, est_size, noise, run, metric, sensors, amplitude_rad,
+def _run_many(draws, stops, state0, hist0, est_size, noise, run, metric, sensors, amplitude_rad,
               omega_radps, shape, robot, act, sim, traj_gains, traj_robot, traj_est, traj_act,
               torque_limit_nm, force_gains, force_est, force_act, force_limit_n, out) -> None:
     # The groups come apart (numba's parallel loop takes no tuple of tuples or
@@ -84,6 +92,10 @@ def _run_many(draws, state0, hist0, est_size, noise, run, metric, sensors, ampli
         act_i = _with_item(act, _I_BETA, draws[i, 4])
         act_i = _with_item(act_i, _I_FC, draws[i, 5])
         act_i = _with_item(act_i, _I_PS, draws[i, 6])
+        robot_i = _with_item(robot_i, _I_STOP_ANGLE, stops[i, 0])
+        robot_i = _with_item(robot_i, _I_STOP_K, stops[i, 1])
+        robot_i = _with_item(robot_i, _I_STOP_C, stops[i, 2])
+        sim_i = _with_item(sim, _I_STOP_ON, stops[i, 3])
         state = state0.copy()
         hist = hist0.copy()
         est_traj = np.zeros(est_size)
@@ -91,12 +103,22 @@ def _run_many(draws, state0, hist0, est_size, noise, run, metric, sensors, ampli
         record = np.empty((0, N_CHANNELS))
         metrics = np.empty(N_METRICS)
         simulate(state, hist, est_traj, est_force, noise, run,
-                 GaitArgs(amplitude_rad, omega_radps, shape), PlantParams(robot_i, act_i, sim),
+                 GaitArgs(amplitude_rad, omega_radps, shape), PlantParams(robot_i, act_i, sim_i),
                  TrajectoryParams(traj_gains, traj_robot, traj_est, traj_act, torque_limit_nm),
                  ForceParams(force_gains, force_est, force_act, force_limit_n), sensors, metric,
                  record, metrics)
         for j in range(N_METRICS):
             out[i, j] = metrics[j]
+
+
+def _checked_count_and_spread(n: int, spread: float) -> int:
+    """``n`` as an int >= 1 and ``spread`` in [0, 1), or ValueError."""
+    n = int(n)
+    if n < 1:
+        raise ValueError(f"number of draws must be >= 1, got {n}")
+    if not 0.0 <= spread < 1.0:
+        raise ValueError(f"spread must be in [0, 1), got {spread!r}")
+    return n
 
 
 def draw_parameters(cfg: Config, n: int, spread: float = 0.2, seed: int | None = None
@@ -117,11 +139,7 @@ def draw_parameters(cfg: Config, n: int, spread: float = 0.2, seed: int | None =
     -------
     dict of str -> ndarray, shape (n,)
     """
-    n = int(n)
-    if n < 1:
-        raise ValueError(f"number of draws must be >= 1, got {n}")
-    if not 0.0 <= spread < 1.0:
-        raise ValueError(f"spread must be in [0, 1), got {spread!r}")
+    n = _checked_count_and_spread(n, spread)
     rng = np.random.default_rng(cfg.sim.seed if seed is None else seed)
     out = {}
     for name, section in DRAW_FIELDS.items():
@@ -131,6 +149,58 @@ def draw_parameters(cfg: Config, n: int, spread: float = 0.2, seed: int | None =
     floor = 1.05 * cfg.actuator.ambient_pressure_pa
     out["supply_pressure_pa"] = np.maximum(out["supply_pressure_pa"], floor)
     return out
+
+
+def draw_knee_stops(cfg: Config, n: int, angle_error_rad: float = 0.02, spread: float = 0.5,
+                    no_stop_share: float = 0.2, seed: int | None = None
+                    ) -> dict[str, np.ndarray]:
+    """N draws of the plant's knee stop around the calibrated one
+    (:data:`hipwalk_sim.core.closed_loop.KNEE_STOP_FIELDS`).
+
+    What a rig's stop is against what the controller was told: its angle
+    off by U(-angle_error, +angle_error) (calibration, wear), its stiffness
+    and damping nominal x U(1 - spread, 1 + spread), and in a share
+    ``no_stop_share`` of the draws no stop at all.
+
+    Parameters
+    ----------
+    cfg : Config
+    n : int
+        Number of draws (>= 1).
+    angle_error_rad : float
+        Half-width of the stop angle's error, rad (>= 0).
+    spread : float
+        Relative half-width of stiffness and damping, in [0, 1).
+    no_stop_share : float
+        Share of the draws without a stop, in [0, 1].
+    seed : int, optional
+        Seed (default ``sim.seed``); a stream of its own, so that the draws of
+        :func:`draw_parameters` with the same seed do not change.
+
+    Returns
+    -------
+    dict of str -> ndarray, shape (n,)
+    """
+    n = _checked_count_and_spread(n, spread)
+    if not (math.isfinite(angle_error_rad) and angle_error_rad >= 0.0):
+        raise ValueError(f"angle error must be >= 0 rad, got {angle_error_rad!r}")
+    if not 0.0 <= no_stop_share <= 1.0:
+        raise ValueError(f"share without a stop must be in [0, 1], got {no_stop_share!r}")
+    rng = np.random.default_rng([cfg.sim.seed if seed is None else seed, _KNEE_STREAM])
+    robot = cfg.robot
+    return {
+        "knee_stop_angle_rad": robot.knee_stop_angle_rad
+        + rng.uniform(-angle_error_rad, angle_error_rad, n),
+        "knee_stop_stiffness_nm_per_rad": robot.knee_stop_stiffness_nm_per_rad
+        * rng.uniform(1.0 - spread, 1.0 + spread, n),
+        "knee_stop_damping_nms_per_rad": robot.knee_stop_damping_nms_per_rad
+        * rng.uniform(1.0 - spread, 1.0 + spread, n),
+        "knee_stop_enabled": (rng.uniform(0.0, 1.0, n) >= no_stop_share).astype(float),
+    }
+
+
+#: The knee-stop draws' own random stream (beside the seed).
+_KNEE_STREAM = 0x4B4E4545
 
 
 def nominal_draws(cfg: Config, n: int) -> dict[str, np.ndarray]:
@@ -150,7 +220,9 @@ def run_draws(cfg: Config, draws: dict[str, np.ndarray], gait: Gait | str | None
     cfg : Config
     draws : dict of str -> array_like
         One array of length N per :data:`DRAW_FIELDS` name (plant values,
-        SI units); see :func:`draw_parameters`.
+        SI units; see :func:`draw_parameters`), and optionally per
+        :data:`~hipwalk_sim.core.closed_loop.KNEE_STOP_FIELDS` name (:func:`draw_knee_stops`; a field not
+        given is the nominal stop, ``knee_stop`` deciding whether there is one).
     gait, duration_s, settle_s, knee_stop, model_error, ideal_sensors, seed
         As :func:`hipwalk_sim.core.closed_loop.run_closed_loop`.
 
@@ -160,7 +232,7 @@ def run_draws(cfg: Config, draws: dict[str, np.ndarray], gait: Gait | str | None
         One array per :data:`METRIC_NAMES` entry.
     """
     missing = [name for name in DRAW_NAMES if name not in draws]
-    unknown = [name for name in draws if name not in DRAW_FIELDS]
+    unknown = [name for name in draws if name not in DRAW_FIELDS and name not in KNEE_STOP_FIELDS]
     if missing or unknown:
         raise ValueError(f"draws: missing {missing}, unknown {unknown}")
     columns = [np.asarray(draws[name], dtype=float).ravel() for name in DRAW_NAMES]
@@ -175,12 +247,34 @@ def run_draws(cfg: Config, draws: dict[str, np.ndarray], gait: Gait | str | None
                          "supply above ambient")
     prep = prepare(cfg, gait, duration_s, settle_s, knee_stop, model_error, ideal_sensors,
                    seed, None)
+    stops = _knee_stop_columns(draws, n, prep.plant)
     out = np.empty((n, N_METRICS))
     # Hand the draws out one at a time (dynamic scheduling): draws differ in
     # cost and the cores may be shared, so equal static chunks leave a thread idle.
     with numba.parallel_chunksize(1):
         # Every estimator gets the trajectory controller's (longer) state size.
-        _run_many(values, prep.state, prep.hist, TRAJECTORY_STATE_SIZE, prep.noise, prep.run,
+        _run_many(values, stops, prep.state, prep.hist, TRAJECTORY_STATE_SIZE, prep.noise, prep.run,
                   prep.metric, prep.sensors, *prep.gait_args, *prep.plant, *prep.traj,
                   *prep.force, out)
     return {name: out[:, i].copy() for i, name in enumerate(METRIC_NAMES)}
+
+
+def _knee_stop_columns(draws: dict, n: int, plant: PlantParams) -> np.ndarray:
+    """The (n, 4) knee-stop array of :func:`_run_many`: the draws' values, else the plant's."""
+    nominal = {"knee_stop_angle_rad": plant.robot[_I_STOP_ANGLE],
+               "knee_stop_stiffness_nm_per_rad": plant.robot[_I_STOP_K],
+               "knee_stop_damping_nms_per_rad": plant.robot[_I_STOP_C],
+               "knee_stop_enabled": plant.sim[_I_STOP_ON]}
+    columns = []
+    for name in KNEE_STOP_FIELDS:
+        column = (np.asarray(draws[name], dtype=float).ravel() if name in draws
+                  else np.full(n, float(nominal[name])))
+        if column.size != n or not np.all(np.isfinite(column)):
+            raise ValueError(f"draws: {name} must hold {n} finite values")
+        columns.append(column)
+    stops = np.ascontiguousarray(np.column_stack(columns))
+    if np.any(stops[:, 1] <= 0.0) or np.any(stops[:, 2] < 0.0) \
+            or not np.all(np.isin(stops[:, 3], (0.0, 1.0))):
+        raise ValueError("draws: knee stop stiffness must be > 0, damping >= 0, "
+                         "knee_stop_enabled 0 or 1")
+    return stops

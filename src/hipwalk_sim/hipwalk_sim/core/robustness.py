@@ -8,7 +8,13 @@ while the controllers keep the nominal parameters (and the model error of
 gains.yaml). Every gait x controller combination runs the *same* draws and
 the same sensor noise (common random numbers), in the vectorised mode
 (:func:`hipwalk_sim.core.draws.run_draws`), so their differences are the
-controllers', not the luck of the draw.
+controllers', not the luck of the draw. With ``knee_stops`` the plant's knee
+stop is drawn too (:func:`hipwalk_sim.core.draws.draw_knee_stops`: its angle
++-0.02 rad off the calibrated one, stiffness and damping +-50 %, no stop in
+a fifth of the draws), while the controllers are told the calibrated stop:
+a contact model that is only right at its calibration shows here. The table
+then also gives each controller's median and p90 against the first
+controller's (``paper``).
 
 Output (:func:`write_study`): ``robustness.png`` (the distribution of the
 RMS theta1 error after settling, per gait and controller, log scale),
@@ -20,7 +26,8 @@ of the RMS error; ``failures`` counts the draws whose run stopped early
 closed_loop). ``nominal`` is the single run at the nominal parameters.
 
 Run it with ``offline_sim --study --draws 1000 --out DIR`` (about a minute
-on two cores for 1000 draws x 3 gaits x 2 controllers x 10 s).
+on two cores for 1000 draws x 3 gaits x 2 controllers x 10 s), with
+``--knee-stops`` for the knee-stop draws.
 """
 from __future__ import annotations
 
@@ -56,7 +63,7 @@ def _summary(rms: np.ndarray, failed: np.ndarray, nominal: float) -> dict:
 def run_study(cfg: Config, n_draws: int, spread: float = 0.2,
               gaits: Sequence[str] = ("stroll", "average", "brisk"),
               controllers: Sequence[str] = CONTROLLERS, duration_s: float = 10.0,
-              settle_s: float = 2.0, seed: int | None = None,
+              settle_s: float = 2.0, seed: int | None = None, knee_stops: bool = False,
               progress: Callable[[str], None] | None = None) -> dict:
     """RMS tracking error over ``n_draws`` plant draws for every gait and controller.
 
@@ -74,6 +81,8 @@ def run_study(cfg: Config, n_draws: int, spread: float = 0.2,
         Simulated time and settling time excluded from the metrics (s).
     seed : int, optional
         Seed of the draws and of the sensor noise (default ``sim.seed``).
+    knee_stops : bool
+        Draw the plant's knee stop too (:func:`hipwalk_sim.core.draws.draw_knee_stops`).
     progress : callable, optional
         Called with one line of text per finished combination.
 
@@ -90,6 +99,8 @@ def run_study(cfg: Config, n_draws: int, spread: float = 0.2,
     if not gaits or not controllers:
         raise ValueError("the study needs at least one gait and one controller")
     draws = dr.draw_parameters(cfg, n_draws, spread, seed)
+    if knee_stops:
+        draws.update(dr.draw_knee_stops(cfg, n_draws, seed=seed))
     rms: dict = {}
     summary: dict = {}
     for gait in gaits:
@@ -112,24 +123,36 @@ def run_study(cfg: Config, n_draws: int, spread: float = 0.2,
     options = {"draws": int(n_draws), "spread": float(spread), "duration_s": float(duration_s),
                "settle_s": float(settle_s), "seed": cfg.sim.seed if seed is None else int(seed),
                "gaits": list(gaits), "controllers": list(controllers),
-               "drawn": list(cl.DRAW_FIELDS)}
+               "drawn": list(cl.DRAW_FIELDS), "knee_stops": bool(knee_stops)}
     return {"options": options, "parameters": draws, "rms": rms, "summary": summary}
 
 
 def markdown_table(study: dict) -> str:
-    """The summary as a Markdown table (RMS theta1 error after settling, rad)."""
+    """The summary as a Markdown table (RMS theta1 error after settling, rad).
+
+    With the knee-stop draws, two more columns: median and p90 against the
+    first controller's.
+    """
     o = study["options"]
+    knee = o.get("knee_stops", False)
+    stops = ("; the knee stop drawn too: angle +-0.02 rad, stiffness and damping +-50 %, "
+             "none in a fifth of the draws" if knee else "")
     lines = [f"RMS theta1 error after {o['settle_s']:g} s (rad), {o['draws']} plant draws "
-             f"(+-{100 * o['spread']:g} % uniform: {', '.join(o['drawn'])}), "
+             f"(+-{100 * o['spread']:g} % uniform: {', '.join(o['drawn'])}{stops}), "
              f"{o['duration_s']:g} s each, seed {o['seed']}:", "",
-             "| gait | controller | nominal | median | p90 | max | failures |",
-             "|---|---|---|---|---|---|---|"]
+             "| gait | controller | nominal | median | p90 | max | failures |"
+             + (" median / first | p90 / first |" if knee else ""),
+             "|---|---|---|---|---|---|---|" + ("---|---|" if knee else "")]
     for gait, per_controller in study["summary"].items():
+        first = next(iter(per_controller.values()))
         for controller, s in per_controller.items():
             cells = [f"{s[k]:.4f}" if math.isfinite(s[k]) else "n/a"
                      for k in ("nominal", "median", "p90", "max")]
-            lines.append(f"| {gait} | {controller} | " + " | ".join(cells)
-                         + f" | {s['failures']} / {s['draws']} |")
+            line = f"| {gait} | {controller} | " + " | ".join(cells) + \
+                f" | {s['failures']} / {s['draws']} |"
+            if knee:
+                line += "".join(f" {s[k] / first[k]:.3f} |" for k in ("median", "p90"))
+            lines.append(line)
     return "\n".join(lines)
 
 

@@ -15,7 +15,9 @@ controller (the same as ``--set trajectory.controller=hybrid``);
 ``--gait passive`` tracks the passive walker's limit cycle.
 ``offline_sim --study --draws 1000 --out out/robustness`` runs the
 robustness study (:mod:`hipwalk_sim.core.robustness`): the same 1000 draws for
-both controllers and the three paper gaits, a PNG and a Markdown/JSON table.
+both controllers and the three paper gaits, a PNG and a Markdown/JSON table;
+with ``--knee-stops`` the plant's knee stop is drawn too (angle, stiffness,
+damping, or none), for ``--draws`` alone as well.
 
 Bad input exits with a one-line message and status 2.
 """
@@ -71,6 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--study", action="store_true",
                    help="with --draws and --out: robustness study, both controllers x the "
                         "gaits of --study-gaits, plot and table")
+    p.add_argument("--knee-stops", action="store_true",
+                   help="with --draws: draw the plant's knee stop too (angle +-0.02 rad, "
+                        "stiffness and damping +-50 %%, none in a fifth of the draws)")
     p.add_argument("--study-gaits", nargs="+", choices=GAIT_NAMES,
                    default=["stroll", "average", "brisk"],
                    help="gaits of --study (default: the paper's three)")
@@ -226,6 +231,9 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(f"--spread must be in [0, 1), got {args.spread!r}")
     if args.study and (args.draws < 1 or args.out is None):
         return _fail("--study needs --draws N (N >= 1) and --out DIR")
+    if args.knee_stops and (args.draws < 1 or args.no_knee_stop):
+        return _fail("--knee-stops needs --draws N (N >= 1) and draws the stop: "
+                     "not with --no-knee-stop")
     out = None
     if args.out is not None:
         out = Path(args.out)
@@ -265,6 +273,7 @@ def main(argv: list[str] | None = None) -> int:
             study = robustness.run_study(cfg, args.draws, spread=args.spread,
                                          gaits=args.study_gaits, duration_s=args.duration,
                                          settle_s=args.settle, seed=args.seed,
+                                         knee_stops=args.knee_stops,
                                          progress=lambda text: print(text, flush=True))
         except (ConfigError, ValueError) as exc:
             return _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
@@ -286,6 +295,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.draws > 0:
             draws = dr.draw_parameters(cfg, args.draws, args.spread, args.seed)
+            if args.knee_stops:
+                draws.update(dr.draw_knee_stops(cfg, args.draws, seed=args.seed))
             start = time.perf_counter()
             metrics = dr.run_draws(cfg, draws, **common)
             wall = time.perf_counter() - start
