@@ -114,6 +114,13 @@ def test_arriving_and_resting_confirms_the_stop(cfg, gk, rk):
     state = np.zeros(HYBRID_STATE_SIZE)
     for k in range(-60, 60):
         assert not knee_stop_evidence(stop + k * 2e-3, 2.0, DT_S, gk, rk, state)[1]
+    # Nor does a knee that swings beyond L (which follows it slowly) and turns there:
+    # it is beyond the limit, not resting at it.
+    state = np.zeros(HYBRID_STATE_SIZE)
+    for k in range(50):  # extending at 1 rad/s to 0.05 rad beyond the calibrated stop
+        knee_stop_evidence(stop + k * 1e-3, 1.0, DT_S, gk, rk, state)
+    for _ in range(30):  # and turning there
+        assert not knee_stop_evidence(stop + 0.05, 0.0, DT_S, gk, rk, state)[1]
 
 
 def test_a_knee_far_beyond_the_calibrated_stop_means_no_stop(cfg, gk, rk):

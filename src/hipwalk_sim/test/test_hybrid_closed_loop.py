@@ -4,7 +4,7 @@ On the brisk walk the hybrid controller's RMS theta1 error after settling is
 at most half the paper controller's, and no worse on stroll and average
 (same plant, same seed). Short runs: 6 s, 2 s settling. Measured here (seed
 1): stroll 0.0059 -> 0.0037, average 0.0045 -> 0.0031, brisk 0.118 -> 0.010
-rad; passive gait 0.029 -> 0.0070 rad. And a contact model that is wrong
+rad; passive gait 0.029 -> 0.0069 rad. And a contact model that is wrong
 must not cost: with the plant's knee stop off its calibration by +-0.02 rad,
 soft or stiff, or missing, the hybrid is no worse than the paper's law
 (10 s runs, the six cells of docs/MODEL.md §9 and their knee-stop corners).
@@ -57,7 +57,7 @@ def test_passive_gait_is_tracked(results):
     gait = load_config(CONFIG_DIR).gaits.get("passive")
     for m in (paper, hybrid):
         assert m["failed"] == 0.0
-        assert m["rms_error_rad"] < 0.2 * gait.amplitude_rad  # measured 0.029 and 0.0070 rad
+        assert m["rms_error_rad"] < 0.2 * gait.amplitude_rad  # measured 0.029 and 0.0069 rad
     assert hybrid["rms_error_rad"] < 0.015
     assert hybrid["rms_error_rad"] < paper["rms_error_rad"]
 

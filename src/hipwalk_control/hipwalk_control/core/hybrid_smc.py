@@ -52,9 +52,10 @@ factors of eqs 26-28 applied to whichever model is used):
   found within a stride or two). The stop is *confirmed* once the knee has
   been seen to arrive at L (extending faster than ``knee_arrive_radps``)
   and rest there (slower than ``knee_rest_radps`` within
-  ``knee_lock_enter_rad`` of L) for ``knee_rest_s``: a straight knee at rest
-  at the start, or a free knee swinging through the calibrated angle, does
-  not confirm it. An L more than ``knee_stop_absent_rad`` beyond the
+  ``knee_lock_enter_rad`` of L, on either side) for ``knee_rest_s``: a
+  straight knee at rest at the start, a free knee swinging through the
+  calibrated angle, or one turning beyond L while L still catches up with
+  it, does not confirm it. An L more than ``knee_stop_absent_rad`` beyond the
   calibrated angle means no stop (a free knee hyperextends by 0.4 rad in
   the average walk, 1.5 rad in the brisk one; a stop lets it penetrate a few
   mrad). Until the stop is confirmed, and once it is known to be absent,
@@ -232,7 +233,7 @@ def knee_stop_evidence(theta2: float, dtheta2: float, dt_s: float, gains, robot,
             state[_REST_S] = 0.0
         elif gap > gains.knee_lock_exit_rad:
             state[_ARRIVING] = 0.0
-        if (state[_ARRIVING] != 0.0 and gap <= gains.knee_lock_enter_rad
+        if (state[_ARRIVING] != 0.0 and abs(gap) <= gains.knee_lock_enter_rad
                 and abs(dtheta2) < gains.knee_rest_radps):
             state[_REST_S] += dt_s
             if state[_REST_S] >= gains.knee_rest_s:
