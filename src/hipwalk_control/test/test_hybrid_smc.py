@@ -397,6 +397,11 @@ def test_trajectory_step_selects_the_controller(cfg):
                                   1e-3, GaitArgs(0.3, math.pi, SINE_SHAPE), NO_RAMP,
                                   TrajectoryParams(gains, rk_, ek, ak, 6.0))
         results[name] = (out, state[ESTIMATOR_STATE_SIZE:].copy())
-    assert results["paper"][1].tolist() == [0.0] * HYBRID_STATE_SIZE   # untouched
     assert results["hybrid"][1][0] == 1.0                               # knee on its stop
     assert abs(results["hybrid"][0][0] - results["paper"][0][0]) > 0.05  # a different torque
+    # The knee-stop evidence is kept under the paper's law too (the on-stop flag and
+    # the impact weight are the hybrid's only): a live switch starts with it.
+    paper_state, hybrid_state = results["paper"][1], results["hybrid"][1]
+    assert paper_state[:2].tolist() == [0.0, 0.0]
+    assert paper_state[2:].tolist() == hybrid_state[2:].tolist()
+    assert paper_state[4] == 1.0                                        # the stop confirmed

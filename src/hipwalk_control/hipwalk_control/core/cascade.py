@@ -28,7 +28,8 @@ from hipwalk_control.core.estimator import ESTIMATOR_STATE_SIZE, estimator_updat
 from hipwalk_control.core.force_smc import force_smc
 from hipwalk_control.core.gaits import ramped_reference, shaped_reference
 from hipwalk_control.core.geometry import force_from_torque
-from hipwalk_control.core.hybrid_smc import HYBRID_CONTROLLER, HYBRID_STATE_SIZE, hybrid_smc
+from hipwalk_control.core.hybrid_smc import (HYBRID_CONTROLLER, HYBRID_STATE_SIZE, hybrid_smc,
+                                            knee_stop_evidence)
 from hipwalk_control.core.kernel import kernel
 from hipwalk_control.core.params import kernel_params
 from hipwalk_control.core.trajectory_smc import trajectory_smc_law
@@ -116,7 +117,8 @@ def trajectory_step(state, t_s: float, sample: SensorSample, dt_s: float, gait: 
     ----------
     state : ndarray of float64, shape (TRAJECTORY_STATE_SIZE,)
         This controller's state (:func:`new_trajectory_state`), updated in
-        place. The paper's law needs only the first ESTIMATOR_STATE_SIZE.
+        place: the estimator's, then the hybrid law's (its knee-stop evidence
+        is updated under the paper's law too).
     t_s : float
         Gait time of the sample (s).
     sample : SensorSample
@@ -147,6 +149,9 @@ def trajectory_step(state, t_s: float, sample: SensorSample, dt_s: float, gait: 
             theta1d, dtheta1d, ddtheta1d, theta1, dtheta1, theta2, dtheta2, dt_s, gains, robot,
             state[ESTIMATOR_STATE_SIZE:])
     else:
+        # The knee-stop evidence is a measurement of the knee, kept under either law:
+        # a live switch to the hybrid law starts with what the knee has shown.
+        knee_stop_evidence(theta2, dtheta2, dt_s, gains, robot, state[ESTIMATOR_STATE_SIZE:])
         torque, s, error, switching_gain = trajectory_smc_law(
             theta1d, dtheta1d, ddtheta1d, theta1, dtheta1, theta2, dtheta2, gains, robot)
     torque, saturated = clip(torque, torque_limit_nm)
