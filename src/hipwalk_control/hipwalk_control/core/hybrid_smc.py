@@ -86,9 +86,9 @@ factors of eqs 26-28 applied to whichever model is used):
   reference before the impact, and s, tau^ and so the torque are continuous
   through it: there is no jump left for the law to reject.
 * **Switched reaching** (``reach_rate_per_s``, k; once the stop is
-  confirmed): outside the boundary layer the torque gets an extra -k M^ (s - Phi sat(s/Phi)), a reaching law
-  s' = -k s for the part of s beyond the layer (M^ the blended model
-  inertia). Inside the layer the law is the paper's. What is left of an
+  confirmed): outside the boundary layer the torque gets an extra
+  -k M^ (s - Phi sat(s/Phi)), a reaching law s' = -k s for the part of s
+  beyond the layer (M^ the blended model inertia). Inside the layer the law is the paper's. What is left of an
   impact is removed in about 1/k = 50 ms instead of at the pace of K.
   k = 20 1/s keeps a factor two from the ~45 1/s where the average walk
   starts to oscillate (pneumatic lag).

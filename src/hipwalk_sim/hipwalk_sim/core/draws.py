@@ -151,9 +151,22 @@ def draw_parameters(cfg: Config, n: int, spread: float = 0.2, seed: int | None =
     return out
 
 
-def draw_knee_stops(cfg: Config, n: int, angle_error_rad: float = 0.02, spread: float = 0.5,
-                    no_stop_share: float = 0.2, seed: int | None = None
-                    ) -> dict[str, np.ndarray]:
+#: :func:`draw_knee_stops`' defaults: the stop angle's error (rad), the relative spread of
+#: stiffness and damping, the share of the draws without a stop.
+KNEE_ANGLE_ERROR_RAD = 0.02
+KNEE_STOP_SPREAD = 0.5
+NO_STOP_SHARE = 0.2
+
+
+def knee_stop_draws_text() -> str:
+    """What :func:`draw_knee_stops` draws by default, in words (for tables and help)."""
+    return (f"angle +-{KNEE_ANGLE_ERROR_RAD:g} rad, stiffness and damping "
+            f"+-{100 * KNEE_STOP_SPREAD:g} %, none in {100 * NO_STOP_SHARE:g} % of the draws")
+
+
+def draw_knee_stops(cfg: Config, n: int, angle_error_rad: float = KNEE_ANGLE_ERROR_RAD,
+                    spread: float = KNEE_STOP_SPREAD, no_stop_share: float = NO_STOP_SHARE,
+                    seed: int | None = None) -> dict[str, np.ndarray]:
     """N draws of the plant's knee stop around the calibrated one
     (:data:`hipwalk_sim.core.closed_loop.KNEE_STOP_FIELDS`).
 

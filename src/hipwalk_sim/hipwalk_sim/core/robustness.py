@@ -135,8 +135,7 @@ def markdown_table(study: dict) -> str:
     """
     o = study["options"]
     knee = o.get("knee_stops", False)
-    stops = ("; the knee stop drawn too: angle +-0.02 rad, stiffness and damping +-50 %, "
-             "none in a fifth of the draws" if knee else "")
+    stops = f"; the knee stop drawn too: {dr.knee_stop_draws_text()}" if knee else ""
     lines = [f"RMS theta1 error after {o['settle_s']:g} s (rad), {o['draws']} plant draws "
              f"(+-{100 * o['spread']:g} % uniform: {', '.join(o['drawn'])}{stops}), "
              f"{o['duration_s']:g} s each, seed {o['seed']}:", "",

@@ -74,8 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --draws and --out: robustness study, both controllers x the "
                         "gaits of --study-gaits, plot and table")
     p.add_argument("--knee-stops", action="store_true",
-                   help="with --draws: draw the plant's knee stop too (angle +-0.02 rad, "
-                        "stiffness and damping +-50 %%, none in a fifth of the draws)")
+                   help="with --draws: draw the plant's knee stop too (its angle, stiffness "
+                        "and damping, or none: hipwalk_sim.core.draws.draw_knee_stops)")
     p.add_argument("--study-gaits", nargs="+", choices=GAIT_NAMES,
                    default=["stroll", "average", "brisk"],
                    help="gaits of --study (default: the paper's three)")
