@@ -18,9 +18,38 @@ import uuid
 from pathlib import Path
 from typing import Callable, Sequence
 
+from hipwalk_control.ros import topics
 from hipwalk_control.ros.install_paths import executable
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+class Recorder:
+    """Collects the messages of one topic, keyed by sequence, as fast as they arrive.
+
+    Each message the executor hands over is followed by every one waiting in
+    the subscription, taken directly (as the recorder does): one ``spin_once``
+    per message costs a loaded machine's test process tens of milliseconds,
+    so a listener fed one at a time falls behind a 1 kHz graph (measured: 20
+    messages per second with two busy loops beside a recording graph).
+    """
+
+    def __init__(self, node, msg_type, topic: str) -> None:
+        self.messages: dict[int, object] = {}
+        self._msg_type = msg_type
+        self.subscription = node.create_subscription(
+            msg_type, topic, self._on_message,
+            topics.LISTENER_QOS)  # 10 s deep: a test process slowed by load loses none
+
+    def _on_message(self, message) -> None:
+        self.messages[message.sequence] = message
+        handle = self.subscription.handle
+        while True:
+            with handle:
+                item = handle.take_message(self._msg_type, False)
+            if item is None:
+                return
+            self.messages[item[0].sequence] = item[0]
 
 
 class Processes:

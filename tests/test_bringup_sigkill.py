@@ -20,8 +20,7 @@ from hipwalk_control.core.config import driver_section, load_config
 from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import HipTorque
 
-from graph import python_program, wait_until
-from test_graph_lockstep import Recorder
+from graph import Recorder, python_program, wait_until
 
 #: What bringup promises: every process of its run gone this long after bringup died, s.
 ORPHAN_BOUND_S = 5.0

@@ -12,8 +12,7 @@ from __future__ import annotations
 from hipwalk_control.ros.dds import DISCOVERY_RANGE_ENV, PROFILE_ENV
 from hipwalk_msgs.msg import HipTorque
 
-from graph import python_program, wait_until
-from test_graph_lockstep import Recorder
+from graph import Recorder, python_program, wait_until
 
 
 def _shared_memory_maps(pid: int) -> list[str]:

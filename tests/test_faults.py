@@ -26,8 +26,7 @@ from hipwalk_control.core.config import driver_section, load_config
 from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand
 
-from graph import call_until_answered, drain, python_program, wait_until
-from test_graph_lockstep import Recorder
+from graph import Recorder, call_until_answered, drain, python_program, wait_until
 
 CONFIG = load_config(CONFIG_DIR)
 CENTRE_A = CONFIG.actuator.valve_current_center_a

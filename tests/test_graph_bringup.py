@@ -10,9 +10,8 @@ import pytest
 
 from hipwalk_msgs.msg import HipTorque
 
-from graph import wait_until
+from graph import Recorder, wait_until
 from hipwalk_control.ros.install_paths import executable
-from test_graph_lockstep import Recorder
 
 
 def test_two_legs_walk_in_antiphase(processes, ros_node):

@@ -15,8 +15,8 @@ from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import HipTorque
 from hipwalk_sim.core.closed_loop import run_closed_loop
 
-from graph import wait_until
-from test_graph_lockstep import Recorder, run_lockstep
+from graph import Recorder, wait_until
+from test_graph_lockstep import run_lockstep
 from test_graph_parameters import set_parameter
 
 DURATION_S = 1.5

@@ -12,26 +12,15 @@ import time
 import numpy as np
 import pytest
 
-from hipwalk_control.ros import topics
 from hipwalk_control.core.config import load_config
 from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import ForceState, HipTorque
 from hipwalk_sim.core.closed_loop import run_closed_loop
 
-from graph import Processes, wait_until
+from graph import Processes, Recorder, wait_until
 
 DURATION_S = 3.0
 SETTLE_S = 1.5
-
-
-class Recorder:
-    """Collects messages of one topic keyed by sequence."""
-
-    def __init__(self, node, msg_type, topic: str) -> None:
-        self.messages: dict[int, object] = {}
-        self.subscription = node.create_subscription(
-            msg_type, topic, lambda m: self.messages.__setitem__(m.sequence, m),
-            topics.LISTENER_QOS)  # 10 s deep: a test process slowed by load loses none
 
 
 def run_lockstep(processes: Processes, ros_node, duration_s: float, extra: list[str] | None = None,

@@ -7,8 +7,7 @@ from rclpy.parameter_client import AsyncParameterClient
 
 from hipwalk_msgs.msg import HipTorque
 
-from graph import call_until_answered, wait_until
-from test_graph_lockstep import Recorder
+from graph import Recorder, call_until_answered, wait_until
 
 
 def set_parameter(ros_node, client: AsyncParameterClient, name: str, value):

@@ -29,10 +29,9 @@ from hipwalk_control.core.config import load_config
 from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import ForceState, HipTorque
 
-from graph import Processes, python_program, wait_until
+from graph import Processes, Recorder, python_program, wait_until
 from hipwalk_control.ros.install_paths import executable
 from hipwalk_control.core.stamps import stamp_ns
-from test_graph_lockstep import Recorder
 
 DURATION_S = 1.5
 N = int(DURATION_S * 1000)

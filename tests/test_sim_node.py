@@ -11,8 +11,7 @@ from hipwalk_control.core.config import load_config
 from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import HipSensors, HipTorque, ValveCommand
 
-from graph import wait_until
-from test_graph_lockstep import Recorder
+from graph import Recorder, wait_until
 
 
 def test_lockstep_waits_for_the_command_and_resends_a_sample_left_unanswered(processes, ros_node):
