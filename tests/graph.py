@@ -194,6 +194,20 @@ def drain(node, count: Callable[[], int], quiet_s: float = 0.5, timeout_s: float
             return
 
 
+def read_json_lines(path: Path) -> list[dict]:
+    """The complete JSON lines of a file another process may be appending to ([] if absent).
+
+    A line is complete once its newline is there: a reader on a loaded machine
+    can catch the writer mid-line (seen: an emulator's event line cut at
+    character 125), and that tail is left for the next read.
+    """
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return []
+    return [json.loads(line) for line in text.split("\n")[:-1] if line.strip()]
+
+
 def json_lines_of(script: str, argument: object, domain_id: int) -> list[dict]:
     """Run ``script`` in a fresh Python (ROS on ``domain_id``, this host only) with
     ``argument`` as JSON in argv[1]; its stdout's JSON lines."""

@@ -20,7 +20,7 @@ from hipwalk_control.core.config import driver_section, load_config
 from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import HipTorque
 
-from graph import Recorder, python_program, wait_until
+from graph import Recorder, python_program, read_json_lines, wait_until
 
 #: What bringup promises: every process of its run gone this long after bringup died, s.
 ORPHAN_BOUND_S = 5.0
@@ -71,9 +71,7 @@ def test_sigkill_of_bringup_on_hardware_leaves_the_valve_safe(processes, tmp_pat
     wait_until(link.is_symlink, 60.0, what="the emulator's pty")
 
     def events() -> list[dict]:
-        if not events_path.exists():
-            return []
-        return [e for e in map(json.loads, events_path.read_text().splitlines())
+        return [e for e in read_json_lines(events_path)
                 if e.get("event") in ("safe", "active")]
 
     bringup = processes.start("hipwalk_bringup", "bringup", "--hardware", "--port", str(link),

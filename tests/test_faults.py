@@ -9,7 +9,6 @@ asserted is on the sim's clock (the watchdog: safe more than
 """
 from __future__ import annotations
 
-import json
 import os
 import signal
 import time
@@ -26,7 +25,7 @@ from hipwalk_control.core.config import driver_section, load_config
 from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand
 
-from graph import Recorder, call_until_answered, drain, python_program, wait_until
+from graph import Recorder, call_until_answered, drain, python_program, read_json_lines, wait_until
 
 CONFIG = load_config(CONFIG_DIR)
 CENTRE_A = CONFIG.actuator.valve_current_center_a
@@ -40,9 +39,7 @@ RT_PRIORITY = CONFIG.control.realtime_priority
 
 
 def read_events(path) -> list[dict]:
-    if not path.exists():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return read_json_lines(path)
 
 
 def call(ros_node, name: str) -> Trigger.Response:

@@ -12,7 +12,6 @@ never leaving mid-scale on the simulated SPI bus.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import subprocess
 import sys
@@ -22,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from graph import ROOT, wait_until
+from graph import ROOT, read_json_lines, wait_until
 
 FIRMWARE = ROOT / "firmware"
 BUILD = ROOT / "build" / "firmware"
@@ -70,7 +69,7 @@ def avrdude(tmp_path) -> tuple[dict, Path]:
 
 
 def calls(log: Path) -> list[dict]:
-    return [json.loads(line) for line in log.read_text().splitlines()] if log.exists() else []
+    return read_json_lines(log)
 
 
 def flash(processes, env: dict, *args: str, label: str = "flash") -> tuple[int, str]:

@@ -41,7 +41,7 @@ from hipwalk_control.ros import topics
 from hipwalk_driver.core.calibration import load_driver_config
 from hipwalk_msgs.msg import HipTorque
 
-from graph import Processes, call_until_answered, wait_until
+from graph import Processes, call_until_answered, read_json_lines, wait_until
 from source_tree import DRIVER_FILE
 
 #: The emulator's --host-lockstep: each period held at most this long (s of wall clock) for
@@ -116,9 +116,7 @@ class Graph:
         return time.monotonic_ns()
 
     def events(self) -> list[dict]:
-        if not self.events_path.exists():
-            return []
-        return [json.loads(line) for line in self.events_path.read_text().splitlines() if line]
+        return read_json_lines(self.events_path)
 
     def status_since(self, since: float, name: str = LINK) -> list[DiagnosticStatus]:
         return [d[name] for t, d in self.diagnostics if t >= since and name in d]
@@ -218,9 +216,7 @@ def test_two_legs_publish_what_the_sim_node_publishes_and_bad_commands_never_rea
             send(0.0125)
 
         def leg0_events(kind: str | None) -> list[dict]:  # None: both kinds, in order
-            if not events_path.exists():
-                return []
-            return [e for e in map(json.loads, events_path.read_text().splitlines())
+            return [e for e in read_json_lines(events_path)
                     if e["event"] in ((kind,) if kind else ("safe", "active"))
                     and e.get("leg") == 0]
 
@@ -267,7 +263,7 @@ def test_two_legs_publish_what_the_sim_node_publishes_and_bad_commands_never_rea
                    10.0, ros_node.spin_once, "the 20 ms watchdog")
         trip = [e for e in leg0_events("safe") if e["wall_ns"] > stopped_ns][0]
         assert trip["reason"] == "watchdog" and 20.0 < trip["elapsed_ms"] <= 21.0
-        assert not [e for e in map(json.loads, events_path.read_text().splitlines())
+        assert not [e for e in read_json_lines(events_path)
                     if e.get("leg") == 1 and e["event"] == "active"]  # right never commanded
     finally:
         for sub in subs:

@@ -24,7 +24,7 @@ import subprocess
 import pytest
 import serial
 
-from graph import executable, wait_until
+from graph import executable, read_json_lines, wait_until
 from test_firmware_avr import build_board, harness_built  # noqa: F401 (fixture)
 
 #: Wall-clock bound of one whole check (about 10 s on a quiet machine).
@@ -150,7 +150,7 @@ def test_ctrl_c_leaves_every_valve_safe(processes, tmp_path, prefix):
                     "      valve_travel_m: 1.0\n      valve_time_max_s: 600.0\n")
 
     def valve_events() -> list[dict]:
-        return [e for e in map(json.loads, events.read_text().splitlines())
+        return [e for e in read_json_lines(events)
                 if e.get("event") in ("safe", "active")]
 
     check = processes.start("hipwalk_driver", "rig_check", "--port", str(link),

@@ -17,6 +17,9 @@
   <exec_depend>hipwalk_control</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- tune also needs optuna, dask and distributed: pinned in requirements/python.txt
+       (scripts/setup.sh installs them). -->
 
   <test_depend>python3-pytest</test_depend>
 

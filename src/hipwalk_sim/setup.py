@@ -22,6 +22,7 @@ setup(
         "console_scripts": [
             "offline_sim = hipwalk_sim.tools.offline_sim:main",
             "sim_node = hipwalk_sim.ros.sim_node:main",
+            "tune = hipwalk_sim.tools.tune:main",
         ],
     },
 )

@@ -149,6 +149,20 @@ def test_compute_metrics_on_a_synthetic_series():
     assert m["rms_force_error_n"] == pytest.approx(2.0)
     assert m["peak_torque_nm"] == 2.0
     assert m["max_error_rad"] == pytest.approx(0.04, rel=1e-3)
+    assert m["torque_saturated_share"] == 0.0     # no limit given: none
+
+
+@pytest.mark.parametrize("limit_nm, share", [(2.0, 0.5), (1.0, 1.0), (2.5, 0.0)])
+def test_the_saturated_share_counts_settled_samples_at_the_torque_limit(limit_nm, share):
+    # Torque 1 N m before t = 3 s, -2 N m after; settled from 2 s: half the settled samples at 2.
+    dt = 1e-3
+    t = np.arange(0.0, 4.0, dt)
+    zeros = np.zeros_like(t)
+    series = dict(t=t, theta1d=-0.3 * np.sin(math.pi * t), error=zeros,
+                  torque=np.where(t >= 3.0 - dt / 2, -2.0, 1.0), s_traj=zeros, s_force=zeros,
+                  force_desired=zeros, force_measured=zeros, knee_contact=zeros)
+    m = mt.compute_metrics(series, 2.0 - dt / 2, 0.5, 0.5, dt, math.pi, torque_limit_nm=limit_nm)
+    assert m["torque_saturated_share"] == pytest.approx(share)
 
 
 def test_metrics_of_a_series_with_missing_samples_use_its_sample_times():

@@ -160,7 +160,7 @@ class RunRecord:
         amplitude, omega, shape = gait_peaks(config)
         metrics = compute_metrics(series, settle_s, config.trajectory.boundary_layer_radps,
                                   config.force.boundary_layer_n, config.control.period_s,
-                                  omega, amplitude, shape)
+                                  omega, amplitude, shape, config.limits.hip_torque_nm)
         metrics["samples"] = float(series["t"].size)
         return metrics
 
@@ -226,7 +226,7 @@ class RunningRecord:
         amplitude, omega, shape = gait_peaks(config)
         return TrackingMetrics(self._settle_s, config.trajectory.boundary_layer_radps,
                                config.force.boundary_layer_n, self.period_s, omega, amplitude,
-                               shape)
+                               shape, config.limits.hip_torque_nm)
 
     def pending_samples(self, leg: str) -> int:
         """Sample indices held for ``leg`` (at most about two blocks)."""

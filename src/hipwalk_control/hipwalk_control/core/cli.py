@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import argparse
 import signal
-from typing import NoReturn
+from pathlib import Path
+from typing import Any, NoReturn
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -27,3 +28,38 @@ def interrupt_on_stop_signals() -> None:
     """
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.default_int_handler)
+
+
+def set_overrides(items: list[str], controller: str | None = None) -> dict[str, Any]:
+    """The ``--set SECTION.KEY=VALUE`` arguments as dotted keys to values (parsed as YAML),
+    and a ``--controller`` (``trajectory.controller``, winning over ``--set``) if given.
+
+    Raises
+    ------
+    ValueError
+        One line naming the item that does not parse.
+    """
+    import yaml
+
+    overrides: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--set expects SECTION.KEY=VALUE, got {item!r}")
+        try:
+            overrides[key.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ValueError(f"--set {key.strip()}: cannot parse value {text!r}") from None
+    if controller is not None:
+        overrides["trajectory.controller"] = controller
+    return overrides
+
+
+def output_folder(path: str) -> Path:
+    """``path`` as a folder that exists (created with its parents), or ValueError (one line)."""
+    folder = Path(path)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"cannot create output folder {folder}: {exc.strerror}") from None
+    return folder

@@ -244,7 +244,8 @@ def prepare(cfg: Config, gait: Gait | str | None, duration_s: float, settle_s: f
                                 kernel_params(sim)),
                     traj, force_params(cfg), kernel_params(cfg.sensors),
                     metric_params(settle_s, cfg.trajectory.boundary_layer_radps,
-                                  cfg.force.boundary_layer_n),
+                                  cfg.force.boundary_layer_n,
+                                  torque_limit_nm=cfg.limits.hip_torque_nm),
                     options)
 
 

@@ -29,6 +29,9 @@ a recorded graph run's the measured one):
     up to a factor) the one of the two samples where it is smaller. The
     negative peak is the leg swung back, knee locked on its stop
     (docs/MODEL.md §7).
+``torque_saturated_share``
+    Share of the samples whose commanded |hip torque| is at the torque limit
+    (``limits.hip_torque_nm``; 0 where no limit is given).
 ``knee_impacts``, ``knee_impacts_after_settle``
     Impacts of the knee on its stop (:func:`knee_impact`), over the whole run
     and from the settling time on.
@@ -50,7 +53,7 @@ from hipwalk_control.core.kernel import kernel
 METRIC_NAMES = (
     "rms_error_rad", "max_error_rad", "rms_force_error_n", "peak_torque_nm",
     "t_reach_traj_s", "t_reach_force_s", "error_pos_peak_rad", "error_neg_peak_rad",
-    "knee_impacts", "knee_impacts_after_settle", "failed", "t_end_s",
+    "knee_impacts", "knee_impacts_after_settle", "failed", "t_end_s", "torque_saturated_share",
 )
 N_METRICS = len(METRIC_NAMES)
 
@@ -70,20 +73,23 @@ class MetricParams(NamedTuple):
     traj_phi: float         # trajectory SMC boundary layer, rad/s
     force_phi: float        # force SMC boundary layer, N
     knee_min_free_s: float  # KNEE_MIN_FREE_S, s
+    torque_limit_nm: float  # |tau| at which the command saturates, N m (inf: none)
 
 
 def metric_params(settle_s: float, traj_phi: float, force_phi: float,
-                  knee_min_free_s: float = KNEE_MIN_FREE_S) -> MetricParams:
+                  knee_min_free_s: float = KNEE_MIN_FREE_S,
+                  torque_limit_nm: float = math.inf) -> MetricParams:
     """:class:`MetricParams` with every field a float (one compiled type)."""
     return MetricParams(float(settle_s), float(traj_phi), float(force_phi),
-                        float(knee_min_free_s))
+                        float(knee_min_free_s), float(torque_limit_nm))
 
 
 # The accumulator: one float64 array, these slots.
 (_SAMPLES, _N_SETTLED, _SUM_E2, _MAX_E, _SUM_F2, _PEAK_TAU, _REACH_TRAJ, _OUT_TRAJ,
  _REACH_FORCE, _OUT_FORCE, _POS_SUM, _POS_N, _NEG_SUM, _NEG_N, _IMPACTS, _IMPACTS_SETTLED,
- _PREV_T, _PREV_PEAK, _PREV_ERR, _PREV_TH1D, _PREV_CONTACT, _FREE_SINCE) = range(22)
-ACCUMULATOR_SIZE = 22
+ _PREV_T, _PREV_PEAK, _PREV_ERR, _PREV_TH1D, _PREV_CONTACT, _FREE_SINCE,
+ _SATURATED) = range(23)
+ACCUMULATOR_SIZE = 23
 
 
 @kernel
@@ -200,6 +206,9 @@ def accumulate(acc, t_s: float, theta1d_rad: float, peak: float, error_rad: floa
         acc[_SUM_F2] += df * df
         if abs(torque_nm) > acc[_PEAK_TAU]:
             acc[_PEAK_TAU] = abs(torque_nm)
+        # The controller clips to the limit exactly; the margin absorbs rounding.
+        if abs(torque_nm) >= params.torque_limit_nm * (1.0 - 1e-9):
+            acc[_SATURATED] += 1.0
     if knee_impact(acc, t_s, contact, params.knee_min_free_s):
         acc[_IMPACTS] += 1.0
         if settled:
@@ -254,9 +263,11 @@ def metrics_result(acc, failed: float, t_end_s: float, out) -> None:
     out[9] = acc[_IMPACTS_SETTLED]
     out[10] = failed
     out[11] = t_end_s
+    out[12] = acc[_SATURATED] / n if n > 0.0 else nan
     if failed != 0.0:
         for i in range(8):
             out[i] = nan
+        out[12] = nan
 
 
 @kernel
@@ -331,12 +342,15 @@ class TrackingMetrics:
         Gait amplitude, rad (only read with ``shape``).
     shape : ndarray, optional
         The gait's shape (``gaits.gait_kernel_args``); None or empty for the sine.
+    torque_limit_nm : float
+        The hip torque limit, N m (``limits.hip_torque_nm``; inf: none).
     """
 
     def __init__(self, settle_s: float, traj_phi: float, force_phi: float, period_s: float,
                  omega_radps: float, amplitude_rad: float = 1.0,
-                 shape: np.ndarray | None = None) -> None:
-        self._params = metric_params(settle_s, traj_phi, force_phi)
+                 shape: np.ndarray | None = None, torque_limit_nm: float = math.inf) -> None:
+        self._params = metric_params(settle_s, traj_phi, force_phi,
+                                     torque_limit_nm=torque_limit_nm)
         self._period_s = float(period_s)
         self._gait = (float(amplitude_rad), float(omega_radps),
                       _EMPTY_SHAPE if shape is None else np.ascontiguousarray(shape, dtype=float))
@@ -377,7 +391,8 @@ class TrackingMetrics:
 
 def compute_metrics(series: dict, settle_s: float, traj_phi: float, force_phi: float,
                     period_s: float, omega_radps: float, amplitude_rad: float = 1.0,
-                    shape: np.ndarray | None = None) -> dict[str, float]:
+                    shape: np.ndarray | None = None, torque_limit_nm: float = math.inf
+                    ) -> dict[str, float]:
     """The metrics of :data:`METRIC_NAMES` from a recorded time series.
 
     Parameters
@@ -394,6 +409,8 @@ def compute_metrics(series: dict, settle_s: float, traj_phi: float, force_phi: f
     omega_radps, amplitude_rad, shape
         The gait (rad/s, rad, shape array or None for the sine), for the
         peaks of theta1d (:func:`peak_indicator`).
+    torque_limit_nm : float
+        The hip torque limit, N m (inf: none, the saturated share is 0).
 
     Returns
     -------
@@ -404,4 +421,4 @@ def compute_metrics(series: dict, settle_s: float, traj_phi: float, force_phi: f
         samples (a recorded graph run) gets the right times.
     """
     return TrackingMetrics(settle_s, traj_phi, force_phi, period_s, omega_radps,
-                           amplitude_rad, shape).add(series).result()
+                           amplitude_rad, shape, torque_limit_nm).add(series).result()

@@ -32,7 +32,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from hipwalk_control.core import cli
 from hipwalk_control.core.config import load_config
@@ -80,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
                    default=["stroll", "average", "brisk"],
                    help="gaits of --study (default: the paper's three)")
     p.add_argument("--config-dir", default=None, help="folder of the YAML files")
+    p.add_argument("--params-file", action="append", default=[], metavar="FILE",
+                   help="a ROS parameters file merged over the YAML files, e.g. what tune "
+                        "or calibrate wrote (repeatable; later files win; --set wins over all)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a YAML parameter, e.g. --set sensors.adc_bits=12 "
                         "(repeatable; the value is parsed as YAML)")
@@ -236,11 +238,10 @@ def main(argv: list[str] | None = None) -> int:
                      "not with --no-knee-stop")
     out = None
     if args.out is not None:
-        out = Path(args.out)
         try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            return _fail(f"cannot create output folder {out}: {exc.strerror}")
+            out = cli.output_folder(args.out)
+        except ValueError as exc:
+            return _fail(str(exc))
 
     # Imported here: compiling the kernels is not needed for --help or bad input.
     from hipwalk_control.core.gaits import gait_range
@@ -249,19 +250,16 @@ def main(argv: list[str] | None = None) -> int:
     from hipwalk_sim.core import draws as dr
     from hipwalk_sim.core.metrics import METRIC_NAMES
 
-    overrides = {}
-    for item in args.set:
-        key, sep, text = item.partition("=")
-        if not sep or not key.strip():
-            return _fail(f"--set expects SECTION.KEY=VALUE, got {item!r}")
-        try:
-            overrides[key.strip()] = yaml.safe_load(text)
-        except yaml.YAMLError:
-            return _fail(f"--set {key.strip()}: cannot parse value {text!r}")
-    if args.controller is not None:
-        overrides["trajectory.controller"] = args.controller
     try:
-        cfg = load_config(config_dir(args.config_dir), overrides=overrides)
+        overrides = cli.set_overrides(args.set, args.controller)
+    except ValueError as exc:
+        return _fail(str(exc))
+    for path in args.params_file:
+        if not Path(path).is_file():
+            return _fail(f"--params-file {path}: no such file")
+    try:
+        cfg = load_config(config_dir(args.config_dir), overrides=overrides,
+                          extra_files=args.params_file)
         gait = cl.resolve_gait(cfg, args.gait, args.omega, args.amplitude)
         check_working_range(cfg.actuator, *gait_range(gait))
     except (ConfigError, ValueError, OSError) as exc:
