@@ -361,6 +361,9 @@ SECTIONS: dict[str, type] = {
 CONFIG_FILES = ("robot.yaml", "actuator.yaml", "gains.yaml", "gaits.yaml", "sim.yaml")
 #: The Arduino driver's file (hipwalk_driver.core.calibration); the sim reads its watchdog too.
 DRIVER_FILE = "driver.yaml"
+#: The search space and objective of gain tuning (hipwalk_sim.core.tuning.load_space): the
+#: one YAML file of the folder that is not a parameters file.
+TUNE_SPACE_FILE = "tune.yaml"
 
 
 def build_section(cls: type, values: Mapping[str, Any], section: str,

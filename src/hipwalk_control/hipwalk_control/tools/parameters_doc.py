@@ -20,7 +20,7 @@ from hipwalk_control.core import cli
 from hipwalk_control.core.config import read_schema
 from hipwalk_control.ros.config_location import config_dir
 from hipwalk_control.core.param_schema import EACH_GAIT, EACH_LEG, NO_DEFAULT, SCHEMA_FILE, FieldSpec
-from hipwalk_control.core.params import CONFIG_FILES, ConfigError, load_sections
+from hipwalk_control.core.params import CONFIG_FILES, TUNE_SPACE_FILE, ConfigError, load_sections
 
 #: The command that regenerates the committed reference (from the repository's top folder).
 REGENERATE = ("python -m hipwalk_control.tools.parameters_doc "
@@ -66,9 +66,9 @@ def _shipped_node(sections: Mapping[str, Any], section: str) -> Mapping[str, Any
 
 def _value_files(directory: Path) -> list[Path]:
     """The value files of the folder: params.CONFIG_FILES, then every other YAML file
-    (driver.yaml, calibrate.yaml) but the schema."""
+    (driver.yaml, calibrate.yaml) but the schema and tune's search space."""
     others = sorted(p.name for p in directory.glob("*.yaml")
-                    if p.name not in CONFIG_FILES and p.name != SCHEMA_FILE)
+                    if p.name not in CONFIG_FILES and p.name not in (SCHEMA_FILE, TUNE_SPACE_FILE))
     return [directory / name for name in (*CONFIG_FILES, *others)]
 
 

@@ -20,10 +20,10 @@ import numpy as np
 import yaml
 
 from hipwalk_control.core.config import load_config
-from hipwalk_control.core.params import CONTROLLERS, Config, ConfigError
+from hipwalk_control.core.params import CONTROLLERS, TUNE_SPACE_FILE, Config, ConfigError
 
 #: The search space file in the configuration folder.
-SPACE_FILE = "tune.yaml"
+SPACE_FILE = TUNE_SPACE_FILE
 
 
 @dataclass(frozen=True)
