@@ -63,3 +63,8 @@ def output_folder(path: str) -> Path:
     except OSError as exc:
         raise ValueError(f"cannot create output folder {folder}: {exc.strerror}") from None
     return folder
+
+
+def first_line(exc: BaseException) -> str:
+    """An exception's reason as one line (its first; the type's name if it has no text)."""
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__

@@ -212,6 +212,16 @@ def draw_knee_stops(cfg: Config, n: int, angle_error_rad: float = KNEE_ANGLE_ERR
     }
 
 
+def plant_draws(cfg: Config, n: int, spread: float = 0.2, seed: int | None = None,
+                knee_stops: bool = False) -> dict[str, np.ndarray]:
+    """:func:`draw_parameters`, and with ``knee_stops`` :func:`draw_knee_stops` (its
+    defaults) on the same seed: the draws of the study, ``offline_sim --draws`` and ``tune``."""
+    draws = draw_parameters(cfg, n, spread, seed)
+    if knee_stops:
+        draws.update(draw_knee_stops(cfg, n, seed=seed))
+    return draws
+
+
 #: The knee-stop draws' own random stream (beside the seed).
 _KNEE_STREAM = 0x4B4E4545
 

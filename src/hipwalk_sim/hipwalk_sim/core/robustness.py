@@ -98,9 +98,7 @@ def run_study(cfg: Config, n_draws: int, spread: float = 0.2,
             raise ValueError(f"unknown controller {name!r}, expected some of {', '.join(CONTROLLERS)}")
     if not gaits or not controllers:
         raise ValueError("the study needs at least one gait and one controller")
-    draws = dr.draw_parameters(cfg, n_draws, spread, seed)
-    if knee_stops:
-        draws.update(dr.draw_knee_stops(cfg, n_draws, seed=seed))
+    draws = dr.plant_draws(cfg, n_draws, spread, seed, knee_stops)
     rms: dict = {}
     summary: dict = {}
     for gait in gaits:

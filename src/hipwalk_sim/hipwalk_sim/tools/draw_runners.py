@@ -19,6 +19,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from hipwalk_control.core.cli import first_line
 from hipwalk_control.core.params import Config
 
 #: Called with the number of draws just finished.
@@ -123,9 +124,8 @@ class DaskRunner:
             try:
                 self.client = Client(scheduler, timeout=f"{connect_timeout_s}s")
             except (OSError, TimeoutError, ValueError) as exc:
-                reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
                 raise RunnerError(f"cannot reach the Dask scheduler at {scheduler} within "
-                                  f"{connect_timeout_s:g} s: {reason}") from None
+                                  f"{connect_timeout_s:g} s: {first_line(exc)}") from None
         else:
             count = int(workers or os.cpu_count() or 1)
             self._cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True,

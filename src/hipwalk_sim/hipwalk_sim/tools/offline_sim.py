@@ -263,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
         gait = cl.resolve_gait(cfg, args.gait, args.omega, args.amplitude)
         check_working_range(cfg.actuator, *gait_range(gait))
     except (ConfigError, ValueError, OSError) as exc:
-        return _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+        return _fail(cli.first_line(exc))
     if args.study:
         from hipwalk_sim.core import robustness
 
@@ -274,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
                                          knee_stops=args.knee_stops,
                                          progress=lambda text: print(text, flush=True))
         except (ConfigError, ValueError) as exc:
-            return _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+            return _fail(cli.first_line(exc))
         print(robustness.markdown_table(study))
         for path in robustness.write_study(study, out, figure=not args.no_figures):
             print(f"wrote {path}")
@@ -292,9 +292,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{'ideal' if args.ideal_sensors else 'ADC + noise'}")
     try:
         if args.draws > 0:
-            draws = dr.draw_parameters(cfg, args.draws, args.spread, args.seed)
-            if args.knee_stops:
-                draws.update(dr.draw_knee_stops(cfg, args.draws, seed=args.seed))
+            draws = dr.plant_draws(cfg, args.draws, args.spread, args.seed, args.knee_stops)
             start = time.perf_counter()
             metrics = dr.run_draws(cfg, draws, **common)
             wall = time.perf_counter() - start
@@ -328,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
         result = cl.run_closed_loop(cfg, **common)
         wall = time.perf_counter() - start
     except (ConfigError, ValueError) as exc:
-        return _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+        return _fail(cli.first_line(exc))
     print(header)
     print(f"simulated {result.options['duration_s']:g} s in {wall:.2f} s wall (incl. compile)")
     print(_format_table([(k, _fmt(v)) for k, v in result.metrics.items()]))

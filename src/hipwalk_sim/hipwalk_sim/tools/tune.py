@@ -95,10 +95,6 @@ def _fail(message: str) -> int:
     return 2
 
 
-def _first_line(exc: BaseException) -> str:
-    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-
-
 def _checked(args) -> str | None:
     """The reason the numeric arguments are refused, or None."""
     if args.draws < 1 or args.trials < 1:
@@ -150,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         space_path = Path(args.space) if args.space else folder / tuning.SPACE_FILE
         dimensions, objective = tuning.load_space(space_path, controller, folder)
     except (ConfigError, ValueError, OSError) as exc:
-        return _fail(_first_line(exc))
+        return _fail(cli.first_line(exc))
 
     from hipwalk_sim.tools import draw_runners
 
@@ -176,24 +172,16 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _draws(cfg, n: int, spread: float, seed: int, knee_stops: bool) -> dict[str, np.ndarray]:
-    from hipwalk_sim.core import draws as dr
-
-    draws = dr.draw_parameters(cfg, n, spread, seed)
-    if knee_stops:
-        draws.update(dr.draw_knee_stops(cfg, n, seed=seed))
-    return draws
-
-
 def run_tuning(base, folder, overrides: dict, args, dimensions, objective, runner) -> dict:
     """The trials, each on the same draws; then both gain sets on fresh draws."""
     import optuna
     from tqdm import tqdm
 
     from hipwalk_sim.core import tuning
+    from hipwalk_sim.core.draws import plant_draws
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    draws = _draws(base, args.draws, args.spread, args.seed, args.knee_stops)
+    draws = plant_draws(base, args.draws, args.spread, args.seed, args.knee_stops)
     options = dict(gait=args.gait, duration_s=args.duration, settle_s=args.settle,
                    seed=args.seed)
     start_values = tuning.current_values(base, dimensions)
@@ -220,7 +208,7 @@ def run_tuning(base, folder, overrides: dict, args, dimensions, objective, runne
         except ConfigError as exc:  # a combination the schema's relations refuse
             study.tell(trial, state=optuna.trial.TrialState.FAIL)
             trials.append({"trial": number, **values, "objective": math.nan,
-                           "refused": _first_line(exc)})
+                           "refused": cli.first_line(exc)})
             bar.update(args.draws)
             continue
         score = tuning.robust_objective(runner.run(cfg, draws, options, bar.update), objective)
@@ -231,7 +219,7 @@ def run_tuning(base, folder, overrides: dict, args, dimensions, objective, runne
     wall_s = time.perf_counter() - started
     best_values = {key: float(value) for key, value in study.best_params.items()}
     tuned = load_config(folder, {**overrides, **best_values}, extra_files=args.params_file)
-    fresh = _draws(base, args.draws, args.spread, args.seed + VALIDATION_SEED_OFFSET,
+    fresh = plant_draws(base, args.draws, args.spread, args.seed + VALIDATION_SEED_OFFSET,
                    args.knee_stops)
     fresh_options = {**options, "seed": args.seed + VALIDATION_SEED_OFFSET}
     validation = {}
