@@ -7,12 +7,15 @@ live switch to the passive gait keeps theta1d continuous.
 """
 from __future__ import annotations
 
+import os
+import signal
+
 import numpy as np
 from rclpy.parameter_client import AsyncParameterClient
 
 from hipwalk_control.core.config import load_config
 from source_tree import CONFIG_DIR
-from hipwalk_msgs.msg import HipTorque
+from hipwalk_msgs.msg import HipSensors, HipTorque
 from hipwalk_sim.core.closed_loop import run_closed_loop
 
 from graph import Recorder, wait_until
@@ -39,43 +42,71 @@ def test_hybrid_controller_on_the_passive_gait_agrees_with_offline(processes, ro
     assert np.max(np.abs(paper.series["torque"][:n] - graph_torque)) > 1e-2
 
 
+#: The live-switch test's run, s, and the latest sample time for the switch, s.
+SWITCH_RUN_S = 5.0
+SWITCH_BY_S = 3.5
+
+
 def test_live_switch_to_the_passive_gait_and_the_hybrid_controller(processes, ros_node):
+    """Switched mid-walk, theta1d stays continuous and follows the passive gait.
+
+    The switch is made with the sim stopped (SIGSTOP; in lockstep the graph then
+    waits for it), so it lands on the sample the test chose whatever the
+    listener's lag on a loaded machine: theta1d continues only if the switch
+    lands inside the passive gait's range (+-0.238 rad; outside it,
+    matching_phase takes its nearest extreme).
+    """
     torque = Recorder(ros_node, HipTorque, "/hip/torque")
+    sensors = Recorder(ros_node, HipSensors, "/hip/sensors")
     processes.start("hipwalk_control", "trajectory_node")
     processes.start("hipwalk_control", "force_node")
     client = AsyncParameterClient(ros_node, "trajectory_controller")
     assert client.wait_for_services(timeout_sec=60.0)
     wait_until(lambda: torque.subscription.get_publisher_count() > 0, 60.0, ros_node.spin_once,
                "trajectory_node")
-    sim = processes.start("hipwalk_sim", "sim_node", "--ros-args", "-p", "duration_s:=3.0",
-                          "-p", "min_sensor_subscribers:=2")
+    sim = processes.start("hipwalk_sim", "sim_node", "--ros-args", "-p",
+                          f"duration_s:={SWITCH_RUN_S}", "-p", "min_sensor_subscribers:=3")
     wait_until(lambda: len(torque.messages) > 1200, 120.0, ros_node.spin_once, "1.2 s of walking")
 
-    def heading_to_zero() -> bool:
-        # theta1d continues only if the switch lands inside the passive gait's range
-        # (+-0.238 rad; outside it, matching_phase takes its nearest extreme): switch
-        # while theta1d falls from a peak towards 0, which leaves half a second.
-        newest = max(torque.messages)
-        if newest - 1 not in torque.messages:
-            return False
-        now, before = (torque.messages[k].theta1_desired_rad for k in (newest, newest - 1))
-        return abs(now) < 0.2 and abs(now) < abs(before)
+    def answered() -> bool:
+        # Every sample the stopped sim published has been answered and heard.
+        return bool(sensors.messages) and max(sensors.messages) in torque.messages
 
-    wait_until(heading_to_zero, 60.0, ros_node.spin_once, "theta1d heading towards 0")
-    for name, value in (("trajectory.controller", "hybrid"), ("gait.name", "passive")):
-        result = set_parameter(ros_node, client, name, value)
-        assert result.successful, result.reason
-    switched_after = max(torque.messages)
+    switched_at = None
+    while switched_at is None:
+        os.kill(sim.pid, signal.SIGSTOP)
+        try:
+            wait_until(answered, 60.0, ros_node.spin_once, "the answer to the sim's last sample")
+            newest = max(sensors.messages)
+            assert newest < SWITCH_BY_S * 1000, "no sample inside the passive gait's range"
+            if abs(torque.messages[newest].theta1_desired_rad) < 0.2:
+                for name, value in (("trajectory.controller", "hybrid"),
+                                    ("gait.name", "passive")):
+                    result = set_parameter(ros_node, client, name, value)
+                    assert result.successful, result.reason
+                switched_at = newest + 1  # the first sample after the switch
+        finally:
+            os.kill(sim.pid, signal.SIGCONT)
+        if switched_at is None:  # let the walk go on a little (50 ms or more)
+            target = max(sensors.messages) + 50
+            wait_until(lambda: max(torque.messages) >= target, 60.0, ros_node.spin_once,
+                       "50 ms more of walking")
+    n = round(SWITCH_RUN_S * 1000)
     wait_until(lambda: sim.poll() is not None, 240.0, ros_node.spin_once, "the sim to finish")
-    wait_until(lambda: len(torque.messages) >= 3000, 60.0, ros_node.spin_once, "the last messages")
-    theta1d = np.array([torque.messages[k].theta1_desired_rad for k in range(3000)])
+    wait_until(lambda: len(torque.messages) >= n, 60.0, ros_node.spin_once, "the last messages")
+    theta1d = np.array([torque.messages[k].theta1_desired_rad for k in range(n)])
+    # Before the switch: the average walk, sample for sample (the offline reference).
+    sine = run_closed_loop(load_config(CONFIG_DIR), "average", duration_s=SWITCH_RUN_S)
+    np.testing.assert_allclose(theta1d[:switched_at], sine.series["theta1d"][:switched_at],
+                               rtol=0, atol=1e-9)
     passive = load_config(CONFIG_DIR).gaits.get("passive")
     # Continuous through the switch: no step beyond either gait's travel in 1 ms (+ 5 %).
     max_rate = max(0.3 * np.pi, 2.0 * passive.amplitude_rad * passive.omega_radps)
     assert np.max(np.abs(np.diff(theta1d))) < max_rate * 1e-3 * 1.05
-    # After the switch the reference is the passive gait's (its range, not +-0.3 rad).
-    after = theta1d[switched_after + 50:]
-    lo, hi = min(after), max(after)
-    assert hi < 0.3 - 0.03 and lo > -0.3 + 0.03
-    errors = np.array([torque.messages[k].theta1_error_rad for k in range(switched_after, 3000)])
+    # After the switch the reference is the passive gait's (its range, not +-0.3 rad),
+    # and no longer the sine: it can fail.
+    after = theta1d[switched_at:]
+    assert np.max(np.abs(after - sine.series["theta1d"][switched_at:n])) > 0.05
+    assert np.max(after) < 0.3 - 0.03 and np.min(after) > -0.3 + 0.03
+    errors = np.array([torque.messages[k].theta1_error_rad for k in range(switched_at, n)])
     assert np.max(np.abs(errors)) < 0.05

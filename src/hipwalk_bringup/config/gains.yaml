@@ -33,8 +33,10 @@
       knee_arrive_radps: 0.5          # hybrid: a knee extending faster than this arrives at L, rad/s
       knee_rest_radps: 1.0            # hybrid: an arrived knee slower than this at L rests there, rad/s
       knee_rest_s: 0.01               # hybrid: resting this long confirms the stop (until then: the paper's law), s
-      impact_horizon_s: 0.04          # hybrid: knee impact predicted within this: track the hip momentum, s
-      reach_rate_per_s: 20.0          # hybrid: extra reaching rate for |s| beyond the layer, 1/s (0: none)
+      impact_horizon_s: 0.05          # hybrid: knee impact predicted within this: track the hip momentum, s
+      locked_lambda_per_s: 15.0       # hybrid: lambda of the momentum form (knee on its stop or about to hit it), 1/s
+      reach_rate_per_s: 5.0           # hybrid: extra reaching rate for |s| beyond the layer, 1/s (0: none)
+      integral_gain_per_s2: 100.0     # hybrid: integral action inside the layer, one torque bias per knee state, 1/s^2 (0: none)
     force:
       # s = P1 A1 - P2 A2 - Pa Ar - beta x' - Fd (eq 30)
       # Inside the layer s' = -(Kv/Phi) s: Kv/Phi = 200 1/s keeps the loop well

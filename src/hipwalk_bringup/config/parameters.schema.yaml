@@ -405,10 +405,22 @@ trajectory:
     description: "hybrid: knee impact predicted within this: track the hip momentum, s",
     validation: {gt_eq<>: [0]},
   }
+  locked_lambda_per_s: {
+    type: double,
+    unit: "1/s",
+    description: "hybrid: lambda of the momentum form (knee on its stop or about to hit it), 1/s",
+    validation: {gt<>: [0]},
+  }
   reach_rate_per_s: {
     type: double,
     unit: "1/s",
     description: "hybrid: extra reaching rate for |s| beyond the layer, 1/s (0: none)",
+    validation: {gt_eq<>: [0]},
+  }
+  integral_gain_per_s2: {
+    type: double,
+    unit: "1/s^2",
+    description: "hybrid: integral action inside the layer, one torque bias per knee state, 1/s^2 (0: none)",
     validation: {gt_eq<>: [0]},
   }
 force:

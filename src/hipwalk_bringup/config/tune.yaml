@@ -9,11 +9,15 @@ objective:
   # The robust objective, rad: the p-th percentile of the RMS theta1 error over the
   # plant draws (a failed draw counts as failure_rms_rad), plus saturation_penalty_rad
   # per unit of the mean share of samples at the hip torque limit beyond
-  # saturation_allowed_share.
+  # saturation_allowed_share, plus valve_saturation_penalty_rad per unit of the mean
+  # share of samples with the valve command at its stroke limit beyond
+  # valve_saturation_allowed_share. Every key is needed.
   rms_percentile: 90.0
   failure_rms_rad: 1.0
   saturation_allowed_share: 0.005
   saturation_penalty_rad: 0.5
+  valve_saturation_allowed_share: 0.005
+  valve_saturation_penalty_rad: 0.5
 space:
   paper:
     trajectory.lambda_per_s: {low: 5.0, high: 80.0, log: true}
@@ -29,5 +33,7 @@ space:
     trajectory.model_error_fraction: {low: 0.0, high: 0.6}
     trajectory.reach_rate_per_s: {low: 0.0, high: 60.0}
     trajectory.impact_horizon_s: {low: 0.01, high: 0.08}
+    trajectory.locked_lambda_per_s: {low: 5.0, high: 80.0, log: true}
+    trajectory.integral_gain_per_s2: {low: 0.0, high: 400.0}
     force.kv_npers: {low: 500.0, high: 10000.0, log: true}
     force.boundary_layer_n: {low: 5.0, high: 60.0, log: true}

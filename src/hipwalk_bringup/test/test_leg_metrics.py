@@ -31,7 +31,7 @@ def _messages(sequence: int, stamp_ns: int, error: float):
                              theta1_error_rad=error, hip_torque_nm=1.0, s_radps=0.0,
                              theta2_rad=-0.3)
     force = SimpleNamespace(header=header, sequence=sequence, force_desired_n=5.0,
-                            force_measured_n=4.0, s_n=0.0)
+                            force_measured_n=4.0, s_n=0.0, valve_saturated=False)
     return torque, force
 
 

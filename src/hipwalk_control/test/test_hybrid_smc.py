@@ -22,9 +22,10 @@ from hipwalk_control.core.cascade import (TRAJECTORY_STATE_SIZE, GaitArgs, Senso
                                           TrajectoryParams, new_trajectory_state, trajectory_step)
 from hipwalk_control.core.estimator import ESTIMATOR_STATE_SIZE
 from hipwalk_control.core.kernel import rk4_integrator
-from hipwalk_control.core.hybrid_smc import (HYBRID_CONTROLLER, HYBRID_STATE_SIZE, PAPER_CONTROLLER,
-                                        hybrid_smc, impact_weight, knee_on_stop,
-                                        knee_stop_evidence, locked_knee_model, locked_rate)
+from hipwalk_control.core.hybrid_smc import (_BIAS_FREE, _BIAS_LOCKED, HYBRID_CONTROLLER,
+                                             HYBRID_STATE_SIZE, PAPER_CONTROLLER, hybrid_smc,
+                                             impact_weight, knee_on_stop, knee_stop_evidence,
+                                             locked_knee_model, locked_rate)
 from hipwalk_control.core.trajectory_smc import trajectory_smc_law
 
 
@@ -311,7 +312,9 @@ def test_hip_momentum_is_continuous_through_a_knee_impact(cfg, rk):
 
 # --- the law -----------------------------------------------------------------------
 
-def test_free_knee_far_from_the_stop_is_the_papers_law(cfg, gk, rk):
+def test_free_knee_far_from_the_stop_is_the_papers_law(cfg, rk):
+    """Term for term, but for the learnt bias (here none: the integral action is off)."""
+    gk = P.kernel_params(P.replace(cfg.trajectory, integral_gain_per_s2=0.0))
     state = confirmed_state(gk, rk, cfg.robot.knee_stop_angle_rad)
     rng = np.random.default_rng(3)
     for _ in range(50):
@@ -334,12 +337,53 @@ def test_locked_mode_uses_the_rigid_leg_and_the_momentum(cfg, gk, rk):
     m, _, g1 = locked_knee_model(th1, dth1, rk, ld.PHYSICAL_MODEL)
     g1 = ld.gravity_vector(th1, th2, rk, ld.PHYSICAL_MODEL)[0]
     e = th1 - th1d
-    s_expected = dth1 - (dth1d - g.lambda_per_s * e)   # theta2' = 0: nu = theta1'
-    tau_hat = g.mass_factor * m * (ddth1d - g.lambda_per_s * (dth1 - dth1d)) + g.gravity_factor * g1
+    s_expected = dth1 - (dth1d - g.locked_lambda_per_s * e)   # theta2' = 0: nu = theta1'
+    tau_hat = (g.mass_factor * m * (ddth1d - g.locked_lambda_per_s * (dth1 - dth1d))
+               + g.gravity_factor * g1)
     assert state[0] == 1.0
     assert s == pytest.approx(s_expected, rel=1e-9)
     assert gain == pytest.approx(g.model_error_fraction * abs(tau_hat) + g.eta_nm, rel=1e-9)
     assert torque == pytest.approx(tau_hat - gain * s / g.boundary_layer_radps, rel=1e-9)
+    # The first sample on the stop: nothing learnt yet; now the locked bias only.
+    assert state[_BIAS_FREE] == 0.0
+    assert state[_BIAS_LOCKED] == pytest.approx(
+        g.integral_gain_per_s2 * g.mass_factor * m * s * DT_S, rel=1e-9)
+
+
+@pytest.mark.parametrize("integral_gain_per_s2", [0.0, 60.0])
+def test_integral_action_removes_the_steady_error_of_a_model_error(cfg, rk,
+                                                                   integral_gain_per_s2):
+    """The leg on its stop held at theta1d, the controller's gravity 10 % low (eq 28).
+
+    Without integral action the error settles where the layer's proportional term
+    makes up the gravity the model misses: Phi K e lambda = -(1 - f_G) G1, so
+    e = -(1 - f_G) G1 Phi / (K lambda), K = f |tau^| + eta. With it the error
+    goes to zero and the locked bias becomes that missing torque, -(1 - f_G) G1.
+    """
+    g = P.replace(cfg.trajectory, integral_gain_per_s2=integral_gain_per_s2, mass_factor=1.0,
+                  coriolis_factor=1.0, gravity_factor=0.9)
+    gk = P.kernel_params(g)
+    state = confirmed_state(gk, rk, cfg.robot.knee_stop_angle_rad)
+    m_locked = locked_knee_model(0.0, 0.0, rk, ld.PHYSICAL_MODEL)[0]
+    theta1d = 0.15
+    th1, dth1 = theta1d, 0.0
+    for _ in range(round(6.0 / DT_S)):  # the rigid leg, exact plant, semi-implicit Euler
+        torque = hybrid_smc(theta1d, 0.0, 0.0, th1, dth1, 0.0, 0.0, DT_S, gk, rk, state)[0]
+        g1 = ld.gravity_vector(th1, 0.0, rk, ld.PHYSICAL_MODEL)[0]
+        dth1 += DT_S * (torque - g1) / m_locked
+        th1 += DT_S * dth1
+    g1 = ld.gravity_vector(theta1d, 0.0, rk, ld.PHYSICAL_MODEL)[0]
+    missing_nm = -(1.0 - g.gravity_factor) * g1
+    error = th1 - theta1d
+    if integral_gain_per_s2 == 0.0:
+        gain = g.model_error_fraction * abs(g.gravity_factor * g1) + g.eta_nm
+        assert error == pytest.approx(
+            missing_nm * g.boundary_layer_radps / (gain * g.locked_lambda_per_s), rel=0.02)
+        assert abs(error) > 1e-3
+    else:
+        assert abs(error) < 1e-6
+        assert state[_BIAS_LOCKED] == pytest.approx(missing_nm, rel=1e-4)
+        assert state[_BIAS_FREE] == 0.0  # learnt in its own knee state only
 
 
 def test_transition_through_the_impact_is_continuous(cfg, gk, rk):
@@ -351,7 +395,8 @@ def test_transition_through_the_impact_is_continuous(cfg, gk, rk):
     m11, m12, _ = ld.mass_matrix(0.0, 0.0, rk, ld.PHYSICAL_MODEL)
     state = confirmed_state(gk, rk)  # the stop was seen in an earlier stride
     outputs = []
-    for k in range(45, 0, -1):  # the last 45 ms before the impact (the horizon is 40 ms)
+    n_before = round(gk.impact_horizon_s / dt) + 5
+    for k in range(n_before, 0, -1):  # from 5 ms before the horizon to the impact
         th2 = -k * dt * dth2
         outputs.append(hybrid_smc(th1d, dth1d, ddth1d, th1, dth1, th2, dth2, DT_S, gk, rk, state)[:2])
     before = outputs[-1]
@@ -369,7 +414,7 @@ def test_transition_through_the_impact_is_continuous(cfg, gk, rk):
     assert abs(after[0] - before[0]) < 0.1                 # N m, versus several N m of K and reach
     # Far from the impact the law is still the free one (weight 0).
     assert outputs[0] == pytest.approx(trajectory_smc_law(
-        th1d, dth1d, ddth1d, th1, dth1, -45 * dt * dth2, dth2, gk, rk)[:2])
+        th1d, dth1d, ddth1d, th1, dth1, -n_before * dt * dth2, dth2, gk, rk)[:2])
 
 
 def test_hybrid_needs_its_state(gk, rk):

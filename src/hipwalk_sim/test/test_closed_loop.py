@@ -165,6 +165,21 @@ def test_the_saturated_share_counts_settled_samples_at_the_torque_limit(limit_nm
     assert m["torque_saturated_share"] == pytest.approx(share)
 
 
+def test_the_valve_saturated_share_counts_settled_samples_at_the_valve_limit():
+    # The valve at its stroke limit from 1.5 to 3.5 s; settled from 2 s: 1.5 s of the 2 s.
+    dt = 1e-3
+    t = np.arange(0.0, 4.0, dt)
+    zeros = np.zeros_like(t)
+    series = dict(t=t, theta1d=-0.3 * np.sin(math.pi * t), error=zeros, torque=zeros,
+                  s_traj=zeros, s_force=zeros, force_desired=zeros, force_measured=zeros,
+                  knee_contact=zeros)
+    assert mt.compute_metrics(series, 2.0 - dt / 2, 0.5, 0.5, dt, math.pi)[
+        "valve_saturated_share"] == 0.0             # no such column: none
+    series["valve_saturated"] = ((t >= 1.5 - dt / 2) & (t < 3.5 - dt / 2)).astype(float)
+    m = mt.compute_metrics(series, 2.0 - dt / 2, 0.5, 0.5, dt, math.pi)
+    assert m["valve_saturated_share"] == pytest.approx(0.75)
+
+
 def test_metrics_of_a_series_with_missing_samples_use_its_sample_times():
     # A recorded graph run may lack samples: times come from t, not from the index.
     dt = 1e-3

@@ -3,8 +3,9 @@
 On the brisk walk the hybrid controller's RMS theta1 error after settling is
 at most half the paper controller's, and no worse on stroll and average
 (same plant, same seed). Short runs: 6 s, 2 s settling. Measured here (seed
-1): stroll 0.0059 -> 0.0037, average 0.0045 -> 0.0031, brisk 0.118 -> 0.010
-rad; passive gait 0.029 -> 0.0069 rad. And a contact model that is wrong
+1): stroll 0.0059 -> 0.0033, average 0.0045 -> 0.0031, brisk 0.118 -> 0.0070
+rad; passive gait 0.029 -> 0.0069 rad. The brisk walk's goal over 10 s: at
+most 0.008 rad with at most 0.5 % of the samples at the torque limit. And a contact model that is wrong
 must not cost: with the plant's knee stop off its calibration by +-0.02 rad,
 soft or stiff, or missing, the hybrid is no worse than the paper's law
 (10 s runs, the six cells of docs/MODEL.md §9 and their knee-stop corners).
@@ -39,8 +40,18 @@ def test_hybrid_halves_the_brisk_error(results):
     paper, hybrid = results["brisk", "paper"], results["brisk", "hybrid"]
     assert paper["rms_error_rad"] > 0.08           # the paper's finding: brisk fails
     assert hybrid["rms_error_rad"] <= 0.5 * paper["rms_error_rad"]
-    assert hybrid["rms_error_rad"] < 0.02          # measured 0.010
+    assert hybrid["rms_error_rad"] < 0.02          # measured 0.0070
     assert hybrid["failed"] == 0.0
+
+
+def test_brisk_with_the_stop_meets_its_target_within_the_torque_limit():
+    """The brisk walk's goal (docs/MODEL.md §9): RMS <= 0.008 rad over 10 s (2 s settling),
+    with the torque at its limit on at most 0.5 % of the samples."""
+    cfg = load_config(CONFIG_DIR, overrides={"trajectory.controller": "hybrid"})
+    m = run_closed_loop(cfg, "brisk", duration_s=10.0, settle_s=SETTLE_S).metrics
+    assert m["knee_impacts_after_settle"] >= 7     # the stop is hit every stride
+    assert m["rms_error_rad"] <= 0.008             # measured 0.0068
+    assert m["torque_saturated_share"] <= 0.005    # measured 0
 
 
 @pytest.mark.parametrize("gait", ("stroll", "average"))

@@ -42,13 +42,34 @@ def test_the_shipped_space_loads_for_both_controllers():
 ])
 def test_a_bad_search_space_is_one_line_and_exit_2(tmp_path, capsys, entry, words):
     space = tmp_path / "space.yaml"
-    space.write_text(yaml.safe_dump({"space": {"paper": entry}}))
+    space.write_text(yaml.safe_dump({"objective": shipped_objective(), "space": {"paper": entry}}))
     with pytest.raises(ConfigError, match="space.paper"):
         tuning.load_space(space, "paper", CONFIG_DIR)
     status = tune.main([*SHORT, "--in-process", "--space", str(space), "--out", str(tmp_path)])
     error = capsys.readouterr().err
     assert status == 2
     assert error.count("\n") == 1 and error.startswith("tune: error: ") and words in error, error
+
+
+def shipped_objective() -> dict:
+    return yaml.safe_load((CONFIG_DIR / tuning.SPACE_FILE).read_text())["objective"]
+
+
+@pytest.mark.parametrize("change", ["drop", "unknown"])
+def test_the_objective_needs_every_key_and_no_other(tmp_path, capsys, change):
+    """config/tune.yaml is the objective's one home: a file of that shape gives all of it."""
+    objective = shipped_objective()
+    if change == "drop":
+        del objective["valve_saturation_penalty_rad"]
+    else:
+        objective["cost_per_joule"] = 1.0
+    space = tmp_path / "space.yaml"
+    space.write_text(yaml.safe_dump({"objective": objective, "space": {
+        "paper": {"trajectory.lambda_per_s": {"low": 10.0, "high": 30.0}}}}))
+    status = tune.main([*SHORT, "--in-process", "--space", str(space), "--out", str(tmp_path)])
+    error = capsys.readouterr().err
+    assert status == 2
+    assert error.count("\n") == 1 and "objective needs exactly" in error, error
 
 
 def test_an_unreachable_scheduler_is_one_line_and_exit_2(tmp_path, capsys):
@@ -61,16 +82,25 @@ def test_an_unreachable_scheduler_is_one_line_and_exit_2(tmp_path, capsys):
 
 def test_the_objective_is_the_percentile_plus_the_saturation_beyond_the_allowed_share():
     objective = tuning.Objective(rms_percentile=50.0, failure_rms_rad=1.0,
-                                 saturation_allowed_share=0.01, saturation_penalty_rad=2.0)
+                                 saturation_allowed_share=0.01, saturation_penalty_rad=2.0,
+                                 valve_saturation_allowed_share=0.1,
+                                 valve_saturation_penalty_rad=3.0)
     metrics = {"rms_error_rad": np.array([0.01, 0.02, 0.03, np.nan]),
                "failed": np.array([0.0, 0.0, 0.0, 1.0]),
-               "torque_saturated_share": np.array([0.0, 0.02, 0.02, np.nan])}
+               "torque_saturated_share": np.array([0.0, 0.02, 0.02, np.nan]),
+               "valve_saturated_share": np.array([0.2, 0.0, 0.4, np.nan])}
     score = tuning.robust_objective(metrics, objective)
-    # Median of (0.01, 0.02, 0.03, 1.0) = 0.025; mean share (0 + 0.02 + 0.02 + 1) / 4 = 0.26.
+    # Median of (0.01, 0.02, 0.03, 1.0) = 0.025; mean torque share (0 + 0.02 + 0.02 + 1) / 4
+    # = 0.26; mean valve share (0.2 + 0 + 0.4 + 1) / 4 = 0.4.
     assert score["percentile_rms_rad"] == pytest.approx(0.025)
     assert score["saturated_share"] == pytest.approx(0.26)
-    assert score["objective"] == pytest.approx(0.025 + 2.0 * (0.26 - 0.01))
+    assert score["valve_saturated_share"] == pytest.approx(0.4)
+    assert score["objective"] == pytest.approx(0.025 + 2.0 * (0.26 - 0.01) + 3.0 * (0.4 - 0.1))
     assert score["failures"] == 1.0 and score["max_rms_rad"] == 1.0
+    # Within both allowed shares the objective is the percentile alone.
+    calm = {**metrics, "failed": np.zeros(4), "rms_error_rad": np.array([0.01, 0.02, 0.03, 0.04]),
+            "torque_saturated_share": np.zeros(4), "valve_saturated_share": np.full(4, 0.1)}
+    assert tuning.robust_objective(calm, objective)["objective"] == pytest.approx(0.025)
 
 
 @pytest.fixture(scope="module")
@@ -101,7 +131,7 @@ def _narrow_space(tmp_path):
     # Two gains, from a deliberately slow start (lambda 5 1/s at the edge, against the
     # shipped 20): nearly every candidate is better, so five trials must find one.
     space = tmp_path / "space.yaml"
-    space.write_text(yaml.safe_dump({"space": {"paper": {
+    space.write_text(yaml.safe_dump({"objective": shipped_objective(), "space": {"paper": {
         "trajectory.lambda_per_s": {"low": 5.0, "high": 40.0, "log": True},
         "trajectory.eta_nm": {"low": 0.4, "high": 1.6}}}}))
     return ["--space", str(space), "--set", "trajectory.lambda_per_s=5.0"]

@@ -66,9 +66,9 @@ def _torque_values(msg: Any) -> tuple[float, float, float, float]:
     return (msg.theta1_desired_rad, msg.theta1_error_rad, msg.hip_torque_nm, msg.s_radps)
 
 
-def _force_values(msg: Any) -> tuple[float, float, float]:
-    """force_desired, force_measured, s_force of a ``hipwalk_msgs/ForceState``."""
-    return (msg.force_desired_n, msg.force_measured_n, msg.s_n)
+def _force_values(msg: Any) -> tuple[float, float, float, float]:
+    """force_desired, force_measured, s_force, valve_saturated of a ``hipwalk_msgs/ForceState``."""
+    return (msg.force_desired_n, msg.force_measured_n, msg.s_n, float(msg.valve_saturated))
 
 
 class SampleIndex:
@@ -105,12 +105,13 @@ class LegRecord:
         """
         index = sorted(k for k in set(self.torque) & set(self.force) if k < below)
         torque = np.array([self.torque[k] for k in index]).reshape(-1, 4)
-        force = np.array([self.force[k] for k in index]).reshape(-1, 3)
+        force = np.array([self.force[k] for k in index]).reshape(-1, 4)
         knee = np.array([self.knee.get(k, math.nan) for k in index])
         return {"sequence": np.array(index), "t": np.array(index, dtype=float) * period_s,
                 "theta1d": torque[:, 0], "error": torque[:, 1], "torque": torque[:, 2],
                 "s_traj": torque[:, 3], "force_desired": force[:, 0],
-                "force_measured": force[:, 1], "s_force": force[:, 2], "theta2": knee}
+                "force_measured": force[:, 1], "s_force": force[:, 2],
+                "valve_saturated": force[:, 3], "theta2": knee}
 
 
 class RunRecord:

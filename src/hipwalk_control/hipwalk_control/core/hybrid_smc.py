@@ -73,11 +73,16 @@ factors of eqs 26-28 applied to whichever model is used):
 * **Locked mode** (knee on its stop): the locked-knee single-link model
   (:func:`locked_knee_model`: the leg as one rigid body about the hip,
   inertia M11 and gravity G1 with theta2 at the stop, Table 1) in momentum
-  form: s = nu - th1r', and the rate feedback of th1r'' on nu too,
-  tau^ = M^11 (th1d'' - lambda (nu - th1d')) + G^1. nu is continuous at the
+  form: s = nu - th1d' + lambda_L e, and the rate feedback of th1r'' on nu
+  too, tau^ = M^11 (th1d'' - lambda_L (nu - th1d')) + G^1, with its own
+  slope lambda_L = ``locked_lambda_per_s``. nu is continuous at the
   impact, and the observers' transients in th1' and th2' right after it
-  cancel in nu (the same linear observer on both angles).
-* **Free mode**: the paper's law unchanged (reduced model, s = th1' - th1r').
+  cancel in nu (the same linear observer on both angles). lambda_L is
+  lower than lambda (15 against 20 1/s): the torque that removes nu's
+  error before the brisk walk's impact is M11 lambda_L (nu - th1d'), about
+  5 N m at lambda, which with K put the command at its 6 N m limit.
+* **Free mode**: the paper's law (reduced model, s = th1' - th1r'), less the
+  free knee's bias (integral action, below).
 * **Impact-aware transition**: while the knee extends towards the stop
   (th2' > 0) and the predicted impact time (stop - th2)/th2' is below
   ``impact_horizon_s``, s and tau^ are blended from the free towards the
@@ -88,10 +93,26 @@ factors of eqs 26-28 applied to whichever model is used):
 * **Switched reaching** (``reach_rate_per_s``, k; once the stop is
   confirmed): outside the boundary layer the torque gets an extra
   -k M^ (s - Phi sat(s/Phi)), a reaching law s' = -k s for the part of s
-  beyond the layer (M^ the blended model inertia). Inside the layer the law is the paper's. What is left of an
-  impact is removed in about 1/k = 50 ms instead of at the pace of K.
-  k = 20 1/s keeps a factor two from the ~45 1/s where the average walk
-  starts to oscillate (pneumatic lag).
+  beyond the layer (M^ the blended model inertia). What is left of an
+  impact (the first ones, before the stop is confirmed, leave 0.2 rad) is
+  removed at rate k on top of K. k = 5 1/s: more recovers the first
+  strides faster but adds to the torque at each impact (10 1/s: 0.4 % of
+  the brisk walk's samples at the limit).
+* **Integral action, one bias per knee state** (``integral_gain_per_s2``,
+  k_I; once the stop is confirmed): inside the layer the law is
+  proportional in s (gain K/Phi), so a model error d that repeats (the
+  gravity and mass factors of eqs 26-28, friction) leaves s = Phi d / K and
+  an error s / lambda: 0.017 rad all through the brisk walk's locked phase.
+  A torque bias b is subtracted, b' = k_I M^ s while |s| < Phi (an
+  impact's transient is not a bias), in the poles of
+  s'' + (K / (Phi M^)) s' + k_I s = 0: for the locked leg (M^ = 0.9 x
+  0.124 kg m^2, K ~ 0.95 N m) K / (Phi M^) ~ 17 1/s, and k_I = 100 1/s^2
+  gives a damping ratio of about 0.85. What the model misses differs
+  between the free and the locked leg and each repeats every stride, so
+  there are two biases: each is learnt only in its own state (weight 0 or
+  1) and they are blended with the weight w like the models.
+  ``src/hipwalk_control/test/test_hybrid_smc.py`` checks the steady error
+  of a gravity error with and without it against its analytic value.
 
 Also tried, and dropped because it made tracking worse: releasing the knee
 early by the model, when the stop torque the commanded acceleration th1r''
@@ -105,7 +126,7 @@ the stop) and of the robustness study with knee-stop draws
 
 The kernel :func:`hybrid_smc` keeps its mode in a small state array
 (:data:`HYBRID_STATE_SIZE` floats: the on-stop flag, the weight w of the
-last period and the stop evidence), the tail of the trajectory controller's state
+last period, the stop evidence and the two biases), the tail of the trajectory controller's state
 (:func:`hipwalk_control.core.cascade.new_trajectory_state`).
 
 What it does not know, like the paper's law: the stop's compliance (it
@@ -126,7 +147,7 @@ PAPER_CONTROLLER: int = CONTROLLER_IDS["paper"]
 HYBRID_CONTROLLER: int = CONTROLLER_IDS["hybrid"]
 
 #: Floats of the hybrid controller's state.
-HYBRID_STATE_SIZE: int = 7
+HYBRID_STATE_SIZE: int = 9
 _AT_STOP = 0      # 1.0 while the knee is detected on its stop (the hysteresis memory)
 _WEIGHT = 1       # weight w of the locked (momentum) form in the last period
 _LIMIT = 2        # the knee's measured extension limit L, rad
@@ -134,6 +155,8 @@ _STARTED = 3      # 1.0 once L was set (to the calibrated stop angle)
 _CONFIRMED = 4    # 1.0 once the knee was seen to arrive at L and rest there
 _ARRIVING = 5     # 1.0 since the knee extended towards L (until it left L's band)
 _REST_S = 6       # time the arriving knee has rested at L, s
+_BIAS_FREE = 7    # torque bias learnt with the knee free (integral action), N m
+_BIAS_LOCKED = 8  # torque bias learnt with the knee on its stop, N m
 
 
 @kernel
@@ -326,10 +349,11 @@ def hybrid_smc(theta1d: float, dtheta1d: float, ddtheta1d: float, theta1: float,
         nu = locked_rate(theta2, dtheta1, dtheta2, robot, model)
         # The rate feedback in th1r'' acts on nu, the slow momentum, not on th1',
         # which carries the fast free-knee mode whenever the knee lifts off.
-        ddtheta1r_lock = ddtheta1d - lam * (nu - dtheta1d)
+        lam_locked = gains.locked_lambda_per_s
+        ddtheta1r_lock = ddtheta1d - lam_locked * (nu - dtheta1d)
         tau_lock = (gains.mass_factor * m_lock * ddtheta1r_lock
                     + gains.coriolis_factor * c_lock * dtheta1r + gains.gravity_factor * g1)
-        s_lock = nu - dtheta1r
+        s_lock = nu - dtheta1d + lam_locked * error
         tau_hat = tau_free + weight * (tau_lock - tau_free)
         s = s_free + weight * (s_lock - s_free)
         m_hat = m_hat + weight * gains.mass_factor * (m_lock - m_red)
@@ -344,6 +368,16 @@ def hybrid_smc(theta1d: float, dtheta1d: float, ddtheta1d: float, theta1: float,
     # what is left of an impact: none without a stop).
     if confirmed:
         torque -= gains.reach_rate_per_s * m_hat * (s - phi * saturated)
+        # Integral action, one bias per knee state (blended like the model): what
+        # the model misses differs between the free and the locked leg, and each
+        # repeats every stride, so each is learnt only in its own state.
+        torque -= state[_BIAS_FREE] + weight * (state[_BIAS_LOCKED] - state[_BIAS_FREE])
+        if abs(s) < phi:  # inside the layer only: an impact's transient is not a bias
+            step = gains.integral_gain_per_s2 * m_hat * s * dt_s
+            if weight >= 1.0:
+                state[_BIAS_LOCKED] += step
+            elif weight <= 0.0:
+                state[_BIAS_FREE] += step
     state[_AT_STOP] = 1.0 if locked else 0.0
     state[_WEIGHT] = weight
     return torque, s, error, switching_gain

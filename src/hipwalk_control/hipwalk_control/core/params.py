@@ -157,7 +157,9 @@ class TrajectoryGains:
     knee_rest_radps: float
     knee_rest_s: float
     impact_horizon_s: float
+    locked_lambda_per_s: float
     reach_rate_per_s: float
+    integral_gain_per_s2: float
 
     def __post_init__(self) -> None:
         _require(self.knee_lock_exit_rad > self.knee_lock_enter_rad,

@@ -52,6 +52,7 @@ class Channels(NamedTuple):
     error_measured: int  # rad, the controller's error (measured theta1 - theta1d)
     spool_actual: int    # m, true spool position
     dtheta1d: int        # rad/s, desired rate
+    valve_saturated: int  # 1 if the valve command was at its stroke limit
 
 
 #: Recorded channels, in column order.
@@ -114,7 +115,7 @@ def simulate(state, hist, est_traj, est_force, noise, run: RunParams, gait: Gait
             dth1d = -gait.amplitude_rad * gait.omega_radps * math.cos(gait.omega_radps * t)
         else:
             dth1d = shaped_reference(t, gait.amplitude_rad, gait.omega_radps, gait.shape)[1]
-        spool, current, s_force, f_meas, f_des, _, _, _, _ = force_step(
+        spool, current, s_force, f_meas, f_des, _, _, _, valve_saturated = force_step(
             est_force, torque, sample, period_s, force)
         th1 = state[THETA1]
         err = th1 - th1d
@@ -140,6 +141,7 @@ def simulate(state, hist, est_traj, est_force, noise, run: RunParams, gait: Gait
             record[k, COL.error_measured] = err_meas
             record[k, COL.spool_actual] = state[SPOOL]
             record[k, COL.dtheta1d] = dth1d
+            record[k, COL.valve_saturated] = 1.0 if valve_saturated else 0.0
         # The PC sends a valve current; the valve's static map turns it into the
         # spool set-point (as the sim node does with the driver's command).
         spool_set = spool_from_current(current, act_true)
@@ -149,7 +151,7 @@ def simulate(state, hist, est_traj, est_force, noise, run: RunParams, gait: Gait
             record[k, COL.knee_contact] = contact
         peak = peak_indicator(t, gait.amplitude_rad, gait.omega_radps, gait.shape)
         accumulate(acc, t, th1d, peak, err, torque, s_traj, s_force, f_des, f_meas,
-                   contact != 0.0, metric)
+                   valve_saturated, contact != 0.0, metric)
         k_done = k + 1
         # Leave the run when the plant left its physical range.
         if not plant_in_range(state, act_true):

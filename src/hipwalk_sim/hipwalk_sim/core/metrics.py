@@ -32,6 +32,10 @@ a recorded graph run's the measured one):
 ``torque_saturated_share``
     Share of the samples whose commanded |hip torque| is at the torque limit
     (``limits.hip_torque_nm``; 0 where no limit is given).
+``valve_saturated_share``
+    Share of the samples whose valve command is at its stroke limit
+    (``ForceState.valve_saturated``: the force law asks for more flow than the
+    valve gives; 0 where the series has no such column).
 ``knee_impacts``, ``knee_impacts_after_settle``
     Impacts of the knee on its stop (:func:`knee_impact`), over the whole run
     and from the settling time on.
@@ -54,6 +58,7 @@ METRIC_NAMES = (
     "rms_error_rad", "max_error_rad", "rms_force_error_n", "peak_torque_nm",
     "t_reach_traj_s", "t_reach_force_s", "error_pos_peak_rad", "error_neg_peak_rad",
     "knee_impacts", "knee_impacts_after_settle", "failed", "t_end_s", "torque_saturated_share",
+    "valve_saturated_share",
 )
 N_METRICS = len(METRIC_NAMES)
 
@@ -88,8 +93,8 @@ def metric_params(settle_s: float, traj_phi: float, force_phi: float,
 (_SAMPLES, _N_SETTLED, _SUM_E2, _MAX_E, _SUM_F2, _PEAK_TAU, _REACH_TRAJ, _OUT_TRAJ,
  _REACH_FORCE, _OUT_FORCE, _POS_SUM, _POS_N, _NEG_SUM, _NEG_N, _IMPACTS, _IMPACTS_SETTLED,
  _PREV_T, _PREV_PEAK, _PREV_ERR, _PREV_TH1D, _PREV_CONTACT, _FREE_SINCE,
- _SATURATED) = range(23)
-ACCUMULATOR_SIZE = 23
+ _SATURATED, _VALVE_SATURATED) = range(24)
+ACCUMULATOR_SIZE = 24
 
 
 @kernel
@@ -171,7 +176,8 @@ def peak_indicator(t_s: float, amplitude_rad: float, omega_radps: float, shape) 
 @kernel
 def accumulate(acc, t_s: float, theta1d_rad: float, peak: float, error_rad: float,
                torque_nm: float, s_traj: float, s_force: float, force_desired_n: float,
-               force_measured_n: float, contact: bool, params: MetricParams) -> None:
+               force_measured_n: float, valve_saturated: bool, contact: bool,
+               params: MetricParams) -> None:
     """Fold one sample into the metrics (module docstring).
 
     Parameters
@@ -186,6 +192,8 @@ def accumulate(acc, t_s: float, theta1d_rad: float, peak: float, error_rad: floa
         Commanded hip torque (N m), sliding variables (rad/s, N).
     force_desired_n, force_measured_n : float
         Desired and measured cylinder force, N.
+    valve_saturated : bool
+        The valve command is at its stroke limit.
     contact : bool
         Knee on its stop (:func:`knee_impact`).
     params : MetricParams
@@ -209,6 +217,8 @@ def accumulate(acc, t_s: float, theta1d_rad: float, peak: float, error_rad: floa
         # The controller clips to the limit exactly; the margin absorbs rounding.
         if abs(torque_nm) >= params.torque_limit_nm * (1.0 - 1e-9):
             acc[_SATURATED] += 1.0
+        if valve_saturated:
+            acc[_VALVE_SATURATED] += 1.0
     if knee_impact(acc, t_s, contact, params.knee_min_free_s):
         acc[_IMPACTS] += 1.0
         if settled:
@@ -264,25 +274,29 @@ def metrics_result(acc, failed: float, t_end_s: float, out) -> None:
     out[10] = failed
     out[11] = t_end_s
     out[12] = acc[_SATURATED] / n if n > 0.0 else nan
+    out[13] = acc[_VALVE_SATURATED] / n if n > 0.0 else nan
     if failed != 0.0:
         for i in range(8):
             out[i] = nan
         out[12] = nan
+        out[13] = nan
 
 
 @kernel
 def accumulate_series(acc, t, theta1d, error, torque, s_traj, s_force, force_desired,
-                      force_measured, contact, params: MetricParams, amplitude_rad: float,
+                      force_measured, valve_saturated, contact, params: MetricParams,
+                      amplitude_rad: float,
                       omega_radps: float, shape) -> None:
     """:func:`accumulate` over arrays of consecutive samples (time order), in order.
 
-    ``contact`` is non-zero in contact; the peak indicator comes from the gait
+    ``valve_saturated`` and ``contact`` are non-zero when true; the peak indicator comes
+    from the gait
     (:func:`peak_indicator`).
     """
     for i in range(t.shape[0]):
         accumulate(acc, t[i], theta1d[i], peak_indicator(t[i], amplitude_rad, omega_radps, shape),
                    error[i], torque[i], s_traj[i], s_force[i], force_desired[i],
-                   force_measured[i], contact[i] != 0.0, params)
+                   force_measured[i], valve_saturated[i] != 0.0, contact[i] != 0.0, params)
 
 
 def knee_contact(theta2_rad: np.ndarray, stop_rad: float, release_rad: float = KNEE_RELEASE_RAD,
@@ -365,7 +379,8 @@ class TrackingMetrics:
         series : dict of str -> ndarray, shape (n,)
             t (s), theta1d (rad), error (rad), torque (N m), s_traj (rad/s),
             s_force (N), force_desired (N), force_measured (N), knee_contact
-            (non-zero in contact), for samples after every sample of earlier chunks.
+            (non-zero in contact), optionally valve_saturated (non-zero at the valve's
+            stroke limit; none if absent), for samples after every sample of earlier chunks.
 
         Returns
         -------
@@ -375,9 +390,13 @@ class TrackingMetrics:
         t = np.ascontiguousarray(series["t"], dtype=float)
         if t.size == 0:
             return self
+        valve = series.get("valve_saturated")
         columns = [np.ascontiguousarray(series[name], dtype=float)
                    for name in ("theta1d", "error", "torque", "s_traj", "s_force",
-                                "force_desired", "force_measured", "knee_contact")]
+                                "force_desired", "force_measured")]
+        columns.append(np.zeros(t.size) if valve is None
+                       else np.ascontiguousarray(valve, dtype=float))
+        columns.append(np.ascontiguousarray(series["knee_contact"], dtype=float))
         accumulate_series(self._acc, t, *columns, self._params, *self._gait)
         self._t_end = float(t[-1] + self._period_s)
         return self

@@ -43,13 +43,18 @@ class Objective:
     ``rms_percentile``: the percentile of the per-draw RMS theta1 error (rad)
     that is minimised; ``failure_rms_rad``: the RMS a failed draw counts as;
     the mean share of samples at the torque limit beyond
-    ``saturation_allowed_share`` costs ``saturation_penalty_rad`` per unit.
+    ``saturation_allowed_share`` costs ``saturation_penalty_rad`` per unit, and
+    the mean share at the valve's stroke limit beyond
+    ``valve_saturation_allowed_share`` ``valve_saturation_penalty_rad``. No
+    defaults: config/tune.yaml is their one home.
     """
 
-    rms_percentile: float = 90.0
-    failure_rms_rad: float = 1.0
-    saturation_allowed_share: float = 0.005
-    saturation_penalty_rad: float = 0.5
+    rms_percentile: float
+    failure_rms_rad: float
+    saturation_allowed_share: float
+    saturation_penalty_rad: float
+    valve_saturation_allowed_share: float
+    valve_saturation_penalty_rad: float
 
 
 def _fail(where: str, message: str) -> ConfigError:
@@ -123,16 +128,18 @@ def load_space(path: str | Path, controller: str, config_dir: str | Path
 
 
 def _objective(where: str, entry: Any) -> Objective:
-    if not isinstance(entry, dict) or set(entry) - set(Objective.__dataclass_fields__):
-        raise _fail(where, f"objective takes {', '.join(Objective.__dataclass_fields__)}")
+    if not isinstance(entry, dict) or set(entry) != set(Objective.__dataclass_fields__):
+        raise _fail(where, f"objective needs exactly {', '.join(Objective.__dataclass_fields__)}")
     values = {name: _number(f"{where} objective.{name}", value) for name, value in entry.items()}
     objective = Objective(**values)
     if not 0.0 < objective.rms_percentile <= 100.0:
         raise _fail(where, "objective.rms_percentile must be in (0, 100]")
     if objective.failure_rms_rad <= 0.0 or objective.saturation_penalty_rad < 0.0 \
-            or not 0.0 <= objective.saturation_allowed_share <= 1.0:
-        raise _fail(where, "objective: failure_rms_rad > 0, saturation_penalty_rad >= 0, "
-                    "saturation_allowed_share in [0, 1]")
+            or objective.valve_saturation_penalty_rad < 0.0 \
+            or not 0.0 <= objective.saturation_allowed_share <= 1.0 \
+            or not 0.0 <= objective.valve_saturation_allowed_share <= 1.0:
+        raise _fail(where, "objective: failure_rms_rad > 0, the penalties >= 0, "
+                    "the allowed shares in [0, 1]")
     return objective
 
 
@@ -160,22 +167,28 @@ def robust_objective(metrics: Mapping[str, np.ndarray], objective: Objective) ->
     dict of str -> float
         ``objective`` (rad), ``median_rms_rad``, ``p90_rms_rad``, ``max_rms_rad``,
         ``percentile_rms_rad`` (the objective's percentile), ``saturated_share``
-        (mean over draws), ``failures`` (count).
+        and ``valve_saturated_share`` (means over draws; a failed draw counts as
+        saturated throughout), ``failures`` (count).
     """
     rms = np.asarray(metrics["rms_error_rad"], dtype=float)
     failed = (np.asarray(metrics["failed"]) != 0.0) | ~np.isfinite(rms)
     judged = np.where(failed, objective.failure_rms_rad, rms)
     saturated = np.where(failed, 1.0, np.asarray(metrics["torque_saturated_share"], dtype=float))
     share = float(np.mean(saturated))
+    valve = np.where(failed, 1.0, np.asarray(metrics["valve_saturated_share"], dtype=float))
+    valve_share = float(np.mean(valve))
     at_percentile = float(np.percentile(judged, objective.rms_percentile))
     excess = max(0.0, share - objective.saturation_allowed_share)
+    valve_excess = max(0.0, valve_share - objective.valve_saturation_allowed_share)
     return {
-        "objective": at_percentile + objective.saturation_penalty_rad * excess,
+        "objective": (at_percentile + objective.saturation_penalty_rad * excess
+                      + objective.valve_saturation_penalty_rad * valve_excess),
         "percentile_rms_rad": at_percentile,
         "median_rms_rad": float(np.median(judged)),
         "p90_rms_rad": float(np.percentile(judged, 90.0)),
         "max_rms_rad": float(np.max(judged)),
         "saturated_share": share,
+        "valve_saturated_share": valve_share,
         "failures": float(np.count_nonzero(failed)),
     }
 

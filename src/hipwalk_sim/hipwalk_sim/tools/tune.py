@@ -247,7 +247,8 @@ def _best_row(trials: list[dict]) -> dict:
 
 _COLUMNS = (("objective", "objective (rad)"), ("median_rms_rad", "median RMS (rad)"),
             ("p90_rms_rad", "p90 RMS (rad)"), ("max_rms_rad", "max RMS (rad)"),
-            ("saturated_share", "at torque limit"), ("failures", "failed draws"))
+            ("saturated_share", "at torque limit"), ("valve_saturated_share", "at valve limit"),
+            ("failures", "failed draws"))
 
 
 def report_table(result: dict) -> str:
@@ -261,7 +262,7 @@ def report_table(result: dict) -> str:
         cells = []
         for key, _ in _COLUMNS:
             value = score[key]
-            cells.append(f"{100 * value:.2f} %" if key == "saturated_share"
+            cells.append(f"{100 * value:.2f} %" if key.endswith("saturated_share")
                          else f"{value:.0f}" if key == "failures" else f"{value:.5f}")
         lines.append(f"| {draws} | {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -304,7 +305,7 @@ def write_outputs(result: dict, out: Path, figures: bool = True) -> list[Path]:
     path = out / "trials.csv"
     with path.open("w", newline="", encoding="utf-8") as stream:
         names = ["trial", *keys, "objective", "median_rms_rad", "p90_rms_rad", "max_rms_rad",
-                 "saturated_share", "failures", "refused"]
+                 "saturated_share", "valve_saturated_share", "failures", "refused"]
         writer = csv.DictWriter(stream, fieldnames=names, restval="", extrasaction="ignore")
         writer.writeheader()
         writer.writerows(result["trial_table"])
