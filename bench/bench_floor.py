@@ -18,7 +18,8 @@ bookkeeping but nothing of ROS:
   on it (the controllers' share), and answers it;
 * the samples go over a Unix socket pair, which costs microseconds where
   DDS costs tens of them;
-* both processes pin, hold ``/dev/cpu_dma_latency`` and take SCHED_FIFO as
+* both processes pin, hold ``/dev/cpu_dma_latency`` (under SCHED_FIFO, without
+  a cpuidle driver: a SCHED_IDLE poller per CPU) and take SCHED_FIFO as
   bringup does, with the same functions (``hipwalk_control.ros.realtime``), and
   the sim keeps :class:`hipwalk_sim.core.timing.LoopTiming`, so "missed" means
   what it means in ``bench_realtime.py``: the answer arrived after the next
@@ -47,8 +48,8 @@ from graph_processes import cpu_ticks, longest_run, machine
 
 import numpy as np
 
-from hipwalk_control.ros.realtime import (hold_cpu_wake_latency, set_cpu_affinity,
-                                          set_realtime_priority)
+from hipwalk_control.ros.realtime import (cpuidle_driver, hold_cpu_wake_latency, poll_idle_cpus,
+                                          set_cpu_affinity, set_realtime_priority, stop_polling)
 from hipwalk_sim.core.timing import LoopTiming
 
 #: One sample or answer on the socket: its leg and its sequence number.
@@ -82,8 +83,13 @@ def answer(sock: socket.socket, cpu: int | None, priority: int, work_s: float) -
 
 
 def run(duration_s: float, period_s: float, legs: int, priority: int, work_s: float,
-        pinning: bool) -> tuple[list[dict[str, float]], dict[str, float | str]]:
+        pinning: bool, poll_idle: bool = False
+        ) -> tuple[list[dict[str, float]], dict[str, float | str]]:
     """One loop of ``duration_s``: each leg's LoopTiming summary, and the sleeps' lateness.
+
+    ``poll_idle``: under SCHED_FIFO, keep the CPUs from halting as bringup does
+    with its wake-up latency held (``realtime.poll_idle_cpus``: only on a kernel
+    without a cpuidle driver).
 
     Each leg's summary also holds ``late_run_max``, the longest run of consecutive
     samples answered late (samples never answered are only in ``missed_pct``).
@@ -122,6 +128,9 @@ def run(duration_s: float, period_s: float, legs: int, priority: int, work_s: fl
 
     receiver = threading.Thread(target=receive, daemon=True)
     receiver.start()
+    pollers: list[int] = []
+    if poll_idle and priority:
+        pollers, _ = poll_idle_cpus(sorted(cpus))
     late_s = []
     steal_0, total_0 = cpu_ticks()
     sequence = 0
@@ -144,6 +153,7 @@ def run(duration_s: float, period_s: float, legs: int, priority: int, work_s: fl
                 next_time = time.monotonic()  # as the sim: do not try to catch up
         time.sleep(0.05)  # the last answer
     finally:
+        stop_polling(pollers)
         try:
             ours.sendall(SAMPLE.pack(0, END))
         except OSError:
@@ -186,8 +196,11 @@ def main() -> int:
                         help="CPU the answer spends per sample, ms (default 0)")
     parser.add_argument("--cpu-pinning", choices=("auto", "off"), default="auto",
                         help="sim on CPU 0, answer on CPU 1 (auto, with two CPUs or more)")
-    parser.add_argument("--cpu-latency", choices=("auto", "off"), default="auto",
-                        help="hold /dev/cpu_dma_latency at 0 during the runs (auto: if permitted)")
+    parser.add_argument("--cpu-latency", choices=("auto", "hold", "off"), default="auto",
+                        help="as bringup's: hold /dev/cpu_dma_latency at 0 during the runs, if "
+                             "permitted, and keep the CPUs from halting in the SCHED_FIFO runs "
+                             "where the kernel cannot (auto); the request only (hold); nothing "
+                             "(off)")
     options = parser.parse_args()
     for name, value in (("--duration", options.duration), ("--rate", options.rate)):
         if not value > 0.0:
@@ -205,9 +218,13 @@ def main() -> int:
           f"answer work {options.work_ms:g} ms, "
           f"{'sim on CPU 0, answer on CPU 1' if pinning else 'unpinned'}")
     fd = None
-    if options.cpu_latency == "auto":
+    if options.cpu_latency != "off":
         fd, held = hold_cpu_wake_latency(0)
         print(f"# {held}")
+        if fd is not None and options.cpu_latency == "auto":
+            driver = cpuidle_driver()
+            print("# SCHED_FIFO runs: " + (f"idle CPUs left to the {driver} cpuidle driver" if driver
+                  else "no cpuidle driver: a SCHED_IDLE poller per CPU keeps each from halting"))
     try:
         print("\n| scheduler | load before | leg | missed (%) | latency p50 / p99 / max (ms) | "
               "sleep ended late p50 / p99 / max (ms) | sleeps > 1 ms late (periods) | "
@@ -216,7 +233,8 @@ def main() -> int:
         for priority in priorities:
             load = os.getloadavg()[0]
             per_leg, r = run(options.duration, 1.0 / options.rate, options.legs, priority,
-                             options.work_ms * 1e-3, pinning)
+                             options.work_ms * 1e-3, pinning,
+                             poll_idle=fd is not None and options.cpu_latency == "auto")
             if r["child_status"]:
                 print(f"answering process ended with status {int(r['child_status'])}",
                       file=sys.stderr)

@@ -18,7 +18,8 @@ bench alternates, ``--cycles`` times, a floor phase and a graph phase of
   phase before it (for the first floor phase, of a short calibration run of
   the graph, not counted);
 * graph: ``bringup --timing realtime`` with bringup's defaults (one
-  controllers process, SCHED_FIFO, pinning, CPU wake-up latency held), run as
+  controllers process, SCHED_FIFO, pinning, CPU wake-up latency held; the
+  floor keeps its CPUs from halting as bringup does), run as
   ``bench_realtime.py`` runs it.
 
 It prints, per cycle and leg, the graph's missed deadlines (%), the floor's,
@@ -102,7 +103,7 @@ import numpy as np
 from hipwalk_control.core.cli import ArgumentParser
 from hipwalk_control.core.config import load_config
 from hipwalk_control.ros.config_location import config_dir
-from hipwalk_control.ros.realtime import GC_TRACE_ENV, hold_cpu_wake_latency
+from hipwalk_control.ros.realtime import GC_TRACE_ENV, cpuidle_driver, hold_cpu_wake_latency
 
 #: Programs of the controllers (every --controllers layout): their CPU is the floor's work.
 CONTROLLER_PROGRAMS = ("controllers_node", "trajectory_node", "force_node")
@@ -125,10 +126,11 @@ def _leg_figures(summary: dict, late_run: int) -> dict:
 
 
 def floor_phase(legs: int, phase_s: float, rate_hz: float, priority: int, work_ms: float,
-                pinning: bool) -> dict:
+                pinning: bool, poll_idle: bool) -> dict:
     """One floor phase: per leg its figures, and the machine's."""
     load = os.getloadavg()[0]
-    per_leg, r = bench_floor.run(phase_s, 1.0 / rate_hz, legs, priority, work_ms * 1e-3, pinning)
+    per_leg, r = bench_floor.run(phase_s, 1.0 / rate_hz, legs, priority, work_ms * 1e-3, pinning,
+                                 poll_idle=poll_idle)
     if r["child_status"]:
         print(f"floor: answering process ended with status {int(r['child_status'])}",
               file=sys.stderr)
@@ -138,8 +140,9 @@ def floor_phase(legs: int, phase_s: float, rate_hz: float, priority: int, work_m
 
 
 def graph_phase(legs: int, phase_s: float, trace: kernel_trace.KernelTrace | None,
-                keep: Path | None = None) -> dict:
-    """One graph phase (bringup --timing realtime, its defaults); with ``trace``, each miss's cause.
+                keep: Path | None = None, cpu_latency: str = "auto") -> dict:
+    """One graph phase (bringup --timing realtime, its defaults but ``--cpu-latency``); with
+    ``trace``, each miss's cause.
 
     With ``keep``, the sim's record of its missed deadlines (``missed.json``) and the
     raw trace (``trace.txt``) are moved into that folder.
@@ -149,6 +152,7 @@ def graph_phase(legs: int, phase_s: float, trace: kernel_trace.KernelTrace | Non
         environ = {GC_TRACE_ENV: str(trace.marker)} if trace is not None else None
         try:
             result = bench_realtime.run(legs, phase_s, False, [f"missed_file:={missed_file}"],
+                                        extra=["--cpu-latency", cpu_latency],
                                         on_start=trace.start if trace is not None else None,
                                         environ=environ)
         finally:
@@ -279,6 +283,9 @@ def parse_args(argv: list[str]) -> tuple:
     parser.add_argument("--keep-trace", type=Path, metavar="DIR",
                         help="with --trace: keep each graph phase's raw trace and the sim's record "
                              "of its misses in DIR/cycle<N>/")
+    parser.add_argument("--cpu-latency", choices=("auto", "hold"), default="auto",
+                        help="bringup's --cpu-latency for the graph, and the same for the floor "
+                             "(default auto; hold: the wake-up latency request only, no pollers)")
     parser.add_argument("--json", type=Path, metavar="PATH", help="write the figures here too")
     options = parser.parse_args(argv)
     for name, value in (("--phase-s", options.phase_s), ("--calibrate-s", options.calibrate_s)):
@@ -323,23 +330,27 @@ def main(argv: list[str] | None = None) -> int:
           f"{'pinned' if pinning else 'unpinned'}"
           + (f"; tracing {', '.join(events)}" if trace is not None else ""))
     fd, held = hold_cpu_wake_latency(0)
-    print(f"# {held}")
+    print(f"# {held}" + ("" if options.cpu_latency == "hold" or cpuidle_driver() is not None else
+                         "; no cpuidle driver: a SCHED_IDLE poller per CPU in every phase"))
     cycles: list[tuple[dict, dict]] = []
     work_ms = options.work_ms
     try:
         if work_ms == "auto":
-            calibration = bench_realtime.run(options.legs, options.calibrate_s, False, [])
+            calibration = bench_realtime.run(options.legs, options.calibrate_s, False, [],
+                                             extra=["--cpu-latency", options.cpu_latency])
             work_ms = controllers_ms_per_sample(calibration, options.legs)
             print(f"calibration ({options.calibrate_s:g} s of the graph, not counted): the "
                   f"controllers' CPU {work_ms:.3f} ms per sample and leg", flush=True)
         for cycle in range(1, options.cycles + 1):
-            floor = floor_phase(options.legs, options.phase_s, rate_hz, priority, work_ms, pinning)
+            floor = floor_phase(options.legs, options.phase_s, rate_hz, priority, work_ms, pinning,
+                                poll_idle=fd is not None and options.cpu_latency == "auto")
             print(f"cycle {cycle} floor: missed " + ", ".join(
                 f"{leg['missed_pct']:.3f} %" for leg in floor["legs"])
                 + f" (work {work_ms:.3f} ms, load {floor['load_before']:.2f}, steal "
                 f"{floor['steal_pct']:.2f} %)", flush=True)
             graph = graph_phase(options.legs, options.phase_s, trace,
-                                options.keep_trace / f"cycle{cycle}" if options.keep_trace else None)
+                                options.keep_trace / f"cycle{cycle}" if options.keep_trace else None,
+                                options.cpu_latency)
             print(f"cycle {cycle} graph: missed " + ", ".join(
                 f"{leg['missed_pct']:.3f} %" for leg in graph["legs"])
                 + f" (load {graph['load_before']:.2f}, steal {graph['steal_pct']:.2f} %)",

@@ -222,7 +222,7 @@ def main() -> int:
                         help="bringup --cpu-pinning (default: bringup's, auto)")
     parser.add_argument("--executor", choices=EXECUTORS,
                         help="bringup --executor (default: bringup's, events)")
-    parser.add_argument("--cpu-latency", choices=("auto", "off"),
+    parser.add_argument("--cpu-latency", choices=("auto", "hold", "off"),
                         help="bringup --cpu-latency (default: bringup's, auto)")
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
                         help="parameter forwarded by bringup to every node")

@@ -21,6 +21,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from std_srvs.srv import Trigger
 
 from hipwalk_control.ros import topics
+from hipwalk_control.ros.realtime import POLLER_NAME, cpuidle_driver
 from hipwalk_control.core.config import driver_section, load_config
 from source_tree import CONFIG_DIR
 from hipwalk_msgs.msg import ForceState, HipSensors, HipTorque, ValveCommand
@@ -379,8 +380,10 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
     assert bringup.poll() is None, processes.tails("bringup")
     # By default the loop's processes run under SCHED_FIFO, bringup and the recorder
     # one priority below.
+    pollers = processes.tree(bringup, named=POLLER_NAME)
+    programs = [pid for pid in processes.tree(bringup) if pid not in pollers]
     policies = {}
-    for pid in processes.tree(bringup):
+    for pid in programs:
         policies[python_program(pid)] = (os.sched_getscheduler(pid),
                                           os.sched_getparam(pid).sched_priority)
     loop = RT_PRIORITY
@@ -394,11 +397,19 @@ def test_sigkill_of_the_whole_graph_leaves_a_bag_readable_up_to_its_last_chunk(p
     # On the wall clock, with a CPU for each: the sim and the controllers each on its own.
     cpus = sorted(os.sched_getaffinity(0))
     affinity = {}
-    for pid in processes.tree(bringup):
+    for pid in programs:
         affinity[python_program(pid)] = sorted(os.sched_getaffinity(pid))
     if len(cpus) >= 2:
         assert affinity == {"bringup": cpus, "record": cpus, "sim_node": [cpus[0]],
                             "controllers_node": [cpus[1]]}, affinity
+    # Under SCHED_FIFO on a kernel without a cpuidle driver the wake-up latency request
+    # cannot keep a CPU from halting: a SCHED_IDLE poller on each CPU does it.
+    if os.geteuid() == 0 and cpuidle_driver() is None:
+        assert sorted(sorted(os.sched_getaffinity(pid)) for pid in pollers) == [
+            [cpu] for cpu in cpus], pollers
+        assert {os.sched_getscheduler(pid) for pid in pollers} == {os.SCHED_IDLE}
+    else:
+        assert pollers == []
     # The children first: killed after bringup, they would get its parent-death
     # SIGTERM and close the bag (that path is tests/test_bringup_sigkill.py's).
     for pid in sorted(processes.tree(bringup), key=lambda pid: pid == bringup.pid):

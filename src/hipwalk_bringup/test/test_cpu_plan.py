@@ -1,4 +1,6 @@
 """bringup's CPU plan: a CPU of its own for each process of the loop, or none."""
+import pytest
+
 from hipwalk_bringup.ros.bringup import cpu_plan, parse_args
 
 
@@ -21,6 +23,7 @@ def test_pinning_is_on_by_default_and_can_be_turned_off():
     assert parse_args(["--cpu-pinning", "off"]).cpu_pinning == "off"
 
 
-def test_the_cpu_latency_hold_is_on_by_default_and_can_be_turned_off():
+@pytest.mark.parametrize("value", ["auto", "hold", "off"])
+def test_the_cpu_latency_hold_is_on_by_default_and_can_be_narrowed_or_turned_off(value):
     assert parse_args([]).cpu_latency == "auto"
-    assert parse_args(["--cpu-latency", "off"]).cpu_latency == "off"
+    assert parse_args(["--cpu-latency", value]).cpu_latency == value

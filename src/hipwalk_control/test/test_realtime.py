@@ -1,13 +1,18 @@
-"""SCHED_FIFO, CPU affinity and the CPU wake-up latency request, each said for the log."""
+"""SCHED_FIFO, CPU affinity, the CPU wake-up latency request and the idle pollers, each said for the log."""
 import os
 import resource
 import subprocess
 import sys
+import time
 
 import pytest
 
-from hipwalk_control.ros.realtime import (hold_cpu_wake_latency, set_cpu_affinity,
-                                          set_realtime_priority)
+from hipwalk_control.ros.realtime import (POLLER_NAME, cpuidle_driver, hold_cpu_wake_latency,
+                                          poll_idle_cpus, set_cpu_affinity, set_realtime_priority,
+                                          stop_polling)
+
+#: A bound on progress only: a poller under SCHED_IDLE on busy CPUs waits for its slices (s).
+POLLER_BOUND_S = 60.0
 
 
 def test_priority_zero_leaves_the_scheduler_alone():
@@ -81,6 +86,64 @@ def test_without_the_device_nothing_is_held_and_it_is_said(tmp_path):
     with pytest.raises(ValueError):
         hold_cpu_wake_latency(-1, str(tmp_path / "missing"))
 
+
+
+@pytest.mark.parametrize("content, driver", [("haltpoll\n", "haltpoll"), ("none\n", None),
+                                             ("", None), (None, None)])
+def test_the_cpuidle_driver_is_read_from_sysfs_and_none_means_there_is_none(tmp_path, content,
+                                                                            driver):
+    path = tmp_path / "current_driver"
+    if content is not None:
+        path.write_text(content)
+    assert cpuidle_driver(str(path)) == driver
+
+
+def test_with_a_cpuidle_driver_no_poller_is_started(tmp_path):
+    (tmp_path / "current_driver").write_text("intel_idle\n")
+    assert poll_idle_cpus([0], str(tmp_path / "current_driver")) == (
+        [], "idle CPUs left to the intel_idle cpuidle driver")
+
+
+def _alive(pid: int) -> bool:
+    """The process exists and is not a zombie."""
+    try:
+        stat = open(f"/proc/{pid}/stat", encoding="ascii").read()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def test_without_a_cpuidle_driver_each_cpu_gets_a_pinned_sched_idle_poller(tmp_path):
+    (tmp_path / "current_driver").write_text("none\n")
+    cpus = sorted(os.sched_getaffinity(0))
+    pids, said = poll_idle_cpus(cpus, str(tmp_path / "current_driver"))
+    try:
+        assert said == (f"no cpuidle driver: CPU {','.join(map(str, cpus))} kept from halting "
+                        f"by a SCHED_IDLE poller each while the run lasts")
+        assert len(pids) == len(cpus)
+        for pid, cpu in zip(pids, cpus):
+            assert os.sched_getscheduler(pid) == os.SCHED_IDLE
+            assert os.sched_getaffinity(pid) == {cpu}
+            assert _alive(pid)
+    finally:
+        stop_polling(pids)
+    assert not any(map(_alive, pids))
+
+
+def test_a_poller_ends_by_itself_when_the_process_that_started_it_is_gone(tmp_path):
+    (tmp_path / "current_driver").write_text("none\n")
+    script = ("import os\n"
+              "from hipwalk_control.ros import realtime\n"
+              f"pids, _ = realtime.poll_idle_cpus([0], {str(tmp_path / 'current_driver')!r})\n"
+              "print(pids[0], flush=True)\n"
+              "os._exit(0)  # gone without stopping it, as after SIGKILL\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=60, check=True).stdout
+    poller = int(out)
+    deadline = time.monotonic() + POLLER_BOUND_S
+    while _alive(poller) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(poller), f"{POLLER_NAME} {poller} still running {POLLER_BOUND_S} s later"
 
 
 def test_garbage_collections_are_written_into_the_trace_marker_only_when_named(tmp_path):

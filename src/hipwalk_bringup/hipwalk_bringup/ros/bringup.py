@@ -29,7 +29,9 @@ once and the run goes on as with 0), and (``--cpu-pinning auto``, the
 default) with a CPU for each, the sim or driver and each controller process
 run pinned to a CPU of their own; there (``--cpu-latency auto``, the
 default, where permitted) every CPU's wake-up latency is held at 0 us while
-the run lasts, and once every child runs the thread of bringup's monitor
+the run lasts (under SCHED_FIFO on a kernel without a cpuidle driver, also
+by a SCHED_IDLE poller per CPU: ``realtime.poll_idle_cpus``; ``hold``: the
+request only), and once every child runs the thread of bringup's monitor
 that takes its batches yields to them (SCHED_IDLE, unless under
 SCHED_FIFO). Parameters (``--params-file``, ``-p``) are forwarded
 to every child. While the run goes on it prints progress; at the
@@ -139,11 +141,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="on the wall clock: the sim (or the driver) and each controller "
                              "process on a CPU of its own, when there is one for each (auto, "
                              "the default), or every process on every CPU (off)")
-    parser.add_argument("--cpu-latency", choices=("auto", "off"), default="auto",
+    parser.add_argument("--cpu-latency", choices=("auto", "hold", "off"), default="auto",
                         help="on the wall clock: hold every CPU's wake-up latency at 0 us while "
-                             "the run lasts (/dev/cpu_dma_latency; auto, the default, where "
-                             "permitted: idle CPUs then poll instead of sleeping), or leave the "
-                             "CPUs' idle states to the system (off)")
+                             "the run lasts (/dev/cpu_dma_latency, where permitted: idle CPUs "
+                             "then poll instead of sleeping) and, under SCHED_FIFO on a kernel "
+                             "without a cpuidle driver, which cannot honour that, keep each CPU "
+                             "busy with a SCHED_IDLE poller (auto, the default); only the "
+                             "request (hold); or leave the CPUs' idle states to the system (off)")
     parser.add_argument("--record", metavar="DIR",
                         help="record a bag of the run in DIR (see the record command)")
     parser.add_argument("--bag-name", help="with --record: the bag's folder name "
@@ -470,7 +474,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     import rclpy
-    from hipwalk_control.ros.realtime import (hold_cpu_wake_latency, set_realtime_priority,
+    from hipwalk_control.ros.realtime import (hold_cpu_wake_latency, poll_idle_cpus,
+                                              set_realtime_priority, stop_polling,
                                               trace_collections)
     from hipwalk_control.ros.spin import SPIN_SLICE_S, StopSignals, make_executor
     from rclpy.task import Future
@@ -479,7 +484,7 @@ def main(argv: list[str] | None = None) -> int:
 
     stop_signals = StopSignals().install()  # SIGTERM ends the run like Ctrl-C
     latency_fd = None
-    if wall_clock and options.cpu_latency == "auto":
+    if wall_clock and options.cpu_latency != "off":
         # A halted CPU woke late and cold: ~40 % of the loop's CPU time (realtime.py).
         latency_fd, said = hold_cpu_wake_latency(0)
         print(f"bringup: {said}", flush=True)
@@ -501,6 +506,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"bringup: {said}, and so do the sim or driver and the controllers",
                   flush=True)
             priority = 0
+    pollers: list[int] = []
+    if latency_fd is not None and priority and options.cpu_latency == "auto":
+        # Without a cpuidle driver the request above cannot keep a CPU from halting
+        # (realtime.poll_idle_cpus); under SCHED_FIFO the loop preempts a poller at once.
+        pollers, said = poll_idle_cpus(sorted(os.sched_getaffinity(0)))
+        print(f"bringup: {said}", flush=True)
     rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     trace_collections()  # the monitor's, only when a bench traces the scheduler
     monitor = Monitor(legs, config, options.settle,
@@ -560,6 +571,7 @@ def main(argv: list[str] | None = None) -> int:
         executor.shutdown()
         monitor.destroy_node()
         rclpy.try_shutdown()
+        stop_polling(pollers)
         if latency_fd is not None:
             os.close(latency_fd)  # the kernel drops the request with the fd
     return code

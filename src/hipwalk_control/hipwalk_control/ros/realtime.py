@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import gc
 import os
+import signal
 import sys
-from typing import Callable
+from typing import Callable, Sequence
 
 #: Environment variable naming a tracefs ``trace_marker`` file: when set, each process of
 #: the graph writes its garbage collections there (:func:`trace_collections`).
@@ -163,6 +164,100 @@ def hold_cpu_wake_latency(latency_us: int = 0, device: str = CPU_LATENCY_DEVICE
         os.close(fd)
         return None, f"CPU wake-up latency left to the system ({device}: {exc.strerror or exc})"
     return fd, f"CPU wake-up latency held at {latency_us} us ({device}) while the run lasts"
+
+
+#: What drives the CPUs' idle states (Linux sysfs); ``none``, or no file: no cpuidle driver.
+CPUIDLE_DRIVER_FILE = "/sys/devices/system/cpu/cpuidle/current_driver"
+
+#: A poller: a shell loop that spins while the process that started it (``$1``) exists.
+#: It asks once every 500 turns of its loop, so that it spins in user space (a turn with
+#: the question took ~10x a turn without); a shell starts in about a millisecond of CPU,
+#: which matters under SCHED_IDLE.
+_POLLER_PROGRAM = ('while kill -0 "$1" 2>/dev/null; do '
+                   'i=0; while [ "$i" -lt 500 ]; do i=$((i + 1)); done; done')
+#: The name a poller shows in ``ps`` (its ``$0``).
+POLLER_NAME = "hipwalk-cpu-poller"
+#: A poller's standard streams: not the caller's, whose readers would wait for the poller's end.
+_TO_DEV_NULL = [(os.POSIX_SPAWN_OPEN, fd, os.devnull, os.O_RDWR, 0) for fd in (0, 1, 2)]
+
+
+def cpuidle_driver(driver_file: str = CPUIDLE_DRIVER_FILE) -> str | None:
+    """The kernel's cpuidle driver (``haltpoll``, ``intel_idle``, ...), or None if it has none."""
+    try:
+        with open(driver_file, encoding="ascii") as stream:
+            name = stream.read().strip()
+    except OSError:
+        return None
+    return None if name in ("", "none") else name
+
+
+def poll_idle_cpus(cpus: Sequence[int], driver_file: str = CPUIDLE_DRIVER_FILE
+                   ) -> tuple[list[int], str]:
+    """Keep ``cpus`` from halting while idle when no cpuidle driver can: one spinning process each.
+
+    :func:`hold_cpu_wake_latency` keeps CPUs out of deep idle states through
+    the kernel's cpuidle driver. A kernel without one (``current_driver``
+    reads ``none``, as on a firecracker VM) idles every CPU with a plain halt,
+    whatever the request says; on such a VM a halted vCPU gives its core
+    back to the host and is woken late. There one process per CPU, pinned
+    to it under SCHED_IDLE, spins instead, so the CPU never idles: a
+    SCHED_FIFO thread of the loop preempts it as soon as it is woken.
+    Measured on a 2-core VM without a cpuidle driver (one leg, graph against
+    floor, docs/BENCHMARKS.md): own missed deadlines +2.9 -> +1.0
+    percentage points, latency p99 0.97 -> 0.47 ms. Call it
+    only for a loop under SCHED_FIFO: under the normal scheduler SCHED_IDLE
+    is a low weight, not a lower class, and the spinner would share the CPU
+    with the loop. A poller ends by itself once the calling process has
+    gone (also after SIGKILL), within a time slice of its own even on busy
+    CPUs; :func:`stop_polling` ends it at once.
+
+    Parameters
+    ----------
+    cpus : sequence of int
+        The CPUs to keep busy.
+    driver_file : str
+        The sysfs file naming the cpuidle driver (a test can pass a plain file).
+
+    Returns
+    -------
+    (list of int, str)
+        The pollers' process ids (empty if none is needed or none could start)
+        and what was done, for the log.
+    """
+    driver = cpuidle_driver(driver_file)
+    if driver is not None:
+        return [], f"idle CPUs left to the {driver} cpuidle driver"
+    pids: list[int] = []
+    try:
+        for cpu in cpus:
+            # posix_spawn takes no SCHED_IDLE: the normal policy (never the caller's
+            # SCHED_FIFO, not for an instant), then SCHED_IDLE and the CPU from here.
+            pid = os.posix_spawn("/bin/sh", ["sh", "-c", _POLLER_PROGRAM, POLLER_NAME,
+                                             str(os.getpid())], os.environ,
+                                 file_actions=_TO_DEV_NULL,
+                                 scheduler=(os.SCHED_OTHER, os.sched_param(0)))
+            pids.append(pid)
+            os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
+            os.sched_setaffinity(pid, {cpu})
+    except OSError as exc:
+        stop_polling(pids)
+        return [], f"idle CPUs left to halt (no cpuidle driver; a poller could not start: {exc})"
+    return pids, (f"no cpuidle driver: CPU {','.join(str(cpu) for cpu in cpus)} kept from "
+                  f"halting by a SCHED_IDLE poller each while the run lasts")
+
+
+def stop_polling(pids: Sequence[int]) -> None:
+    """End the pollers :func:`poll_idle_cpus` started, and reap them."""
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    for pid in pids:
+        try:
+            os.waitpid(pid, 0)
+        except ChildProcessError:
+            pass  # already reaped
 
 
 def freeze_start_up_heap() -> None:
