@@ -48,7 +48,7 @@ from graph_processes import cpu_ticks, longest_run, machine
 
 import numpy as np
 
-from hipwalk_control.ros.realtime import (cpuidle_driver, hold_cpu_wake_latency, poll_idle_cpus,
+from hipwalk_control.ros.realtime import (hold_cpu_wake_latency, poll_idle_cpus,
                                           set_cpu_affinity, set_realtime_priority, stop_polling)
 from hipwalk_sim.core.timing import LoopTiming
 
@@ -129,8 +129,9 @@ def run(duration_s: float, period_s: float, legs: int, priority: int, work_s: fl
     receiver = threading.Thread(target=receive, daemon=True)
     receiver.start()
     pollers: list[int] = []
+    idle_cpus = "idle CPUs left to the system"
     if poll_idle and priority:
-        pollers, _ = poll_idle_cpus(sorted(cpus))
+        pollers, idle_cpus = poll_idle_cpus(sorted(cpus))
     late_s = []
     steal_0, total_0 = cpu_ticks()
     sequence = 0
@@ -171,7 +172,7 @@ def run(duration_s: float, period_s: float, legs: int, priority: int, work_s: fl
     for summary, late in zip(summaries, late_sequences):
         summary["late_run_max"] = float(longest_run(late))
     late = np.array(late_s) * 1e3
-    out: dict[str, float | str] = {"policy": policy}
+    out: dict[str, float | str] = {"policy": policy, "idle_cpus": idle_cpus}
     out["child_status"] = float(status)
     out["wake_late_ms_p50"] = float(np.percentile(late, 50))
     out["wake_late_ms_p99"] = float(np.percentile(late, 99))
@@ -221,10 +222,9 @@ def main() -> int:
     if options.cpu_latency != "off":
         fd, held = hold_cpu_wake_latency(0)
         print(f"# {held}")
-        if fd is not None and options.cpu_latency == "auto":
-            driver = cpuidle_driver()
-            print("# SCHED_FIFO runs: " + (f"idle CPUs left to the {driver} cpuidle driver" if driver
-                  else "no cpuidle driver: a SCHED_IDLE poller per CPU keeps each from halting"))
+    # As bringup: with the request held, SCHED_FIFO runs keep idle CPUs from halting.
+    poll_idle = fd is not None and options.cpu_latency == "auto"
+    idle_notes = []
     try:
         print("\n| scheduler | load before | leg | missed (%) | latency p50 / p99 / max (ms) | "
               "sleep ended late p50 / p99 / max (ms) | sleeps > 1 ms late (periods) | "
@@ -233,8 +233,8 @@ def main() -> int:
         for priority in priorities:
             load = os.getloadavg()[0]
             per_leg, r = run(options.duration, 1.0 / options.rate, options.legs, priority,
-                             options.work_ms * 1e-3, pinning,
-                             poll_idle=fd is not None and options.cpu_latency == "auto")
+                             options.work_ms * 1e-3, pinning, poll_idle=poll_idle)
+            idle_notes.append(f"# {r['policy']}: {r['idle_cpus']}")
             if r["child_status"]:
                 print(f"answering process ended with status {int(r['child_status'])}",
                       file=sys.stderr)
@@ -245,6 +245,7 @@ def main() -> int:
                       f"{r['wake_late_ms_p99']:.3f} / {r['wake_late_ms_max']:.2f} | "
                       f"{int(r['stalls'])} ({int(r['stalled_periods'])}) | "
                       f"{r['steal_pct']:.2f} |", flush=True)
+        print("\n" + "\n".join(idle_notes))
     except KeyboardInterrupt:
         return 130
     finally:

@@ -112,6 +112,7 @@ def main(argv=None) -> int:
 
     # --- where the time goes ------------------------------------------------------
     _breakdown(cfg)
+    _node_calls(cfg)
     print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     return 0
 
@@ -194,6 +195,41 @@ def _breakdown(cfg) -> None:
     print(f"  sensors: {sens:6.0f};  sum {period:6.0f} ns per period = "
           f"{1e9 / period / 1e3:.0f}k periods/s = {1e9 / period * cfg.control.period_s:.0f} "
           "leg-s per wall-s per core (upper bound)")
+
+
+def _node_calls(cfg) -> None:
+    """A node's kernel calls from Python: through numba's dispatcher and ``specialised`` (us)."""
+    import timeit
+
+    from hipwalk_control.core.cascade import (SensorSample, force_params, force_step, gait_args,
+                                              new_trajectory_state, trajectory_params,
+                                              trajectory_step)
+    from hipwalk_control.core.estimator import new_estimator_state
+    from hipwalk_control.core.gaits import NO_RAMP, gait_kernel_args
+    from hipwalk_control.core.kernel import specialised
+    from hipwalk_control.core.params import kernel_params
+    from hipwalk_sim.core.plant import new_plant, plant_advance
+
+    sample = SensorSample(0.05, -0.1, 3e5, 2e5)
+    state, hist = new_plant(cfg.robot, cfg.actuator, cfg.sim)
+    n_sub = int(round(cfg.control.period_s / cfg.sim.step_s))
+    calls = {
+        "trajectory_step": (trajectory_step, (
+            new_trajectory_state(), 0.1, sample, 1e-3,
+            gait_args(*gait_kernel_args(cfg.gait, False)), NO_RAMP.copy(),
+            trajectory_params(cfg))),
+        "force_step": (force_step, (new_estimator_state(), 1.0, sample, 1e-3,
+                                    force_params(cfg))),
+        # The valve closed: the plant's own cost is then smallest beside the call's.
+        "plant_advance": (plant_advance, (state, hist, 0.0, n_sub, kernel_params(cfg.robot),
+                                          kernel_params(cfg.actuator), kernel_params(cfg.sim))),
+    }
+    print("a node's kernel call from Python (us per call, best of 5 x 20000):")
+    for name, (function, args) in calls.items():
+        fast = specialised(function, *args)
+        times = [min(timeit.repeat(lambda f=f, a=args: f(*a), number=20_000, repeat=5)) / 20_000 * 1e6
+                 for f in (function, fast)]
+        print(f"  {name}: dispatcher {times[0]:6.2f}, specialised {times[1]:6.2f}")
 
 
 if __name__ == "__main__":

@@ -96,14 +96,14 @@ from pathlib import Path
 import bench_floor
 import bench_realtime
 import kernel_trace
-from graph_processes import longest_run, machine
+from graph_processes import bag_reception, longest_run, machine
 
 import numpy as np
 
 from hipwalk_control.core.cli import ArgumentParser
 from hipwalk_control.core.config import load_config
 from hipwalk_control.ros.config_location import config_dir
-from hipwalk_control.ros.realtime import GC_TRACE_ENV, cpuidle_driver, hold_cpu_wake_latency
+from hipwalk_control.ros.realtime import GC_TRACE_ENV, hold_cpu_wake_latency
 
 #: Programs of the controllers (every --controllers layout): their CPU is the floor's work.
 CONTROLLER_PROGRAMS = ("controllers_node", "trajectory_node", "force_node")
@@ -135,24 +135,29 @@ def floor_phase(legs: int, phase_s: float, rate_hz: float, priority: int, work_m
         print(f"floor: answering process ended with status {int(r['child_status'])}",
               file=sys.stderr)
     return {"kind": "floor", "load_before": load, "steal_pct": r["steal_pct"], "work_ms": work_ms,
-            "policy": r["policy"], "wake_late_ms_max": r["wake_late_ms_max"],
+            "policy": r["policy"], "idle_cpus": r["idle_cpus"],
+            "wake_late_ms_max": r["wake_late_ms_max"],
             "legs": [_leg_figures(s, int(s["late_run_max"])) for s in per_leg]}
 
 
 def graph_phase(legs: int, phase_s: float, trace: kernel_trace.KernelTrace | None,
-                keep: Path | None = None, cpu_latency: str = "auto") -> dict:
+                keep: Path | None = None, cpu_latency: str = "auto", record: bool = False
+                ) -> dict:
     """One graph phase (bringup --timing realtime, its defaults but ``--cpu-latency``); with
-    ``trace``, each miss's cause.
+    ``trace``, each miss's cause; with ``record``, recorded (bringup ``--record``), and
+    the recorder's reception counts per topic.
 
     With ``keep``, the sim's record of its missed deadlines (``missed.json``) and the
-    raw trace (``trace.txt``) are moved into that folder.
+    raw trace (``trace.txt``) are moved into that folder (the bag is not kept).
     """
     with tempfile.TemporaryDirectory() as folder:
         missed_file = Path(folder) / "missed.json"
         environ = {GC_TRACE_ENV: str(trace.marker)} if trace is not None else None
+        bag = Path(folder) / "bags" / "phase"
+        recording = ["--record", str(bag.parent), "--bag-name", bag.name] if record else []
         try:
             result = bench_realtime.run(legs, phase_s, False, [f"missed_file:={missed_file}"],
-                                        extra=["--cpu-latency", cpu_latency],
+                                        extra=["--cpu-latency", cpu_latency, *recording],
                                         on_start=trace.start if trace is not None else None,
                                         environ=environ)
         finally:
@@ -166,6 +171,9 @@ def graph_phase(legs: int, phase_s: float, trace: kernel_trace.KernelTrace | Non
                  "leg_names": list(result["legs"]),
                  "legs": [_leg_figures(summary, longest_run([m[0] for m in missed["legs"][leg]]))
                           for leg, summary in result["legs"].items()]}
+        if record:
+            phase["reception"] = bag_reception(bag)
+            shutil.rmtree(bag.parent)
         if trace is not None:
             phase["trace_lost_events"] = trace.lost()
             text = Path(folder) / "trace.txt"
@@ -286,6 +294,9 @@ def parse_args(argv: list[str]) -> tuple:
     parser.add_argument("--cpu-latency", choices=("auto", "hold"), default="auto",
                         help="bringup's --cpu-latency for the graph, and the same for the floor "
                              "(default auto; hold: the wake-up latency request only, no pollers)")
+    parser.add_argument("--record", action="store_true",
+                        help="record every graph phase (bringup --record, into a temporary "
+                             "folder) and print the recorder's messages lost in transport")
     parser.add_argument("--json", type=Path, metavar="PATH", help="write the figures here too")
     options = parser.parse_args(argv)
     for name, value in (("--phase-s", options.phase_s), ("--calibrate-s", options.calibrate_s)):
@@ -330,8 +341,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{'pinned' if pinning else 'unpinned'}"
           + (f"; tracing {', '.join(events)}" if trace is not None else ""))
     fd, held = hold_cpu_wake_latency(0)
-    print(f"# {held}" + ("" if options.cpu_latency == "hold" or cpuidle_driver() is not None else
-                         "; no cpuidle driver: a SCHED_IDLE poller per CPU in every phase"))
+    print(f"# {held}")
+    # As bringup's --cpu-latency auto: with the request held, idle CPUs kept from halting.
+    poll_idle = fd is not None and options.cpu_latency == "auto"
     cycles: list[tuple[dict, dict]] = []
     work_ms = options.work_ms
     try:
@@ -343,18 +355,25 @@ def main(argv: list[str] | None = None) -> int:
                   f"controllers' CPU {work_ms:.3f} ms per sample and leg", flush=True)
         for cycle in range(1, options.cycles + 1):
             floor = floor_phase(options.legs, options.phase_s, rate_hz, priority, work_ms, pinning,
-                                poll_idle=fd is not None and options.cpu_latency == "auto")
+                                poll_idle=poll_idle)
             print(f"cycle {cycle} floor: missed " + ", ".join(
                 f"{leg['missed_pct']:.3f} %" for leg in floor["legs"])
                 + f" (work {work_ms:.3f} ms, load {floor['load_before']:.2f}, steal "
-                f"{floor['steal_pct']:.2f} %)", flush=True)
+                f"{floor['steal_pct']:.2f} %; {floor['idle_cpus']})", flush=True)
             graph = graph_phase(options.legs, options.phase_s, trace,
                                 options.keep_trace / f"cycle{cycle}" if options.keep_trace else None,
-                                options.cpu_latency)
+                                options.cpu_latency, options.record)
             print(f"cycle {cycle} graph: missed " + ", ".join(
                 f"{leg['missed_pct']:.3f} %" for leg in graph["legs"])
                 + f" (load {graph['load_before']:.2f}, steal {graph['steal_pct']:.2f} %)",
                 flush=True)
+            if options.record:
+                reception = graph["reception"]
+                print(f"cycle {cycle} recorded: "
+                      f"{sum(r['received'] for r in reception.values())} messages on "
+                      f"{len(reception)} topics, "
+                      f"{sum(r['lost_between'] for r in reception.values())} lost in transport",
+                      flush=True)
             cycles.append((floor, graph))
             if options.work_ms == "auto":
                 work_ms = graph["controllers_ms_per_sample"]

@@ -24,7 +24,6 @@ machine realtime figures depend on the load of the moment.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import signal
 import subprocess
@@ -34,7 +33,7 @@ import time
 import uuid
 from pathlib import Path
 
-from graph_processes import TAG_ENV, tagged
+from graph_processes import TAG_ENV, bag_reception, tagged
 from hipwalk_bringup.ros.bringup import CONTROLLER_LAYOUTS
 
 import numpy as np
@@ -171,11 +170,8 @@ def main(argv: list[str] | None = None) -> int:
             cells.append(f"{late[0, column]:.1f} | {late[-1, column]:.1f} | {slope:+.3f}")
         print(f"| {name} | {' | '.join(cells)} | {len(series)} |")
     print("\n## Message loss (recorder's DDS publication numbers)\n")
-    from hipwalk_bringup.ros import bag_reader
-
     try:
-        metadata = bag_reader.read_metadata(bag)
-        reception = json.loads(metadata.get("custom_data", {}).get("hipwalk.reception", "{}"))
+        reception = bag_reception(bag)
         print("| topic | received | lost in transport | missed before first |")
         print("|---|---|---|---|")
         for topic, r in sorted(reception.items()):

@@ -1,6 +1,8 @@
-"""What the benches share: find the processes of one bringup run by an environment tag; machine figures."""
+"""What the benches share: the processes of one bringup run (by an environment tag), machine
+figures, a bag's reception counts."""
 from __future__ import annotations
 
+import json
 import os
 import platform
 from pathlib import Path
@@ -58,3 +60,16 @@ def longest_run(sequences: list[int]) -> int:
         longest = max(longest, run)
         previous = sequence
     return longest
+
+
+def bag_reception(bag: Path) -> dict[str, dict[str, int]]:
+    """The recorder's reception counts per topic of a finished bag (its metadata).
+
+    Per topic: ``received``, ``lost_between`` (publication numbers skipped:
+    lost in transport) and ``missed_before_first``. Raises FileNotFoundError
+    or ValueError for an incomplete bag.
+    """
+    from hipwalk_bringup.ros import bag_reader
+
+    metadata = bag_reader.read_metadata(bag)
+    return json.loads(metadata.get("custom_data", {}).get("hipwalk.reception", "{}"))

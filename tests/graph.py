@@ -151,6 +151,14 @@ GROUP_MARK = "HIPWALK_TEST_GROUP"
 PROCESS_MARK = "HIPWALK_TEST_PROCESS"
 
 
+def process_alive(pid: int) -> bool:
+    """The process exists and is not a zombie (exited, not yet reaped)."""
+    try:
+        return "State:\tZ" not in Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+
+
 def marked_processes(key: str, value: str) -> list[int]:
     """PIDs of live (not zombie) processes whose environment has ``key=value``."""
     needle = f"{key}={value}".encode()
@@ -160,7 +168,7 @@ def marked_processes(key: str, value: str) -> list[int]:
             continue
         try:
             if needle in (entry / "environ").read_bytes().split(b"\0"):
-                if "State:\tZ" not in (entry / "status").read_text():
+                if process_alive(int(entry.name)):
                     pids.append(int(entry.name))
         except OSError:
             continue

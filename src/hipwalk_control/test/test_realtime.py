@@ -10,6 +10,7 @@ import pytest
 from hipwalk_control.ros.realtime import (POLLER_NAME, cpuidle_driver, hold_cpu_wake_latency,
                                           poll_idle_cpus, set_cpu_affinity, set_realtime_priority,
                                           stop_polling)
+from graph import process_alive
 
 #: A bound on progress only: a poller under SCHED_IDLE on busy CPUs waits for its slices (s).
 POLLER_BOUND_S = 60.0
@@ -104,15 +105,6 @@ def test_with_a_cpuidle_driver_no_poller_is_started(tmp_path):
         [], "idle CPUs left to the intel_idle cpuidle driver")
 
 
-def _alive(pid: int) -> bool:
-    """The process exists and is not a zombie."""
-    try:
-        stat = open(f"/proc/{pid}/stat", encoding="ascii").read()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
-
-
 def test_without_a_cpuidle_driver_each_cpu_gets_a_pinned_sched_idle_poller(tmp_path):
     (tmp_path / "current_driver").write_text("none\n")
     cpus = sorted(os.sched_getaffinity(0))
@@ -124,10 +116,10 @@ def test_without_a_cpuidle_driver_each_cpu_gets_a_pinned_sched_idle_poller(tmp_p
         for pid, cpu in zip(pids, cpus):
             assert os.sched_getscheduler(pid) == os.SCHED_IDLE
             assert os.sched_getaffinity(pid) == {cpu}
-            assert _alive(pid)
+            assert process_alive(pid)
     finally:
         stop_polling(pids)
-    assert not any(map(_alive, pids))
+    assert not any(map(process_alive, pids))
 
 
 def test_a_poller_ends_by_itself_when_the_process_that_started_it_is_gone(tmp_path):
@@ -141,9 +133,9 @@ def test_a_poller_ends_by_itself_when_the_process_that_started_it_is_gone(tmp_pa
                          timeout=60, check=True).stdout
     poller = int(out)
     deadline = time.monotonic() + POLLER_BOUND_S
-    while _alive(poller) and time.monotonic() < deadline:
+    while process_alive(poller) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not _alive(poller), f"{POLLER_NAME} {poller} still running {POLLER_BOUND_S} s later"
+    assert not process_alive(poller), f"{POLLER_NAME} {poller} still running {POLLER_BOUND_S} s later"
 
 
 def test_garbage_collections_are_written_into_the_trace_marker_only_when_named(tmp_path):

@@ -60,6 +60,36 @@ parallel_kernel = numba.njit(cache=True, nogil=True, parallel=True)
 prange = numba.prange
 
 
+def specialised(function: Callable, *example_args: Any) -> Callable:
+    """The compiled code of ``function`` for the Numba types of ``example_args``.
+
+    A kernel called through its dispatcher first types every argument,
+    element by element for the parameter tuples: a ``cascade.trajectory_step``
+    call then costs 12.5 us against 1.5 us without (bench/bench_offline.py,
+    "a node's kernel call"). The code this returns skips the typing and runs
+    the same machine code. It unboxes
+    what it is given as the types it was compiled for, unchecked, so call it
+    only with arguments of the example's types (the same arrays and parameter
+    tuples; floats where the example has floats): a node takes it anew
+    whenever it rebuilds its parameter tuples.
+
+    Parameters
+    ----------
+    function : numba dispatcher (a :data:`kernel`) or plain function
+        With ``NUMBA_DISABLE_JIT=1`` the kernels are plain functions, returned as they are.
+    *example_args
+        One call's arguments; compiled (or loaded from the cache) if not yet.
+
+    Returns
+    -------
+    callable
+        Takes the same arguments as ``function`` and returns what it returns.
+    """
+    if not isinstance(function, Dispatcher):
+        return function
+    return function.compile(tuple(function.typeof_pyval(arg) for arg in example_args))
+
+
 # ----------------------------------------------------------------------------
 # The one fixed-step integrator
 # ----------------------------------------------------------------------------

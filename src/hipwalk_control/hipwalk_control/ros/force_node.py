@@ -36,6 +36,7 @@ from hipwalk_control.ros import topics
 from hipwalk_control.core.cascade import SensorSample, force_params, force_step
 from hipwalk_control.core.estimator import new_estimator_state
 from hipwalk_control.core.geometry import piston_position
+from hipwalk_control.core.kernel import specialised
 from hipwalk_control.ros.callback_guard import CallbackGuard
 from hipwalk_control.ros.spin import run_node
 from hipwalk_control.core.stamps import samples_elapsed, stamp_ns
@@ -67,10 +68,6 @@ class ForceNode(Node):
         self._params = ConfigParameters(self, SECTIONS, apply=self._configure)
         self._configure(self._params.config)
         self._estimator = new_estimator_state()
-        # Compile (or load from numba's cache) before the first sample arrives.
-        force_step(new_estimator_state(), 0.0,
-                   SensorSample(piston_position(0.0, self._kernel_args.act), 0.0, 3e5, 3e5),
-                   self._config.control.period_s, self._kernel_args)
         self._samples: collections.OrderedDict[int, HipSensors] = collections.OrderedDict()
         # Sequence -> hip torque (N m): the value, not the message (controllers_node's
         # trajectory node reuses its message object).
@@ -117,6 +114,12 @@ class ForceNode(Node):
         self._period_ns = round(1e9 / config.control.rate_hz)
         self._limits = safety.sample_limits(config)
         self._kernel_args = force_params(config)
+        # The law's code for these tuples, compiled (or loaded from numba's cache) now,
+        # before a sample arrives, and called without numba's per-call typing.
+        self._force_step = specialised(
+            force_step, new_estimator_state(), 0.0,
+            SensorSample(piston_position(0.0, self._kernel_args.act), 0.0, 3e5, 3e5),
+            config.control.period_s, self._kernel_args)
 
     @staticmethod
     def _remember(store: collections.OrderedDict, key: int, value: object) -> None:
@@ -218,7 +221,7 @@ class ForceNode(Node):
             self.get_logger().info("sensor samples back: commanding the valve")
         dt_s = samples_elapsed(gap_ns, self._period_ns) * self._config.control.period_s
         (spool, current, s, force_measured, force_desired, p1, p2, saturated,
-         valve_saturated) = force_step(
+         valve_saturated) = self._force_step(
             self._estimator, hip_torque_nm,
             SensorSample(sample.piston_position_m, sample.knee_angle_rad,
                          sample.chamber_1_pressure_pa, sample.chamber_2_pressure_pa),

@@ -202,9 +202,10 @@ def poll_idle_cpus(cpus: Sequence[int], driver_file: str = CPUIDLE_DRIVER_FILE
     back to the host and is woken late. There one process per CPU, pinned
     to it under SCHED_IDLE, spins instead, so the CPU never idles: a
     SCHED_FIFO thread of the loop preempts it as soon as it is woken.
-    Measured on a 2-core VM without a cpuidle driver (one leg, graph against
-    floor, docs/BENCHMARKS.md): own missed deadlines +2.9 -> +1.0
-    percentage points, latency p99 0.97 -> 0.47 ms. Call it
+    Measured on a 2-core VM without a cpuidle driver (graph against floor,
+    docs/BENCHMARKS.md): own missed deadlines +0.99 percentage points
+    without the pollers, +0.69 to +0.80 with them (one leg); +1.9 / +2.5
+    without, +1.3 to +1.8 with them (two legs). Call it
     only for a loop under SCHED_FIFO: under the normal scheduler SCHED_IDLE
     is a low weight, not a lower class, and the spinner would share the CPU
     with the loop. A poller ends by itself once the calling process has

@@ -45,6 +45,7 @@ from hipwalk_control.core.cascade import (SensorSample, gait_args, new_trajector
                                           trajectory_params, trajectory_step)
 from hipwalk_control.core.gaits import NO_RAMP, amplitude_ramp, gait_kernel_args, gait_range, matching_phase
 from hipwalk_control.core.geometry import check_working_range, piston_position
+from hipwalk_control.core.kernel import specialised
 from hipwalk_control.ros.callback_guard import CallbackGuard
 from hipwalk_control.ros.spin import run_node
 from hipwalk_control.core.stamps import samples_elapsed, stamp_ns
@@ -91,10 +92,6 @@ class TrajectoryNode(Node):
         # than publishing it); so the last answer is always the newest.
         self._answer = HipTorque()
         self._configure(self._params.config)
-        # Compile (or load from numba's cache) before the first sample arrives.
-        trajectory_step(new_trajectory_state(), 0.0,
-                        SensorSample(piston_position(0.0, self._law.act), 0.0, 3e5, 3e5),
-                        self._config.control.period_s, self._gait_args, self._ramp, self._law)
         self._publisher = self.create_publisher(HipTorque, topics.TORQUE, topics.STATE_QOS)
         self._guard = CallbackGuard(self)
         self.create_subscription(HipSensors, topics.SENSORS,
@@ -141,6 +138,12 @@ class TrajectoryNode(Node):
         self._period_ns = round(1e9 / config.control.rate_hz)
         self._gait_args = gait_args(*gait_kernel_args(new_gait, self._mirror))
         self._law = trajectory_params(config)
+        # The law's code for these tuples, compiled (or loaded from numba's cache) now,
+        # before a sample arrives, and called without numba's per-call typing.
+        self._trajectory_step = specialised(
+            trajectory_step, self._estimator, 0.0,
+            SensorSample(piston_position(0.0, self._law.act), 0.0, 3e5, 3e5),
+            config.control.period_s, self._gait_args, self._ramp, self._law)
 
     def _ramp_down(self, _request: Trigger.Request, response: Trigger.Response
                    ) -> Trigger.Response:
@@ -231,7 +234,7 @@ class TrajectoryNode(Node):
         if self._ramp_plan is not None:
             self._ramp[:] = amplitude_ramp((now_ns - self._first_ns) * 1e-9, *self._ramp_plan)
         (torque, s, theta1d, error, switching_gain, theta1, dtheta1,
-         saturated) = trajectory_step(
+         saturated) = self._trajectory_step(
             self._estimator, (now_ns - self._t0_ns) * 1e-9,
             SensorSample(msg.piston_position_m, msg.knee_angle_rad, msg.chamber_1_pressure_pa,
                          msg.chamber_2_pressure_pa), dt_s, self._gait_args, self._ramp, self._law)

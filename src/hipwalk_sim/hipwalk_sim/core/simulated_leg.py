@@ -16,6 +16,7 @@ import numpy as np
 from hipwalk_control.core.params import Config, ConfigError, kernel_params
 from hipwalk_control.core.pneumatics import spool_from_current
 from hipwalk_control.core.geometry import piston_position
+from hipwalk_control.core.kernel import specialised
 from hipwalk_sim.core import plant_range
 from hipwalk_sim.core.plant import DSPOOL, DTHETA1, P1, P2, THETA1, THETA2, new_plant, plant_advance
 from hipwalk_sim.core.plant_range import plant_in_range
@@ -58,12 +59,20 @@ class SimulatedLeg:
         self._sim = kernel_params(config.sim)
         self._sensors = kernel_params(config.sensors)
         self.knee_contact = False
+        # Each kernel's code for this leg's arrays and tuples, called without numba's
+        # per-call typing (hipwalk_control.core.kernel.specialised).
+        self._sample_sensors = specialised(sample_sensors, self.state, 0.0, 0.0, 0.0, 0.0,
+                                           self._sensors, self._act, False)
+        self._spool_from_current = specialised(spool_from_current, 0.0, self._act)
+        self._plant_advance = specialised(plant_advance, self.state, self.hist, 0.0, self._n_sub,
+                                          self._robot, self._act, self._sim)
+        self._plant_in_range = specialised(plant_in_range, self.state, self._act)
 
     def sample(self) -> tuple[float, float, float, float]:
         """Sensor sample: piston position (m), knee angle (rad), P1, P2 (Pa)."""
         noise = self._rng.standard_normal(4)
-        return sample_sensors(self.state, noise[0], noise[1], noise[2], noise[3],
-                              self._sensors, self._act, False)
+        return self._sample_sensors(self.state, noise[0], noise[1], noise[2], noise[3],
+                                    self._sensors, self._act, False)
 
     def sample_analog(self) -> tuple[float, float, float, float]:
         """The sensors before any ADC: piston (m), knee (rad), P1, P2 (Pa), truth plus noise.
@@ -73,8 +82,8 @@ class SimulatedLeg:
         own (the Arduino emulator's calibration).
         """
         noise = self._rng.standard_normal(4)
-        x, th2, p1, p2 = sample_sensors(self.state, 0.0, 0.0, 0.0, 0.0, self._sensors,
-                                        self._act, True)
+        x, th2, p1, p2 = self._sample_sensors(self.state, 0.0, 0.0, 0.0, 0.0, self._sensors,
+                                              self._act, True)
         s = self._sensors
         return (x + s.position_noise_m * noise[0], th2 + s.knee_noise_rad * noise[1],
                 p1 + s.pressure_noise_pa * noise[2], p2 + s.pressure_noise_pa * noise[3])
@@ -84,11 +93,11 @@ class SimulatedLeg:
         if valve_current_a is None or not math.isfinite(valve_current_a):
             spool_m = 0.0  # safe state: spool centred, both chambers closed
         else:
-            spool_m = spool_from_current(valve_current_a, self._act)
-        contact = plant_advance(self.state, self.hist, spool_m, self._n_sub, self._robot,
-                                self._act, self._sim)
+            spool_m = self._spool_from_current(float(valve_current_a), self._act)
+        contact = self._plant_advance(self.state, self.hist, spool_m, self._n_sub, self._robot,
+                                      self._act, self._sim)
         self.knee_contact = contact != 0.0
-        if not plant_in_range(self.state, self._act):
+        if not self._plant_in_range(self.state, self._act):
             raise PlantFailure(f"plant outside its physical range ({self._out_of_range()}): "
                                f"the integration diverged")
 
