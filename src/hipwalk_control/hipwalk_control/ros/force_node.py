@@ -35,7 +35,6 @@ from hipwalk_control.core import safety
 from hipwalk_control.ros import topics
 from hipwalk_control.core.cascade import SensorSample, force_params, force_step
 from hipwalk_control.core.estimator import new_estimator_state
-from hipwalk_control.core.geometry import piston_position
 from hipwalk_control.core.kernel import specialised
 from hipwalk_control.ros.callback_guard import CallbackGuard
 from hipwalk_control.ros.spin import run_node
@@ -114,11 +113,12 @@ class ForceNode(Node):
         self._period_ns = round(1e9 / config.control.rate_hz)
         self._limits = safety.sample_limits(config)
         self._kernel_args = force_params(config)
-        # The law's code for these tuples, compiled (or loaded from numba's cache) now,
-        # before a sample arrives, and called without numba's per-call typing.
+        # The law's code for these tuples (the example's types only: it is not run),
+        # compiled or loaded from numba's cache now, before a sample arrives, and called
+        # without numba's per-call typing.
         self._force_step = specialised(
             force_step, new_estimator_state(), 0.0,
-            SensorSample(piston_position(0.0, self._kernel_args.act), 0.0, 3e5, 3e5),
+            SensorSample(0.0, 0.0, 0.0, 0.0),
             config.control.period_s, self._kernel_args)
 
     @staticmethod

@@ -44,7 +44,7 @@ from hipwalk_control.ros import topics
 from hipwalk_control.core.cascade import (SensorSample, gait_args, new_trajectory_state,
                                           trajectory_params, trajectory_step)
 from hipwalk_control.core.gaits import NO_RAMP, amplitude_ramp, gait_kernel_args, gait_range, matching_phase
-from hipwalk_control.core.geometry import check_working_range, piston_position
+from hipwalk_control.core.geometry import check_working_range
 from hipwalk_control.core.kernel import specialised
 from hipwalk_control.ros.callback_guard import CallbackGuard
 from hipwalk_control.ros.spin import run_node
@@ -138,11 +138,12 @@ class TrajectoryNode(Node):
         self._period_ns = round(1e9 / config.control.rate_hz)
         self._gait_args = gait_args(*gait_kernel_args(new_gait, self._mirror))
         self._law = trajectory_params(config)
-        # The law's code for these tuples, compiled (or loaded from numba's cache) now,
-        # before a sample arrives, and called without numba's per-call typing.
+        # The law's code for these tuples (the example's types only: it is not run),
+        # compiled or loaded from numba's cache now, before a sample arrives, and called
+        # without numba's per-call typing.
         self._trajectory_step = specialised(
             trajectory_step, self._estimator, 0.0,
-            SensorSample(piston_position(0.0, self._law.act), 0.0, 3e5, 3e5),
+            SensorSample(0.0, 0.0, 0.0, 0.0),
             config.control.period_s, self._gait_args, self._ramp, self._law)
 
     def _ramp_down(self, _request: Trigger.Request, response: Trigger.Response
